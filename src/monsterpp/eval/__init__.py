@@ -1,0 +1,1 @@
+"""Evaluation: benchmark metrics (``metrics``), the harness (``evaluate``), submission writers."""
