@@ -1,0 +1,451 @@
+"""Dataset-specific disparity encodings and camera files.
+
+PFM, the KITTI 16-bit PNG and RGB images live in :mod:`monsterpp.data.formats`;
+this module adds what individual datasets invented on top. Each reader checks
+bit depth, channel count and decodability and raises
+:class:`~monsterpp.data.formats.FormatError` (a ``ValueError``) naming the file.
+Sources are ``/work/shared/reference/benchmarks.md`` (sections A and D) and the
+upstream documents named in each docstring.
+
+Depth → disparity uses ``d = f·B / Z − doffs`` (inverse of ``Z = f·B/(d + doffs)``,
+Middlebury ``calib.txt`` docs and the RAFT-Stereo README); ``doffs`` is 0 for
+every synthetic dataset below.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from typing import Dict, Optional, Tuple, Union
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from monsterpp.data.formats import FormatError, atomic_write
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+__all__ = [
+    "MiddleburyCalib", "read_middlebury_calib",
+    "read_png_uint16", "read_png_gray8", "read_png_rgb8",
+    "read_crestereo_disparity", "write_crestereo_disparity",
+    "decode_sintel_disparity", "encode_sintel_disparity", "read_sintel_disparity", "write_sintel_disparity",
+    "decode_fsd_disparity", "encode_fsd_disparity", "read_fsd_disparity", "write_fsd_disparity",
+    "depth_to_disparity", "disparity_to_depth",
+    "TARTANAIR_FOCAL", "TARTANAIR_BASELINE", "read_tartanair_disparity",
+    "FALLINGTHINGS_BASELINE", "read_fallingthings_fx", "read_fallingthings_disparity",
+    "VKITTI2_FOCAL", "VKITTI2_BASELINE", "read_vkitti2_disparity",
+    "KENBURNS_BASELINE", "kenburns_focal", "read_kenburns_fov", "read_exr", "read_kenburns_disparity",
+    "read_instereo2k_disparity", "read_drivingstereo_disparity", "read_middlebury_legacy_disparity",
+    "read_npy_disparity", "decode_dynamic_replica_depth", "write_png_uint16",
+    "VA_FOCAL", "VA_BASELINE", "SIMSIN_FOCAL", "SIMSIN_BASELINE",
+]
+
+_U16_MODES = ("I;16", "I;16B", "I;16L", "I;16N")
+
+
+# ----------------------------------------------------------------------------- generic PNG readers
+def _open(path: PathLike, what: str) -> Image.Image:
+    p = os.fspath(path)
+    if not os.path.isfile(p):
+        raise FileNotFoundError(f"{what} not found: {p}")
+    try:
+        with Image.open(p) as img:
+            img.load()  # decode now so that a truncated file fails here with its name
+            return img.copy()
+    except UnidentifiedImageError:
+        raise FormatError(f"cannot read {what} {p}: not an image file") from None
+    except (OSError, SyntaxError, ValueError) as e:
+        raise FormatError(f"cannot read {what} {p}: corrupt or truncated ({e})") from None
+
+
+def read_png_uint16(path: PathLike, what: str = "16-bit PNG") -> np.ndarray:
+    """Read a single-channel 16-bit PNG as uint16 (H, W); 8-bit or colour files are rejected."""
+    img = _open(path, what)
+    if img.mode == "I":  # some writers produce 32-bit "I" for 16-bit data; accept in-range values
+        raw = np.asarray(img)
+        if raw.size and (raw.min() < 0 or raw.max() > 65535):
+            raise FormatError(f"{what} {os.fspath(path)}: values outside the 16-bit range")
+        return raw.astype(np.uint16)
+    if img.mode not in _U16_MODES:
+        raise FormatError(f"{what} {os.fspath(path)} must be 16-bit single-channel, got Pillow mode {img.mode!r}")
+    return np.asarray(img, dtype=np.uint16).copy()
+
+
+def read_png_gray8(path: PathLike, what: str = "8-bit mask PNG") -> np.ndarray:
+    """Read a single-channel 8-bit image as uint8 (H, W) (masks, KITTI ``obj_map``)."""
+    img = _open(path, what)
+    if img.mode == "P":  # palette files: the indices are the labels
+        return np.asarray(img, dtype=np.uint8).copy()
+    if img.mode != "L":
+        raise FormatError(f"{what} {os.fspath(path)} must be 8-bit single-channel, got Pillow mode {img.mode!r}")
+    return np.asarray(img, dtype=np.uint8).copy()
+
+
+def read_png_rgb8(path: PathLike, what: str = "RGB-encoded PNG") -> np.ndarray:
+    """Read an 8-bit 3-channel PNG as uint8 (H, W, 3) without any conversion."""
+    img = _open(path, what)
+    if img.mode != "RGB":
+        raise FormatError(f"{what} {os.fspath(path)} must be 8-bit RGB (3 channels), got Pillow mode {img.mode!r}")
+    return np.asarray(img, dtype=np.uint8).copy()
+
+
+def write_png_uint16(path: PathLike, raw: np.ndarray) -> None:
+    """Write a uint16 (H, W) array as a 16-bit PNG (atomically)."""
+    raw = np.asarray(raw)
+    if raw.ndim != 2 or raw.dtype != np.uint16:
+        raise FormatError(f"16-bit PNG {os.fspath(path)} takes uint16 (H, W), got {raw.dtype} {raw.shape}")
+    with atomic_write(path) as f:
+        Image.fromarray(raw).save(f, format="PNG")
+
+
+def _write_rgb8(path: PathLike, rgb: np.ndarray) -> None:
+    with atomic_write(path) as f:
+        Image.fromarray(np.asarray(rgb, dtype=np.uint8)).save(f, format="PNG")
+
+
+def _json(path: PathLike, what: str) -> dict:
+    p = os.fspath(path)
+    if not os.path.isfile(p):
+        raise FileNotFoundError(f"{what} not found: {p}")
+    try:
+        with open(p, "r", encoding="utf-8") as f:
+            return json.load(f)
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise FormatError(f"cannot parse {what} {p}: {e}") from None
+
+
+# ----------------------------------------------------------------------------- Middlebury calib.txt
+@dataclass(frozen=True)
+class MiddleburyCalib:
+    """A Middlebury / ETH3D ``calib.txt`` (vision.middlebury.edu/stereo/data/scenes2014).
+
+    ``cam0``/``cam1`` are the rectified 3×3 intrinsics ``[f 0 cx; 0 f cy; 0 0 1]``;
+    ``doffs = cx1 − cx0``; ``baseline`` in mm; ``ndisp`` a conservative bound
+    (search 0..ndisp−1); ``isint``: GT is integer so results are rounded;
+    ``vmin``/``vmax`` for display only (methods must not use them);
+    ``dyavg``/``dymax`` residual y-disparity. Unknown keys land in ``extra``.
+    """
+
+    cam0: np.ndarray
+    cam1: np.ndarray
+    doffs: float
+    baseline: float
+    width: int
+    height: int
+    ndisp: Optional[int] = None
+    isint: bool = False
+    vmin: Optional[float] = None
+    vmax: Optional[float] = None
+    dyavg: Optional[float] = None
+    dymax: Optional[float] = None
+    extra: Dict[str, str] = field(default_factory=dict)
+
+    @property
+    def focal(self) -> float:
+        return float(self.cam0[0, 0])
+
+    def depth_from_disparity(self, disp: np.ndarray) -> np.ndarray:
+        """Depth in mm, ``Z = f·B / (d + doffs)``; (H, W) float32."""
+        return disparity_to_depth(disp, self.focal, self.baseline, self.doffs)
+
+
+_MATRIX = re.compile(r"^\[(.*)\]$")
+
+
+def _parse_matrix(text: str, key: str, p: str) -> np.ndarray:
+    m = _MATRIX.match(text.strip())
+    if not m:
+        raise FormatError(f"{p}: {key} must look like [f 0 cx; 0 f cy; 0 0 1], got {text!r}")
+    try:
+        rows = [[float(v) for v in r.split()] for r in m.group(1).split(";")]
+        mat = np.array(rows, dtype=np.float64)
+    except ValueError:
+        raise FormatError(f"{p}: {key} holds non-numeric entries: {text!r}") from None
+    if mat.shape != (3, 3):
+        raise FormatError(f"{p}: {key} must be a 3x3 matrix, got shape {mat.shape}")
+    return mat
+
+
+def read_middlebury_calib(path: PathLike) -> MiddleburyCalib:
+    """Parse ``calib.txt`` (``key=value`` lines). Requires cam0, cam1, baseline, width, height."""
+    p = os.fspath(path)
+    if not os.path.isfile(p):
+        raise FileNotFoundError(f"Middlebury calib.txt not found: {p}")
+    kv: Dict[str, str] = {}
+    with open(p, "r", encoding="utf-8", errors="replace") as f:
+        for n, line in enumerate(f, 1):
+            line = line.strip()
+            if not line or line.startswith("#"):
+                continue
+            if "=" not in line:
+                raise FormatError(f"{p}:{n}: expected key=value, got {line!r}")
+            k, v = line.split("=", 1)
+            kv[k.strip()] = v.strip()
+    missing = [k for k in ("cam0", "cam1", "baseline", "width", "height") if k not in kv]
+    if missing:
+        raise FormatError(f"{p}: calib.txt lacks {', '.join(missing)}")
+
+    def num(k: str, cast=float):
+        try:
+            return cast(float(kv.pop(k))) if k in kv else None
+        except ValueError:
+            raise FormatError(f"{p}: {k} is not a number") from None
+
+    cam0 = _parse_matrix(kv.pop("cam0"), "cam0", p)
+    cam1 = _parse_matrix(kv.pop("cam1"), "cam1", p)
+    doffs = num("doffs")
+    isint = num("isint", int)
+    return MiddleburyCalib(
+        cam0=cam0, cam1=cam1,
+        doffs=float(cam1[0, 2] - cam0[0, 2]) if doffs is None else doffs,
+        baseline=num("baseline"), width=num("width", int), height=num("height", int),
+        ndisp=num("ndisp", int), isint=bool(isint) if isint is not None else False,
+        vmin=num("vmin"), vmax=num("vmax"), dyavg=num("dyavg"), dymax=num("dymax"), extra=kv,
+    )
+
+
+# ----------------------------------------------------------------------------- integer PNG disparities
+def read_crestereo_disparity(path: PathLike) -> np.ndarray:
+    """CREStereo ``*_left.disp.png``: uint16 / 32 → float32 (H, W) pixels.
+
+    The official loader (megvii-research/CREStereo ``dataset.py``) masks d > 0;
+    MS++ keeps zeros valid; the dataset class chooses.
+    """
+    return read_png_uint16(path, "CREStereo disparity PNG").astype(np.float32) / 32.0
+
+
+def write_crestereo_disparity(path: PathLike, disp: np.ndarray) -> None:
+    """Inverse of :func:`read_crestereo_disparity` (round(d·32), clipped to uint16)."""
+    write_png_uint16(path, np.clip(np.rint(np.asarray(disp, np.float64) * 32.0), 0, 65535).astype(np.uint16))
+
+
+def read_instereo2k_disparity(path: PathLike) -> Tuple[np.ndarray, np.ndarray]:
+    """InStereo2K ``left_disp.png``: uint16 / 100; valid d > 0 (benchmarks.md A)."""
+    d = read_png_uint16(path, "InStereo2K disparity PNG").astype(np.float32) / 100.0
+    return d, d > 0
+
+
+def read_drivingstereo_disparity(path: PathLike, full_size: bool = False) -> Tuple[np.ndarray, np.ndarray]:
+    """DrivingStereo disparity PNG: uint16 / 256 (half-size release) or / 128 (full size); 0 invalid."""
+    d = read_png_uint16(path, "DrivingStereo disparity PNG").astype(np.float32) / (128.0 if full_size else 256.0)
+    return d, d > 0
+
+
+def read_middlebury_legacy_disparity(path: PathLike) -> Tuple[np.ndarray, np.ndarray]:
+    """Middlebury 2005/2006 ``disp1.png``: the raw 8-bit value is the disparity, 0 = unknown."""
+    d = read_png_gray8(path, "Middlebury 2005/2006 disparity PNG").astype(np.float32)
+    return d, d > 0
+
+
+# ----------------------------------------------------------------------------- RGB-encoded disparities
+def decode_sintel_disparity(rgb: np.ndarray) -> np.ndarray:
+    """MPI Sintel stereo: ``d = 4R + G/2⁶ + B/2¹⁴`` computed in float64 (Sintel SDK).
+
+    MS++ does ``4·R`` in uint8, which wraps for d ≥ 256 (benchmarks.md A); we do not.
+    ``rgb`` uint8 (H, W, 3) → float32 (H, W).
+    """
+    rgb = np.asarray(rgb)
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise FormatError(f"Sintel disparity must be (H, W, 3), got {rgb.shape}")
+    r, g, b = (rgb[..., i].astype(np.float64) for i in range(3))
+    return (r * 4.0 + g / 2.0 ** 6 + b / 2.0 ** 14).astype(np.float32)
+
+
+def encode_sintel_disparity(disp: np.ndarray) -> np.ndarray:
+    """The Sintel SDK's ``disparity_write`` encoding: float (H, W) → uint8 (H, W, 3)."""
+    d = np.asarray(disp, np.float64)
+    if d.min() < 0 or d.max() >= 1024:
+        raise FormatError("Sintel encoding holds disparities in [0, 1024)")
+    return np.stack([np.floor(d / 4.0), np.floor(d * 2.0 ** 6) % 256, np.floor(d * 2.0 ** 14) % 256], -1).astype(np.uint8)
+
+
+def read_sintel_disparity(path: PathLike) -> np.ndarray:
+    """Read a Sintel ``disparities/*/frame_*.png`` → float32 (H, W)."""
+    return decode_sintel_disparity(read_png_rgb8(path, "Sintel disparity PNG"))
+
+
+def write_sintel_disparity(path: PathLike, disp: np.ndarray) -> None:
+    _write_rgb8(path, encode_sintel_disparity(disp))
+
+
+def decode_fsd_disparity(rgb: np.ndarray) -> np.ndarray:
+    """FoundationStereo dataset: ``d = (R·255² + G·255 + B) / 1000`` (base **255**).
+
+    Source: NVlabs/FoundationStereo ``Utils.py depth_uint8_decoding``. uint8 (H, W, 3) → float32 (H, W).
+    """
+    rgb = np.asarray(rgb)
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise FormatError(f"FSD disparity must be (H, W, 3), got {rgb.shape}")
+    r, g, b = (rgb[..., i].astype(np.float64) for i in range(3))
+    return ((r * 255.0 * 255.0 + g * 255.0 + b) / 1000.0).astype(np.float32)
+
+
+def encode_fsd_disparity(disp: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`decode_fsd_disparity` at 1/1000 px resolution (digits in base 255)."""
+    v = np.rint(np.asarray(disp, np.float64) * 1000.0).astype(np.int64)
+    if v.min() < 0 or v.max() >= 255 ** 3:
+        raise FormatError("FSD encoding holds disparities in [0, 16581.375)")
+    return np.stack([v // (255 * 255), (v // 255) % 255, v % 255], -1).astype(np.uint8)
+
+
+def read_fsd_disparity(path: PathLike) -> np.ndarray:
+    """Read an FSD ``left/disparity/*.png`` → float32 (H, W)."""
+    return decode_fsd_disparity(read_png_rgb8(path, "FSD disparity PNG"))
+
+
+def write_fsd_disparity(path: PathLike, disp: np.ndarray) -> None:
+    _write_rgb8(path, encode_fsd_disparity(disp))
+
+
+# ----------------------------------------------------------------------------- depth → disparity
+def depth_to_disparity(depth: np.ndarray, focal: float, baseline: float, doffs: float = 0.0) -> Tuple[np.ndarray, np.ndarray]:
+    """``d = f·B / Z − doffs`` for (H, W) depth; returns (float32 disparity, valid = finite Z > 0)."""
+    z = np.asarray(depth, dtype=np.float64)
+    valid = np.isfinite(z) & (z > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.where(valid, focal * baseline / np.where(valid, z, 1.0) - doffs, 0.0)
+    return d.astype(np.float32), valid
+
+
+def disparity_to_depth(disp: np.ndarray, focal: float, baseline: float, doffs: float = 0.0) -> np.ndarray:
+    """``Z = f·B / (d + doffs)`` (unit of ``baseline``); ``inf`` where ``d + doffs <= 0``."""
+    d = np.asarray(disp, np.float64) + doffs
+    with np.errstate(divide="ignore"):
+        return np.where(d > 0, focal * baseline / np.where(d > 0, d, 1.0), np.inf).astype(np.float32)
+
+
+def _load_npy(path: PathLike, what: str) -> np.ndarray:
+    p = os.fspath(path)
+    if not os.path.isfile(p):
+        raise FileNotFoundError(f"{what} not found: {p}")
+    try:
+        arr = np.load(p, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as e:
+        raise FormatError(f"cannot read {what} {p}: corrupt or truncated .npy ({e})") from None
+    arr = np.squeeze(arr)
+    if arr.ndim != 2 or not np.issubdtype(arr.dtype, np.number):
+        raise FormatError(f"{what} {p} must hold a numeric (H, W) array, got {arr.dtype} {arr.shape}")
+    return arr
+
+
+# TartanAir: fx = 320 px at 640×480, baseline 0.25 m, depth in metres (castacks/tartanair_tools data_type.md)
+TARTANAIR_FOCAL = 320.0
+TARTANAIR_BASELINE = 0.25
+
+
+def read_tartanair_disparity(path: PathLike) -> Tuple[np.ndarray, np.ndarray]:
+    """TartanAir ``depth_left/*_left_depth.npy`` → ``d = 80 / depth``; sky (≈1e4 m) gives d ≈ 0.008."""
+    return depth_to_disparity(_load_npy(path, "TartanAir depth .npy"), TARTANAIR_FOCAL, TARTANAIR_BASELINE)
+
+
+# FallingThings: depth PNG in 0.1 mm, baseline 6 cm = 600 depth units (MS++ loader, FAT readme_0.txt;
+# the unit is inferred from the code: benchmarks.md "uncertain").
+FALLINGTHINGS_BASELINE = 600.0
+
+
+def read_fallingthings_fx(path: PathLike) -> float:
+    """``camera_settings[0].intrinsic_settings.fx`` of a FallingThings ``_camera_settings.json``."""
+    data = _json(path, "FallingThings camera settings")
+    try:
+        return float(data["camera_settings"][0]["intrinsic_settings"]["fx"])
+    except (KeyError, IndexError, TypeError, ValueError):
+        raise FormatError(f"{os.fspath(path)}: no camera_settings[0].intrinsic_settings.fx") from None
+
+
+def read_fallingthings_disparity(depth_png: PathLike, camera_json: PathLike) -> Tuple[np.ndarray, np.ndarray]:
+    """FallingThings ``*.left.depth.png`` (uint16) → ``d = fx·600 / depth``; depth 0 invalid."""
+    z = read_png_uint16(depth_png, "FallingThings depth PNG")
+    return depth_to_disparity(z, read_fallingthings_fx(camera_json), FALLINGTHINGS_BASELINE)
+
+
+# Virtual KITTI 2: depth PNG in cm (65535 = sky), f = 725.0087 px, B = 0.532725 m (benchmarks.md A)
+VKITTI2_FOCAL = 725.0087
+VKITTI2_BASELINE = 0.532725
+
+
+def read_vkitti2_disparity(path: PathLike) -> Tuple[np.ndarray, np.ndarray]:
+    """VirtualKITTI2 ``depth/Camera_0/depth_*.png``: Z = v/100 m, valid 0 < Z < 655 m."""
+    z = read_png_uint16(path, "VirtualKITTI2 depth PNG").astype(np.float64) / 100.0
+    d, valid = depth_to_disparity(z, VKITTI2_FOCAL, VKITTI2_BASELINE)
+    valid &= z < 655.0
+    return np.where(valid, d, 0.0).astype(np.float32), valid
+
+
+# 3D Ken Burns: f = 256 / tan(fov/2) (images 512 wide, README), baseline 40 is the MS++ loader constant.
+KENBURNS_BASELINE = 40.0
+
+
+def kenburns_focal(fov_degrees: float) -> float:
+    """``f = 0.5·512 / tan(radians(fov)/2)`` from ``fltFov`` (sniklaus/3d-ken-burns README)."""
+    return 256.0 / math.tan(math.radians(fov_degrees) / 2.0)
+
+
+def read_kenburns_fov(meta_json: PathLike) -> float:
+    """``fltFov`` (degrees) of a 3D Ken Burns ``*-meta.json``."""
+    data = _json(meta_json, "3D Ken Burns meta json")
+    try:
+        return float(data["fltFov"])
+    except (KeyError, TypeError, ValueError):
+        raise FormatError(f"{os.fspath(meta_json)}: no numeric 'fltFov'") from None
+
+
+def read_exr(path: PathLike) -> np.ndarray:
+    """One channel of an OpenEXR file as float32 (H, W).
+
+    Uses the ``OpenEXR`` bindings (``pip install openexr``, in the ``eval`` extra)
+    and falls back to OpenCV when it was built with OpenEXR. The channel taken
+    is ``Z``, else ``Y``, else ``R``, else the first one: 3D Ken Burns depth and
+    IRS disparity are single-channel files.
+    """
+    p = os.fspath(path)
+    if not os.path.isfile(p):
+        raise FileNotFoundError(f"EXR file not found: {p}")
+    try:
+        import OpenEXR  # type: ignore[import-not-found]
+    except ImportError:
+        OpenEXR = None
+    if OpenEXR is not None:
+        try:
+            with OpenEXR.File(p) as f:
+                ch = f.channels()
+                key = next((k for k in ("Z", "Y", "R") if k in ch), None) or sorted(ch)[0]
+                arr = np.asarray(ch[key].pixels)
+        except Exception as e:  # the bindings raise plain RuntimeError/OSError on bad files
+            raise FormatError(f"cannot read EXR file {p}: {e}") from None
+        return (arr[..., 0] if arr.ndim == 3 else arr).astype(np.float32)
+    os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")  # OpenCV disables EXR unless asked
+    try:
+        import cv2
+    except ImportError:
+        raise ImportError(f"reading {p} needs OpenEXR: pip install 'monsterpp[eval]' (openexr)") from None
+    arr = cv2.imread(p, cv2.IMREAD_ANYDEPTH | cv2.IMREAD_UNCHANGED)
+    if arr is None:
+        raise FormatError(f"cannot read EXR file {p} (corrupt, or OpenCV built without OpenEXR; pip install openexr)")
+    return (arr[..., 0] if arr.ndim == 3 else arr).astype(np.float32)
+
+
+def read_kenburns_disparity(depth_exr: PathLike, meta_json: PathLike) -> Tuple[np.ndarray, np.ndarray]:
+    """3D Ken Burns ``*-depth.exr`` → ``d = f·40 / depth`` with f from ``fltFov``."""
+    return depth_to_disparity(read_exr(depth_exr), kenburns_focal(read_kenburns_fov(meta_json)), KENBURNS_BASELINE)
+
+
+def read_npy_disparity(path: PathLike, what: str = "disparity .npy") -> np.ndarray:
+    """A float (H, W) disparity stored as ``.npy`` (Booster ``disp_00.npy``, UnrealStereo4K)."""
+    return _load_npy(path, what).astype(np.float32)
+
+
+def decode_dynamic_replica_depth(raw: np.ndarray) -> np.ndarray:
+    """Dynamic Replica depth PNG: the uint16 pixels are float16 *bits* (benchmarks.md A)."""
+    raw = np.ascontiguousarray(raw)
+    if raw.dtype != np.uint16:
+        raise FormatError(f"Dynamic Replica depth must be uint16 bit patterns, got {raw.dtype}")
+    return raw.view(np.float16).astype(np.float32)
+
+
+# VA and SimSIN: depth → disparity constants from the MS++ mix_all loaders (benchmarks.md A).
+VA_FOCAL, VA_BASELINE = 320.0, 0.131202
+SIMSIN_FOCAL, SIMSIN_BASELINE = 256.0, 0.131202
