@@ -1,0 +1,359 @@
+"""Checkpoint I/O: the official ``.pth`` layouts, our safetensors format, and the converter.
+
+One converter (:func:`convert_official_state_dict`) recognises an official MonSter++ or
+RT-MonSter++ state dict in any of the wrappings seen in the wild (``state_dict`` / ``ckpt`` /
+``model`` wrapper dicts, ``module.`` prefixes from DataParallel), infers the variant and the
+encoder size from the keys and shapes, and renames keys onto this package's module tree.
+Nothing is ever unpickled beyond tensors (``torch.load(weights_only=True)``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import tempfile
+from pathlib import Path
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
+
+import torch
+
+from .config import MonsterConfig
+from .errors import CheckpointError
+
+PathLike = Union[str, os.PathLike]
+
+# Official prefix -> our prefix, per variant. Longest match wins, so order does not matter.
+_COMMON_RULES = {
+    "mono_encoder.": "mono.encoder.",
+    "mono_decoder.": "mono.depth_head.",
+    "feat_decoder.": "mono.feature_head.",
+    "feat_transfer.": "feature_transfer.",
+    "feat_transfer_cnet.": "context_transfer.",
+    "context_zqr_convs.": "context_zqr.",
+    "stem_2.": "stem2.",
+    "stem_4.": "stem4.",
+    "stem_8.": "stem8.",
+    "stem_16.": "stem16.",
+    "spx_2_gru.": "upsampler.up2.",
+    "spx_gru.0.": "upsampler.head.",
+    "spx_4.": "init_mask.",
+    "spx_2.": "init_upsampler.up2.",
+    "spx.0.": "init_upsampler.head.",
+    "desc.": "match.1.",
+    "corr_stem.": "volume_stem.",
+    "classifier.": "classifier.",
+    "update_block_mix_stereo.": "gru_mgr.",
+    "update_block_mix_mono.": "gru_sga.",
+}
+
+RENAME_RULES: Dict[str, Dict[str, str]] = {
+    "monster": {
+        **_COMMON_RULES,
+        "conv.": "match.0.",
+        "corr_feature_att.": "volume_att.",
+        "cost_agg.": "aggregation.",
+        "update_block.": "gru_stereo.",
+        "REMP.": "refinement.",
+    },
+}
+
+
+def _rename(key: str, rules: Mapping[str, str]) -> Optional[str]:
+    best = None
+    for src in rules:
+        if key.startswith(src) and (best is None or len(src) > len(best)):
+            best = src
+    if best is None:
+        return None
+    return rules[best] + key[len(best):]
+
+
+def official_to_ours(key: str, variant: str) -> Optional[str]:
+    """Our parameter name for an official key, or ``None`` if no rule covers it."""
+    return _rename(key, RENAME_RULES[variant])
+
+
+def ours_to_official(key: str, variant: str) -> Optional[str]:
+    """Inverse of :func:`official_to_ours`."""
+    inverse = {v: k for k, v in RENAME_RULES[variant].items()}
+    return _rename(key, inverse)
+
+
+# ----------------------------------------------------------------------------- reading files
+
+def _unwrap(obj: Any, path: str) -> Dict[str, torch.Tensor]:
+    """Find the state dict inside the wrappers official and third-party scripts save."""
+    for _ in range(3):
+        if isinstance(obj, Mapping) and not _looks_like_state_dict(obj):
+            for name in ("state_dict", "model_state_dict", "ckpt", "model", "module", "net"):
+                if name in obj and isinstance(obj[name], Mapping):
+                    obj = obj[name]
+                    break
+            else:
+                break
+    if not isinstance(obj, Mapping) or not _looks_like_state_dict(obj):
+        raise CheckpointError(f"{path}: no state dict found (expected a mapping of parameter names to tensors, "
+                              f"possibly under 'state_dict', 'ckpt' or 'model')")
+    sd = {k: v for k, v in obj.items() if isinstance(v, torch.Tensor)}
+    if sd and all(k.startswith("module.") for k in sd):
+        sd = {k[len("module."):]: v for k, v in sd.items()}
+    return sd
+
+
+def _looks_like_state_dict(obj: Mapping) -> bool:
+    tensors = sum(isinstance(v, torch.Tensor) for v in obj.values())
+    return len(obj) > 0 and tensors >= max(1, len(obj) // 2)
+
+
+def read_state_dict(path: PathLike) -> Tuple[Dict[str, torch.Tensor], Optional[Dict[str, Any]]]:
+    """Read tensors (and, for our format, the embedded config) from ``.pth``/``.pt``/``.safetensors``.
+
+    Returns ``(state_dict, config_dict_or_None)``. Raises ``FileNotFoundError`` for a missing
+    file and :class:`CheckpointError` for one that cannot be read as a checkpoint.
+    """
+    path = str(path)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    if path.endswith(".safetensors"):
+        from safetensors import SafetensorError
+        from safetensors.torch import load_file
+        try:
+            sd = load_file(path)
+        except (SafetensorError, OSError, ValueError) as e:
+            raise CheckpointError(f"{path}: not a readable safetensors file ({e})") from None
+        cfg = _read_safetensors_config(path)
+        return sd, cfg
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - torch raises many types for corrupt / unsafe files
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise CheckpointError(f"{path}: cannot be read as a PyTorch checkpoint with weights_only=True ({msg})") from None
+    return _unwrap(obj, path), None
+
+
+def _read_safetensors_config(path: str) -> Optional[Dict[str, Any]]:
+    from safetensors import safe_open
+    with safe_open(path, framework="pt") as f:
+        meta = f.metadata() or {}
+    if "monsterpp_config" in meta:
+        return json.loads(meta["monsterpp_config"])
+    side = Path(path).with_suffix(".json")
+    if side.is_file():
+        return json.loads(side.read_text())
+    return None
+
+
+# ------------------------------------------------------------------------------- detection
+
+def detect_variant(keys: Iterable[str]) -> str:
+    """``"rt"`` for RT-MonSter++ keys (per-stage update blocks), ``"monster"`` for the accuracy model."""
+    keys = set(keys)
+    if any(k.startswith("update_block_list.") for k in keys):
+        return "rt"
+    if any(k.startswith("update_block.") for k in keys) or any(k.startswith("REMP.") for k in keys):
+        return "monster"
+    # Our own names.
+    if any(k.startswith("gru_stages.") for k in keys):
+        return "rt"
+    if any(k.startswith("gru_stereo.") for k in keys):
+        return "monster"
+    raise CheckpointError("keys match neither MonSter++ nor RT-MonSter++ "
+                          "(no 'update_block.*' or 'update_block_list.*' parameters)")
+
+
+_WIDTH_TO_ENCODER = {384: "vits", 768: "vitb", 1024: "vitl", 1536: "vitg"}
+
+
+def detect_encoder(sd: Mapping[str, torch.Tensor]) -> str:
+    """Encoder size from the ViT patch embedding width."""
+    for key in ("mono_encoder.patch_embed.proj.weight", "mono.encoder.patch_embed.proj.weight"):
+        if key in sd:
+            width = int(sd[key].shape[0])
+            if width not in _WIDTH_TO_ENCODER:
+                raise CheckpointError(f"unknown ViT width {width} in {key}")
+            return _WIDTH_TO_ENCODER[width]
+    raise CheckpointError("no ViT patch embedding ('mono_encoder.patch_embed.proj.weight') in the checkpoint")
+
+
+def detect_hidden_dims(sd: Mapping[str, torch.Tensor], variant: str) -> Tuple[int, int, int]:
+    """GRU widths from the context convolutions: ``context_zqr.i`` outputs ``3 * hidden_dims[i]``."""
+    out = []
+    for i in range(3):
+        for key in (f"context_zqr_convs.{i}.weight", f"context_zqr.{i}.weight"):
+            if key in sd:
+                out.append(int(sd[key].shape[0]) // 3)
+                break
+    if len(out) != 3:
+        raise CheckpointError("cannot find the three context convolutions ('context_zqr_convs.{0,1,2}')")
+    return tuple(out)  # type: ignore[return-value]
+
+
+# ------------------------------------------------------------------------------ conversion
+
+def convert_official_state_dict(sd: Mapping[str, torch.Tensor], variant: Optional[str] = None) -> Dict[str, torch.Tensor]:
+    """Rename an official (unwrapped, unprefixed) state dict onto our module names.
+
+    Keys already in our naming pass through unchanged, so the function is idempotent. Keys no
+    rule covers are kept as they are and reported by the strict load.
+    """
+    variant = variant or detect_variant(sd.keys())
+    out = {}
+    for k, v in sd.items():
+        new = official_to_ours(k, variant)
+        out[new if new is not None else k] = v
+    return out
+
+
+def to_official_state_dict(sd: Mapping[str, torch.Tensor], variant: str) -> Dict[str, torch.Tensor]:
+    """Our state dict -> official key names (for use with the official code)."""
+    out = {}
+    for k, v in sd.items():
+        new = ours_to_official(k, variant)
+        if new is None:
+            raise CheckpointError(f"no official name for parameter {k!r}")
+        out[new] = v
+    return out
+
+
+def _is_ours(keys: Iterable[str]) -> bool:
+    keys = list(keys)
+    return any(k.startswith("mono.encoder.") for k in keys)
+
+
+def check_fits(model: torch.nn.Module, sd: Mapping[str, torch.Tensor], source: str, limit: int = 8) -> None:
+    """Strict key and shape comparison; raises :class:`CheckpointError` listing the first problems."""
+    expected = model.state_dict()
+    missing = [k for k in expected if k not in sd]
+    unexpected = [k for k in sd if k not in expected]
+    mismatched = [f"{k}: checkpoint {tuple(sd[k].shape)} vs model {tuple(v.shape)}"
+                  for k, v in expected.items() if k in sd and tuple(sd[k].shape) != tuple(v.shape)]
+    if not (missing or unexpected or mismatched):
+        return
+    parts = []
+    for label, items in (("missing", missing), ("unexpected", unexpected), ("shape mismatch", mismatched)):
+        if items:
+            more = f" (+{len(items) - limit} more)" if len(items) > limit else ""
+            parts.append(f"{len(items)} {label}: " + ", ".join(items[:limit]) + more)
+    raise CheckpointError(f"{source} does not fit {_describe(model)}: " + "; ".join(parts))
+
+
+def _describe(model: torch.nn.Module) -> str:
+    cfg = getattr(model, "config", None)
+    if cfg is None:
+        return type(model).__name__
+    return f"{'RT-MonSter++' if cfg.variant == 'rt' else 'MonSter++'} ({cfg.encoder}, hidden_dims={list(cfg.hidden_dims)})"
+
+
+def build_model(config: MonsterConfig) -> torch.nn.Module:
+    """Instantiate the model class for ``config.variant``."""
+    if config.variant == "rt":
+        from .models.rt import RTMonSter
+        return RTMonSter(config)
+    from .models.monster import MonSter
+    return MonSter(config)
+
+
+def infer_config(sd: Mapping[str, torch.Tensor], path: str = "", **overrides: Any) -> MonsterConfig:
+    """Config for a state dict: architecture from the tensors, defaults from the release table."""
+    from .config import monster_config, rt_config
+    from .registry import release_for
+
+    variant = detect_variant(sd.keys())
+    encoder = detect_encoder(sd)
+    hidden = detect_hidden_dims(sd, variant)
+    rel = release_for(path) if path else None
+    if rel is not None and rel.config.variant == variant and rel.config.encoder == encoder:
+        base = rel.config
+    else:
+        base = rt_config(encoder) if variant == "rt" else monster_config(encoder)
+    base = base.replace(hidden_dims=hidden)
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    return base.replace(**overrides) if overrides else base
+
+
+def load_state_dict_into(model: torch.nn.Module, sd: Mapping[str, torch.Tensor], source: str = "checkpoint") -> None:
+    """Convert (if official) and load strictly, with readable errors."""
+    variant = model.config.variant
+    if not _is_ours(sd.keys()):
+        sd = convert_official_state_dict(sd, variant)
+    check_fits(model, sd, source)
+    model.load_state_dict(sd, strict=True)
+
+
+def load_model(
+    path: PathLike,
+    *,
+    device: Union[str, torch.device] = "cpu",
+    max_disp: Optional[int] = None,
+    iters: Optional[int] = None,
+    config: Optional[MonsterConfig] = None,
+    **overrides: Any,
+) -> torch.nn.Module:
+    """Load a MonSter++ / RT-MonSter++ model from an official ``.pth`` or our ``.safetensors``.
+
+    The variant, encoder size and GRU widths are read off the tensors; ``max_disp`` and
+    ``iters`` default to the settings of the matching official release (by file name) or to
+    the values saved with our format, and can be overridden. Returns the model in eval mode.
+    """
+    path = str(path)
+    sd, saved_cfg = read_state_dict(path)
+    if config is None:
+        if saved_cfg is not None:
+            try:
+                config = MonsterConfig.from_dict(saved_cfg)
+            except (TypeError, ValueError) as e:
+                raise CheckpointError(f"{path}: invalid embedded config ({e})") from None
+            changes = {k: v for k, v in dict(overrides, max_disp=max_disp, iters=iters).items() if v is not None}
+            config = config.replace(**changes) if changes else config
+        else:
+            try:
+                config = infer_config(sd, path, max_disp=max_disp, iters=iters, **overrides)
+            except ValueError as e:
+                if isinstance(e, CheckpointError):
+                    raise CheckpointError(f"{path}: {e}") from None
+                raise
+    model = build_model(config)
+    load_state_dict_into(model, sd, source=path)
+    return model.to(device).eval()
+
+
+# --------------------------------------------------------------------------------- writing
+
+def _atomic_write(path: Path, write) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_model(model: torch.nn.Module, path: PathLike) -> Path:
+    """Save as ``.safetensors`` with the config embedded in the metadata and beside it as JSON."""
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    if path.suffix != ".safetensors":
+        path = path.with_suffix(".safetensors")
+    cfg_json = model.config.to_json()
+    sd = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
+    _atomic_write(path, lambda tmp: save_file(sd, tmp, metadata={"monsterpp_config": cfg_json, "format": "monsterpp"}))
+    _atomic_write(path.with_suffix(".json"), lambda tmp: Path(tmp).write_text(cfg_json + "\n"))
+    return path
+
+
+def convert_checkpoint(src: PathLike, dst: PathLike, **overrides: Any) -> Path:
+    """Official ``.pth`` -> our ``.safetensors`` (+ JSON), or ours -> official ``.pth`` when ``dst``
+    ends in ``.pth``/``.pt``."""
+    dst = Path(dst)
+    model = load_model(src, **overrides)
+    if dst.suffix in (".pth", ".pt"):
+        official = to_official_state_dict(model.state_dict(), model.config.variant)
+        _atomic_write(dst, lambda tmp: torch.save(official, tmp))
+        return dst
+    return save_model(model, dst)

@@ -1,0 +1,178 @@
+"""Convolution blocks, attention gates and the ConvGRU cell.
+
+Parameter names inside every block (``conv``, ``bn``, ``IN``, ``feat_att``, ``convz`` ...)
+follow the official MonSter++ checkpoints, so the converter only renames module prefixes.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Optional, Sequence
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+Norm = Literal["batch", "instance", "none"]
+
+
+class ConvNormAct(nn.Module):
+    """Convolution (2-D or 3-D, optionally transposed) without bias, a norm and an activation.
+
+    The official code uses LeakyReLU(0.01) in the matching network and plain ReLU in the
+    refinement U-Net (``act="relu"``); both appear here so one block serves every place.
+
+    Shapes: ``(B, C_in, [D,] H, W) -> (B, C_out, [D',] H', W')``.
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        *,
+        kernel_size=3,
+        stride=1,
+        padding=1,
+        dilation=1,
+        deconv: bool = False,
+        is_3d: bool = False,
+        norm: Norm = "batch",
+        act: Optional[str] = "leaky",
+        apply_norm: bool = True,
+    ) -> None:
+        super().__init__()
+        if is_3d:
+            conv_cls = nn.ConvTranspose3d if deconv else nn.Conv3d
+        else:
+            conv_cls = nn.ConvTranspose2d if deconv else nn.Conv2d
+        self.conv = conv_cls(
+            in_channels, out_channels, kernel_size=kernel_size, stride=stride,
+            padding=padding, dilation=dilation, bias=False,
+        )
+        # Attribute names decide the checkpoint keys: batch norm is stored as ``bn``; instance
+        # norm has no parameters (affine=False) and so adds no keys.
+        # ``apply_norm=False`` keeps a constructed-but-unused norm: some official layers carry
+        # BatchNorm parameters in the checkpoint that their forward never applies.
+        self.norm_kind = norm if apply_norm else "none"
+        if norm == "batch":
+            self.bn = (nn.BatchNorm3d if is_3d else nn.BatchNorm2d)(out_channels)
+        elif norm == "instance":
+            self.IN = (nn.InstanceNorm3d if is_3d else nn.InstanceNorm2d)(out_channels)
+        self.act = act
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = self.conv(x)
+        if self.norm_kind == "batch":
+            x = self.bn(x)
+        elif self.norm_kind == "instance":
+            x = self.IN(x)
+        if self.act == "leaky":
+            x = F.leaky_relu(x, 0.01)
+        elif self.act == "relu":
+            x = F.relu(x)
+        return x
+
+
+class UpConcat(nn.Module):
+    """Stride-2 (transposed) convolution, concatenation with a skip tensor, then a 3x3 block.
+
+    ``deconv=True`` upsamples (kernel 4), else downsamples (kernel 3). When ``nearest_fix`` is
+    set and the result does not match the skip tensor's size, it is resized with nearest
+    neighbour first, as the official matching network does; the refinement U-Net instead
+    requires equal sizes (the caller guarantees inputs divisible by 16).
+
+    Shapes: ``x (B, C_in, h, w)``, ``skip (B, C_out, H, W) -> (B, C_out * (2 if keep_concat else 1), H, W)``.
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        *,
+        deconv: bool,
+        norm: Norm = "batch",
+        act: str = "leaky",
+        keep_concat: bool = True,
+        nearest_fix: bool = True,
+    ) -> None:
+        super().__init__()
+        kernel = 4 if deconv else 3
+        self.conv1 = ConvNormAct(in_channels, out_channels, kernel_size=kernel, stride=2, padding=1,
+                                 deconv=deconv, norm=norm, act=act)
+        mul = 2 if keep_concat else 1
+        self.conv2 = ConvNormAct(out_channels * 2, out_channels * mul, kernel_size=3, stride=1, padding=1,
+                                 norm=norm, act=act)
+        self.nearest_fix = nearest_fix
+
+    def forward(self, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
+        x = self.conv1(x)
+        if self.nearest_fix and x.shape[-2:] != skip.shape[-2:]:
+            x = F.interpolate(x, size=skip.shape[-2:], mode="nearest")
+        return self.conv2(torch.cat((x, skip), 1))
+
+
+class FeatureAttention(nn.Module):
+    """Gate a cost volume (or a feature map) with a sigmoid computed from image features.
+
+    For a 5-D cost volume ``cv (B, C, D, H, W)`` and ``feat (B, F, H, W)`` the gate is broadcast
+    over disparities. With ``cv=None`` the features gate themselves (refinement U-Net).
+    """
+
+    def __init__(self, cv_channels: int, feat_channels: int, *, act: str = "leaky") -> None:
+        super().__init__()
+        self.feat_att = nn.Sequential(
+            ConvNormAct(feat_channels, feat_channels // 2, kernel_size=1, padding=0, act=act),
+            nn.Conv2d(feat_channels // 2, cv_channels, 1),
+        )
+
+    def forward(self, cv: torch.Tensor, feat: torch.Tensor) -> torch.Tensor:
+        att = self.feat_att(feat)
+        if cv.dim() == 5:
+            att = att.unsqueeze(2)
+        return torch.sigmoid(att) * cv
+
+
+class DispHead(nn.Module):
+    """Two 3x3 convolutions that decode a GRU hidden state into a residual. ``(B, C, H, W) -> (B, 1, H, W)``."""
+
+    def __init__(self, input_dim: int, hidden_dim: int = 256, output_dim: int = 1) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(input_dim, hidden_dim, 3, padding=1)
+        self.conv2 = nn.Conv2d(hidden_dim, output_dim, 3, padding=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.conv2(F.relu(self.conv1(x)))
+
+
+class ConvGRU(nn.Module):
+    """Convolutional GRU cell whose gates also receive precomputed context biases ``cz, cr, cq``.
+
+    ``h (B, Ch, H, W)``; ``cz, cr, cq (B, Ch, H, W)``; inputs ``(B, Ci_k, H, W)`` concatenated
+    to ``Ci = sum Ci_k`` channels. Returns the new hidden state ``(B, Ch, H, W)``.
+    """
+
+    def __init__(self, hidden_dim: int, input_dim: int, kernel_size: int = 3) -> None:
+        super().__init__()
+        pad = kernel_size // 2
+        self.convz = nn.Conv2d(hidden_dim + input_dim, hidden_dim, kernel_size, padding=pad)
+        self.convr = nn.Conv2d(hidden_dim + input_dim, hidden_dim, kernel_size, padding=pad)
+        self.convq = nn.Conv2d(hidden_dim + input_dim, hidden_dim, kernel_size, padding=pad)
+
+    def forward(self, h: torch.Tensor, context: Sequence[torch.Tensor], *inputs: torch.Tensor) -> torch.Tensor:
+        cz, cr, cq = context
+        x = torch.cat(inputs, dim=1)
+        hx = torch.cat([h, x], dim=1)
+        z = torch.sigmoid(self.convz(hx) + cz)
+        r = torch.sigmoid(self.convr(hx) + cr)
+        q = torch.tanh(self.convq(torch.cat([r * h, x], dim=1)) + cq)
+        return (1 - z) * h + z * q
+
+
+def pool2x(x: torch.Tensor) -> torch.Tensor:
+    """3x3 average pooling with stride 2 (padding counted), the GRU pyramid's downsampler."""
+    return F.avg_pool2d(x, 3, stride=2, padding=1)
+
+
+def resize_to(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+    """Bilinear resize (corners aligned) of ``x`` to the spatial size of ``ref``, computed in float32."""
+    out = F.interpolate(x.float(), ref.shape[2:], mode="bilinear", align_corners=True)
+    return out.to(x.dtype)

@@ -1,0 +1,132 @@
+"""Parts shared by the stereo models: stems, feature transfer, context, upsampling."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List, Optional, Sequence
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from ..layers import ConvNormAct, UpConcat
+
+
+@dataclass
+class StereoOutput:
+    """Training-mode outputs. Disparities are ``(B, 1, H, W)`` at input resolution, in pixels.
+
+    * ``disp``: final prediction (same as the last entry of ``disp_preds``).
+    * ``init_disp``: the geometry-encoding-volume regression, upsampled.
+    * ``disp_preds``: every intermediate prediction in official order (used by the loss).
+    * ``depth_mono``: the monocular branch's relative inverse depth before alignment.
+    """
+
+    disp: torch.Tensor
+    init_disp: torch.Tensor
+    disp_preds: List[torch.Tensor] = field(default_factory=list)
+    depth_mono: Optional[torch.Tensor] = None
+
+
+def normalize_image(img: torch.Tensor) -> torch.Tensor:
+    """RGB in [0, 255] -> [-1, 1]. The official model feeds this (not ImageNet statistics) to
+    both the CNN stems and the DINOv2 encoder, and the released weights expect it."""
+    return (2 * (img / 255.0) - 1.0).contiguous()
+
+
+def stem(cin: int, cout: int) -> nn.Sequential:
+    """Stride-2 conv + IN + LeakyReLU, then 3x3 conv + IN + ReLU."""
+    return nn.Sequential(
+        ConvNormAct(cin, cout, kernel_size=3, stride=2, padding=1, norm="instance"),
+        nn.Conv2d(cout, cout, 3, 1, 1, bias=False), nn.InstanceNorm2d(cout), nn.ReLU(),
+    )
+
+
+def _conv_in_relu(cin: int, cout: int, k: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(cin, cout, k, 1, k // 2), nn.InstanceNorm2d(cout), nn.ReLU())
+
+
+class FeatureTransfer(nn.Module):
+    """Turns the DPT feature pyramid (``features`` channels per level) into matching features
+    ``[1/4: 48, 1/8: 64, 1/16: 192, (1/32: 160)]`` by a top-down path with residual 1x1 skips.
+
+    ``levels=4`` (accuracy model) starts at 1/32; ``levels=3`` (real-time model) at 1/16.
+    """
+
+    def __init__(self, features: int, levels: int = 4) -> None:
+        super().__init__()
+        self.levels = levels
+        self.conv4x = _conv_in_relu(48 + features, 48, 5)
+        self.conv8x = _conv_in_relu(64 + features, 64, 5)
+        if levels == 4:
+            self.conv16x = _conv_in_relu(192 + features, 192, 5)
+            self.conv32x = _conv_in_relu(features, 160, 3)
+            self.conv_up_32x = nn.ConvTranspose2d(160, 192, 3, padding=1, output_padding=1, stride=2, bias=False)
+        else:
+            self.conv16x = _conv_in_relu(features, 192, 5)
+        self.conv_up_16x = nn.ConvTranspose2d(192, 64, 3, padding=1, output_padding=1, stride=2, bias=False)
+        self.conv_up_8x = nn.ConvTranspose2d(64, 48, 3, padding=1, output_padding=1, stride=2, bias=False)
+        self.res_16x = nn.Conv2d(features, 192, 1)
+        self.res_8x = nn.Conv2d(features, 64, 1)
+        self.res_4x = nn.Conv2d(features, 48, 1)
+
+    def forward(self, feats: Sequence[torch.Tensor]) -> List[torch.Tensor]:
+        if self.levels == 4:
+            f32 = self.conv32x(feats[3])
+            f16 = self.conv16x(torch.cat((feats[2], self.conv_up_32x(f32)), 1)) + self.res_16x(feats[2])
+        else:
+            f16 = self.conv16x(feats[2]) + self.res_16x(feats[2])
+        f8 = self.conv8x(torch.cat((feats[1], self.conv_up_16x(f16)), 1)) + self.res_8x(feats[1])
+        f4 = self.conv4x(torch.cat((feats[0], self.conv_up_8x(f8)), 1)) + self.res_4x(feats[0])
+        return [f4, f8, f16, f32] if self.levels == 4 else [f4, f8, f16]
+
+
+class ContextTransfer(nn.Module):
+    """GRU context per level from the DPT features and the CNN stems (1/4, 1/8, 1/16).
+
+    Returns ``[c4, c8, c16]``, each ``(B, out_dims[i], ., .)``.
+    """
+
+    def __init__(self, features: int, out_dims: Sequence[int]) -> None:
+        super().__init__()
+        self.res_16x = nn.Conv2d(features + 192, out_dims[2], 3, padding=1)
+        self.res_8x = nn.Conv2d(features + 96, out_dims[1], 3, padding=1)
+        self.res_4x = nn.Conv2d(features + 48, out_dims[0], 3, padding=1)
+
+    def forward(self, feats: Sequence[torch.Tensor], stem4, stem8, stem16) -> List[torch.Tensor]:
+        return [
+            self.res_4x(torch.cat((feats[0], stem4), 1)),
+            self.res_8x(torch.cat((feats[1], stem8), 1)),
+            self.res_16x(torch.cat((feats[2], stem16), 1)),
+        ]
+
+
+def context_upsample(disp_low: torch.Tensor, weights: torch.Tensor, factor: int = 4) -> torch.Tensor:
+    """Convex upsampling: each output pixel mixes the 3x3 neighbourhood of its low-res pixel.
+
+    ``disp_low (B, 1, h, w)``, ``weights (B, 9, factor*h, factor*w)`` (softmax over 9) ->
+    ``(B, 1, factor*h, factor*w)``. The caller scales disparities to the new resolution.
+    """
+    b, c, h, w = disp_low.shape
+    patches = F.unfold(disp_low, 3, 1, 1).reshape(b, -1, h, w)
+    patches = F.interpolate(patches, (h * factor, w * factor), mode="nearest")
+    return (patches * weights).sum(1, keepdim=True)
+
+
+class ConvexUpsampler(nn.Module):
+    """Learned 4x upsampling of a 1/4 disparity from GRU mask features and the 1/2 stem.
+
+    ``forward(disp (B, 1, h, w), mask_feat (B, 32, h, w), stem2 (B, 32, 2h, 2w))`` -> ``(B, 1, 4h, 4w)``
+    with disparities multiplied by 4 (from 1/4-resolution pixels to full-resolution pixels).
+    """
+
+    def __init__(self, in_channels: int = 32, norm: str = "batch") -> None:
+        super().__init__()
+        self.up2 = UpConcat(in_channels, 32, deconv=True, norm=norm)
+        self.head = nn.ConvTranspose2d(64, 9, kernel_size=4, stride=2, padding=1)
+
+    def weights(self, mask_feat: torch.Tensor, stem2: torch.Tensor) -> torch.Tensor:
+        return F.softmax(self.head(self.up2(mask_feat, stem2)), 1)
+
+    def forward(self, disp: torch.Tensor, mask_feat: torch.Tensor, stem2: torch.Tensor) -> torch.Tensor:
+        return context_upsample(disp * 4.0, self.weights(mask_feat, stem2))

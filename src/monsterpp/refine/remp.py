@@ -1,0 +1,112 @@
+"""Final full-resolution refinement of the stereo disparity with the monocular one (REMP)."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from ..layers import ConvNormAct, FeatureAttention, UpConcat
+from .warp import disp_warp
+
+
+def _cbl(cin: int, cout: int) -> nn.Sequential:
+    """3x3 conv (no bias) + BatchNorm + LeakyReLU(0.2): the refinement's input encoders."""
+    return nn.Sequential(nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout),
+                         nn.LeakyReLU(0.2, inplace=True))
+
+
+def _down(cin: int, cout: int, dilation: int = 1) -> ConvNormAct:
+    return ConvNormAct(cin, cout, kernel_size=3, stride=2, padding=dilation, dilation=dilation, act="relu")
+
+
+def _unet_up(cin: int, cout: int, deconv: bool) -> UpConcat:
+    return UpConcat(cin, cout, deconv=deconv, act="relu", keep_concat=False, nearest_fix=False)
+
+
+class RefinementUNet(nn.Module):
+    """Two stacked 4-level encoder-decoders with skips, ``(B, C, H, W) -> (B, C, H, W)``; H, W
+    divisible by 16."""
+
+    def __init__(self, in_channels: int) -> None:
+        super().__init__()
+        self.conv1a = _down(in_channels, 48)
+        self.conv2a = _down(48, 64)
+        self.conv3a = _down(64, 96, dilation=2)
+        self.conv4a = _down(96, 128, dilation=2)
+        self.deconv4a = _unet_up(128, 96, True)
+        self.deconv3a = _unet_up(96, 64, True)
+        self.deconv2a = _unet_up(64, 48, True)
+        self.deconv1a = _unet_up(48, 32, True)
+        self.conv1b = _unet_up(32, 48, False)
+        self.conv2b = _unet_up(48, 64, False)
+        self.conv3b = _unet_up(64, 96, False)
+        self.conv4b = _unet_up(96, 128, False)
+        self.deconv4b = _unet_up(128, 96, True)
+        self.deconv3b = _unet_up(96, 64, True)
+        self.deconv2b = _unet_up(64, 48, True)
+        self.deconv1b = _unet_up(48, in_channels, True)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        rem0 = x
+        rem1 = x = self.conv1a(x)
+        rem2 = x = self.conv2a(x)
+        rem3 = x = self.conv3a(x)
+        rem4 = x = self.conv4a(x)
+        rem3 = x = self.deconv4a(x, rem3)
+        rem2 = x = self.deconv3a(x, rem2)
+        rem1 = x = self.deconv2a(x, rem1)
+        rem0 = x = self.deconv1a(x, rem0)
+        rem1 = x = self.conv1b(x, rem1)
+        rem2 = x = self.conv2b(x, rem2)
+        rem3 = x = self.conv3b(x, rem3)
+        x = self.conv4b(x, rem4)
+        x = self.deconv4b(x, rem3)
+        x = self.deconv3b(x, rem2)
+        x = self.deconv2b(x, rem1)
+        return self.deconv1b(x, rem0)
+
+
+class ResidualRefinement(nn.Module):
+    """Full-resolution correction from photometric warping errors of both disparities.
+
+    ``forward(disp_mono, disp_stereo, left, right)``: disparities ``(B, 1, H, W)``, images
+    ``(B, 3, H, W)`` normalised to [-1, 1]. Returns ``leaky_relu(disp_stereo + r)`` for a learned
+    residual ``r``.
+
+    Fidelity note: the official model *adds* this output to ``disp_stereo`` once more, so the
+    final disparity is ``disp_stereo + leaky_relu(disp_stereo + r)``; the released weights have
+    learned to compensate. :class:`~monsterpp.models.MonSter` reproduces that sum.
+    """
+
+    def __init__(self, channels: int = 32) -> None:
+        super().__init__()
+        self.conv1_mono = _cbl(6, 16)
+        self.conv1_stereo = _cbl(6, 16)
+        self.conv2_mono = _cbl(1, 16)
+        self.conv2_stereo = _cbl(1, 16)
+        self.conv_start = ConvNormAct(64, channels, kernel_size=3, padding=2, dilation=2, act="relu")
+        self.RefinementBlock = RefinementUNet(channels)
+        self.LFE = nn.Sequential(  # global (pooled) branch
+            nn.Conv2d(channels, channels * 2, 1), nn.ReLU(inplace=True),
+            nn.Conv2d(channels * 2, channels, 1), nn.Sigmoid(),
+        )
+        self.LMC = nn.Sequential(  # per-pixel mixing weights between global and local features
+            nn.Conv2d(channels, channels, 3, padding=1), nn.Conv2d(channels, channels * 2, 3, padding=1),
+            nn.ReLU(inplace=True), nn.Conv2d(channels * 2, channels, 3, padding=1), nn.Sigmoid(),
+        )
+        self.final_conv = nn.Conv2d(channels, 1, 3, 1, 1)
+
+    def forward(self, disp_mono: torch.Tensor, disp_stereo: torch.Tensor, left: torch.Tensor,
+                right: torch.Tensor) -> torch.Tensor:
+        flaw_mono = disp_warp(right, disp_mono) - left
+        flaw_stereo = disp_warp(right, disp_stereo) - left
+        x = torch.cat((
+            self.conv1_mono(torch.cat((flaw_mono, left), 1)), self.conv2_mono(disp_mono),
+            self.conv1_stereo(torch.cat((flaw_stereo, left), 1)), self.conv2_stereo(disp_stereo),
+        ), dim=1)
+        x = self.RefinementBlock(self.conv_start(x))
+        low = self.LFE(F.adaptive_avg_pool2d(x, 1))
+        motif = self.LMC(x)
+        x = (1 - motif) * low + motif * x
+        return F.leaky_relu(disp_stereo + self.final_conv(x), 0.01)

@@ -1,0 +1,7 @@
+"""Cost volumes, their 3-D aggregation and the geometry-encoding lookup."""
+
+from .cost import build_gwc_volume, disparity_regression
+from .aggregation import Hourglass
+from .geometry import GeometryEncodingVolume
+
+__all__ = ["build_gwc_volume", "disparity_regression", "Hourglass", "GeometryEncodingVolume"]

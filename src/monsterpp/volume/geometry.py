@@ -1,0 +1,59 @@
+"""Geometry encoding volume lookup (IGEV): samples of the aggregated volume and of the
+all-pairs correlation around the current disparity, over a small pyramid."""
+
+from __future__ import annotations
+
+from typing import List
+
+import torch
+import torch.nn.functional as F
+
+
+def _sample_1d(volume: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """Linear interpolation along the last axis with zeros outside.
+
+    ``volume (N, C, 1, L)``, ``x (N, 1, K, 1)`` positions in samples -> ``(N, C, 1, K)``.
+    grid_sample with corners aligned maps -1..1 to the first..last sample, as the reference does.
+    """
+    length = volume.shape[-1]
+    gx = 2 * x / (length - 1) - 1
+    grid = torch.cat([gx, torch.zeros_like(gx)], dim=-1)
+    return F.grid_sample(volume, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+
+
+class GeometryEncodingVolume:
+    """Precomputed pyramids; calling it with a disparity map returns the lookup features.
+
+    ``left``, ``right``: matching features ``(B, C, H, W)``; ``volume``: ``(B, G, D, H, W)``.
+    ``__call__(disp (B, 1, H, W), coords (B, H, W, 1))`` returns
+    ``(B, levels * (G + 1) * (2r + 1), H, W)``: per level, G x (2r+1) volume samples around ``disp``
+    and (2r+1) correlation samples around the matched column ``x - disp``.
+    """
+
+    def __init__(self, left: torch.Tensor, right: torch.Tensor, volume: torch.Tensor,
+                 num_levels: int = 2, radius: int = 4) -> None:
+        self.num_levels = num_levels
+        self.radius = radius
+        b, c, d, h, w = volume.shape
+        geo = volume.permute(0, 3, 4, 1, 2).reshape(b * h * w, c, 1, d)
+        corr = torch.einsum("bchw,bchv->bhwv", left, right).reshape(b * h * w, 1, 1, right.shape[-1])
+        self.geo_pyramid: List[torch.Tensor] = [geo]
+        self.corr_pyramid: List[torch.Tensor] = [corr]
+        for _ in range(num_levels - 1):
+            geo = F.avg_pool2d(geo, [1, 2], stride=[1, 2])
+            corr = F.avg_pool2d(corr, [1, 2], stride=[1, 2])
+            self.geo_pyramid.append(geo)
+            self.corr_pyramid.append(corr)
+
+    def __call__(self, disp: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
+        r = self.radius
+        b, _, h, w = disp.shape
+        dx = torch.linspace(-r, r, 2 * r + 1, device=disp.device, dtype=disp.dtype).view(1, 1, 2 * r + 1, 1)
+        d = disp.reshape(b * h * w, 1, 1, 1)
+        x = coords.reshape(b * h * w, 1, 1, 1)
+        out = []
+        for i in range(self.num_levels):
+            f = 2 ** i
+            out.append(_sample_1d(self.geo_pyramid[i], dx + d / f).view(b, h, w, -1))
+            out.append(_sample_1d(self.corr_pyramid[i], x / f - d / f + dx).view(b, h, w, -1))
+        return torch.cat(out, dim=-1).permute(0, 3, 1, 2).contiguous().float()
