@@ -1,0 +1,42 @@
+"""Stereo datasets over their real on-disk layouts (see each module for the layout and decoding).
+
+``build_dataset(name, root, **kwargs)`` creates one by its registry name.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, Type
+
+from .base import DatasetLayoutError, MixtureDataset, PairRecord, StereoDataset, dense_valid
+from .eth3d import ETH3D
+from .extra import IRS, Booster, CARLAHighRes, KenBurns3D, VirtualKITTI2
+from .kitti import KITTI2012, KITTI2015
+from .middlebury import MiddEval3, Middlebury2014, Middlebury2021, MiddleburyLegacy
+from .sceneflow import Driving, FlyingThings3D, Monkaa, SceneFlow, raft_things_subset
+from .synthetic import FSD, CREStereo, FallingThings, InStereo2K, SintelStereo, TartanAir
+from .torch_adapter import TorchStereoDataset
+
+DATASETS: Dict[str, Type[StereoDataset]] = {
+    cls.name: cls
+    for cls in (SceneFlow, FlyingThings3D, Monkaa, Driving, KITTI2012, KITTI2015, MiddEval3, Middlebury2014,
+                Middlebury2021, MiddleburyLegacy, ETH3D, FSD, CREStereo, TartanAir, SintelStereo, FallingThings,
+                InStereo2K, KenBurns3D, IRS, Booster, CARLAHighRes, VirtualKITTI2)
+}
+
+
+def build_dataset(name: str, root: str, **kwargs: Any) -> StereoDataset:
+    """Instantiate the dataset registered as ``name`` (see ``DATASETS``) over ``root``."""
+    try:
+        cls = DATASETS[name.lower()]
+    except KeyError:
+        raise ValueError(f"unknown dataset {name!r}; known: {', '.join(sorted(DATASETS))}") from None
+    return cls(root, **kwargs)
+
+
+__all__ = [
+    "DATASETS", "build_dataset", "DatasetLayoutError", "MixtureDataset", "PairRecord", "StereoDataset",
+    "dense_valid", "TorchStereoDataset", "raft_things_subset",
+    "SceneFlow", "FlyingThings3D", "Monkaa", "Driving", "KITTI2012", "KITTI2015", "MiddEval3",
+    "Middlebury2014", "Middlebury2021", "MiddleburyLegacy", "ETH3D", "FSD", "CREStereo", "TartanAir",
+    "SintelStereo", "FallingThings", "InStereo2K", "KenBurns3D", "IRS", "Booster", "CARLAHighRes", "VirtualKITTI2",
+]
