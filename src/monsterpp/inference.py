@@ -1,0 +1,266 @@
+"""Running a loaded stereo model on image pairs, and turning its disparity into depth and points.
+
+The model contract (see ``monsterpp.checkpoints.load_model``): ``model(left, right, iters=None,
+test_mode=True, max_disp=None)`` takes float32 RGB tensors ``(B, 3, H, W)`` in ``[0, 255]`` with H and W
+multiples of 32 and returns left-view disparity ``(B, 1, H, W)`` in pixels. Everything a user would
+otherwise redo per script (reading files, dtype and layout checks, padding, devices, no-grad) is here.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from monsterpp.data.formats import PathLike, atomic_write, read_image
+from monsterpp.errors import InputError
+
+__all__ = [
+    "InputPadder",
+    "predict",
+    "disparity_to_depth",
+    "disparity_to_pointcloud",
+    "write_ply",
+]
+
+ImageInput = Union[np.ndarray, torch.Tensor, str, "os.PathLike[str]"]
+
+
+class InputPadder:
+    """Pad ``(B, C, H, W)`` tensors to multiples of ``divis_by`` and crop results back exactly.
+
+    The padding is split evenly between top/bottom and left/right (the larger half at the bottom and
+    right) with replicated edge pixels: the "sintel" mode of RAFT, RAFT-Stereo and IGEV, which the
+    released MonSter++ checkpoints were evaluated with. Centring keeps the image's own borders away from
+    the artificial ones on every side, and replication adds no false edges to match against.
+    """
+
+    def __init__(self, shape: Sequence[int], divis_by: int = 32) -> None:
+        if len(shape) < 2:
+            raise InputError(f"InputPadder needs a shape ending in (H, W), got {tuple(shape)}")
+        if divis_by < 1:
+            raise InputError(f"divis_by must be positive, got {divis_by}")
+        self.height, self.width = int(shape[-2]), int(shape[-1])
+        pad_h = (-self.height) % divis_by
+        pad_w = (-self.width) % divis_by
+        # F.pad order: (left, right, top, bottom).
+        self.pad: Tuple[int, int, int, int] = (pad_w // 2, pad_w - pad_w // 2, pad_h // 2, pad_h - pad_h // 2)
+
+    @property
+    def padded_shape(self) -> Tuple[int, int]:
+        left, right, top, bottom = self.pad
+        return self.height + top + bottom, self.width + left + right
+
+    def pad_tensors(self, *tensors: torch.Tensor) -> List[torch.Tensor]:
+        """Pad each ``(B, C, H, W)`` tensor to ``(B, C, H', W')``."""
+        out = []
+        for t in tensors:
+            if t.dim() != 4 or tuple(t.shape[-2:]) != (self.height, self.width):
+                raise InputError(
+                    f"InputPadder was built for {self.height}x{self.width}, got a tensor of shape {tuple(t.shape)}"
+                )
+            out.append(F.pad(t, self.pad, mode="replicate") if any(self.pad) else t)
+        return out
+
+    def unpad(self, t: torch.Tensor) -> torch.Tensor:
+        """Crop ``(..., H', W')`` back to ``(..., H, W)``."""
+        left, _, top, _ = self.pad
+        if tuple(t.shape[-2:]) != self.padded_shape:
+            raise InputError(f"unpad expects a padded size of {self.padded_shape}, got {tuple(t.shape[-2:])}")
+        return t[..., top : top + self.height, left : left + self.width]
+
+
+def _model_device(model: torch.nn.Module) -> torch.device:
+    for tensor in model.parameters():
+        return tensor.device
+    for tensor in model.buffers():
+        return tensor.device
+    return torch.device("cpu")
+
+
+def _to_batch(image: ImageInput, name: str) -> Tuple[torch.Tensor, bool]:
+    """Return ``(tensor (B, 3, H, W) float32 0..255 on the CPU or its own device, was_batched)``."""
+    if isinstance(image, (str, os.PathLike)):
+        image = read_image(image)
+    if isinstance(image, np.ndarray):
+        if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+            raise InputError(
+                f"{name} image as a numpy array must be uint8 RGB of shape (H, W, 3), "
+                f"got {image.dtype} of shape {tuple(image.shape)}"
+            )
+        return torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1)[None].float(), False
+    if isinstance(image, torch.Tensor):
+        batched = image.dim() == 4
+        if image.dim() not in (3, 4) or image.shape[-3] != 3:
+            raise InputError(
+                f"{name} image as a tensor must be (3, H, W) or (B, 3, H, W) RGB, got shape {tuple(image.shape)}"
+            )
+        if image.dtype == torch.uint8:
+            image = image.float()
+        elif not image.is_floating_point():
+            raise InputError(f"{name} image tensor must be uint8 or floating point in [0, 255], got {image.dtype}")
+        t = image if batched else image[None]
+        return t.to(torch.float32), batched
+    raise InputError(f"{name} image must be a path, a numpy array or a torch tensor, got {type(image).__name__}")
+
+
+def predict(
+    model: torch.nn.Module,
+    left: ImageInput,
+    right: ImageInput,
+    *,
+    iters: Optional[int] = None,
+    max_disp: Optional[int] = None,
+    device: Optional[Union[str, torch.device]] = None,
+) -> np.ndarray:
+    """Estimate left-view disparity for a rectified stereo pair.
+
+    Args:
+        model: a stereo model following the contract in this module's docstring (``load_model``'s result).
+        left, right: file paths, uint8 numpy ``(H, W, 3)`` RGB arrays, or tensors ``(3, H, W)`` /
+            ``(B, 3, H, W)`` (uint8, or float in ``[0, 255]``). Both views must have the same size.
+        iters, max_disp: passed to the model; ``None`` keeps ``model.config``'s defaults.
+        device: where to run; the model is moved there (``Module.to``). ``None`` uses the model's device.
+
+    Returns:
+        float32 disparity in pixels: ``(H, W)`` for unbatched inputs, ``(B, H, W)`` for ``(B, 3, H, W)`` tensors.
+    """
+    if iters is not None and int(iters) < 1:
+        raise InputError(f"iters must be at least 1, got {iters}")
+    if max_disp is not None and int(max_disp) < 1:
+        raise InputError(f"max_disp must be at least 1, got {max_disp}")
+    lt, batched = _to_batch(left, "left")
+    rt, _ = _to_batch(right, "right")
+    if lt.shape != rt.shape:
+        raise InputError(
+            f"left and right images differ in size: left is {_describe(lt)}, right is {_describe(rt)}; "
+            "a rectified stereo pair has two views of the same size"
+        )
+    if device is not None:
+        try:
+            device = torch.device(device)
+        except (RuntimeError, TypeError) as e:
+            raise InputError(f"invalid device {device!r}: {e}") from None
+        model.to(device)
+    target = _model_device(model)
+    padder = InputPadder(lt.shape, divis_by=32)
+    lt, rt = padder.pad_tensors(lt.to(target), rt.to(target))
+
+    was_training = model.training
+    model.eval()  # BatchNorm/dropout in training mode would make results depend on the batch
+    try:
+        with torch.inference_mode():
+            out = model(lt, rt, iters=iters, test_mode=True, max_disp=max_disp)
+    finally:
+        model.train(was_training)
+    expected = (lt.shape[0], 1) + padder.padded_shape
+    if not isinstance(out, torch.Tensor) or tuple(out.shape) != expected:
+        got = tuple(out.shape) if isinstance(out, torch.Tensor) else type(out).__name__
+        raise InputError(f"the model returned {got}, expected disparity of shape {expected} (B, 1, H, W)")
+    disp = padder.unpad(out)[:, 0].float().cpu().numpy()
+    return disp if batched else disp[0]
+
+
+def _describe(t: torch.Tensor) -> str:
+    size = f"{t.shape[-2]}x{t.shape[-1]} (HxW)"
+    return size if t.shape[0] == 1 else f"{size} with batch {t.shape[0]}"
+
+
+def disparity_to_depth(
+    disparity: Union[np.ndarray, torch.Tensor], focal_px: float, baseline_m: float
+) -> Union[np.ndarray, torch.Tensor]:
+    """Depth ``focal_px * baseline_m / disparity`` (unit of the baseline), any shape.
+
+    ``inf`` where the disparity is not positive (no parallax means infinitely far) or not finite, the
+    convention of :func:`monsterpp.data.encodings.disparity_to_depth`, which the numpy path calls.
+    A numpy input gives a float32 array; a tensor gives a tensor of its floating dtype on its device.
+    """
+    if not (focal_px > 0 and baseline_m > 0):
+        raise InputError(f"focal_px and baseline_m must be positive, got {focal_px} and {baseline_m}")
+    if isinstance(disparity, torch.Tensor):
+        d = disparity if disparity.is_floating_point() else disparity.float()
+        ok = d > 0  # False for NaN as well
+        return torch.where(ok, (focal_px * baseline_m) / torch.where(ok, d, torch.ones_like(d)), torch.inf)
+    from monsterpp.data.encodings import disparity_to_depth as _depth
+
+    return _depth(np.asarray(disparity), focal_px, baseline_m)
+
+
+def disparity_to_pointcloud(
+    disparity: np.ndarray,
+    K: np.ndarray,
+    baseline: float,
+    image: Optional[np.ndarray] = None,
+    *,
+    max_depth: Optional[float] = None,
+) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+    """Back-project a left-view disparity map ``(H, W)`` into camera-frame 3-D points.
+
+    Args:
+        K: 3x3 intrinsics of the (rectified) left camera; ``fx = K[0,0]``, ``fy = K[1,1]``, ``(cx, cy) = K[:2, 2]``.
+        baseline: distance between the camera centres; the points come out in the same unit.
+        image: optional uint8 ``(H, W, 3)`` left image to colour the points.
+        max_depth: drop points farther than this (far points from tiny disparities are mostly noise).
+
+    Returns:
+        ``(points (N, 3) float32, colors (N, 3) uint8 or None)`` for the N valid pixels in row-major order;
+        x right, y down, z forward (the OpenCV camera frame).
+    """
+    d = np.asarray(disparity, dtype=np.float32)
+    if d.ndim != 2:
+        raise InputError(f"disparity must be (H, W), got shape {tuple(d.shape)}")
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3):
+        raise InputError(f"K must be a 3x3 intrinsics matrix, got shape {tuple(K.shape)}")
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    depth = disparity_to_depth(d, float(fx), float(baseline))
+    ok = np.isfinite(depth) & (depth > 0)
+    if max_depth is not None:
+        ok &= depth <= max_depth
+    v, u = np.nonzero(ok)
+    z = depth[v, u].astype(np.float64)
+    points = np.stack([(u - cx) * z / fx, (v - cy) * z / fy, z], axis=1).astype(np.float32)
+    colors = None
+    if image is not None:
+        image = np.asarray(image)
+        if image.shape != d.shape + (3,) or image.dtype != np.uint8:
+            raise InputError(
+                f"image must be uint8 of shape {d.shape + (3,)} to colour the points, "
+                f"got {image.dtype} {tuple(image.shape)}"
+            )
+        colors = image[v, u]
+    return points, colors
+
+
+def write_ply(
+    path: PathLike, points: np.ndarray, colors: Optional[np.ndarray] = None, *, binary: bool = True
+) -> None:
+    """Write points ``(N, 3)`` (and uint8 colours ``(N, 3)``) as a PLY vertex list, binary little-endian or ascii."""
+    pts = np.asarray(points, dtype=np.float32)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise InputError(f"points must be (N, 3), got shape {tuple(pts.shape)}")
+    fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+    if colors is not None:
+        colors = np.asarray(colors)
+        if colors.shape != pts.shape or colors.dtype != np.uint8:
+            raise InputError(f"colors must be uint8 of shape {pts.shape}, got {colors.dtype} {tuple(colors.shape)}")
+        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    header = ["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0", f"element vertex {len(pts)}"]
+    header += [f"property {'float' if t == '<f4' else 'uchar'} {n}" for n, t in fields]
+    header += ["end_header", ""]
+    with atomic_write(path) as f:
+        f.write("\n".join(header).encode("ascii"))
+        if binary:
+            rows = np.empty(len(pts), dtype=fields)
+            for i, axis in enumerate("xyz"):
+                rows[axis] = pts[:, i]
+            if colors is not None:
+                for i, channel in enumerate(("red", "green", "blue")):
+                    rows[channel] = colors[:, i]
+            f.write(rows.tobytes())
+        elif len(pts):
+            table = pts.astype(np.float64) if colors is None else np.column_stack([pts, colors])
+            np.savetxt(f, table, fmt=["%.9g"] * 3 + ["%d"] * (table.shape[1] - 3))
