@@ -56,6 +56,20 @@ RENAME_RULES: Dict[str, Dict[str, str]] = {
         "update_block.": "gru_stereo.",
         "REMP.": "refinement.",
     },
+    "rt": {
+        **{k: v for k, v in _COMMON_RULES.items() if not k.startswith(("spx.", "spx_2.", "spx_4."))},
+        "spx.": "unused.spx.",
+        "spx_2.": "unused.spx_2.",
+        "spx_4.": "unused.spx_4.",
+        "spx_16.": "unused.spx_16.",
+        "spx_gru_2x.": "stage_up.",
+        "spx_gru_list.": "stage_up_head.",
+        "conv_list.": "match_convs.",
+        "desc.": "match_desc.",
+        "corr_feature_att_list.": "volume_atts.",
+        "cost_agg.": "aggregations.",
+        "update_block_list.": "gru_stages.",
+    },
 }
 
 

@@ -103,11 +103,13 @@ class MultiLevelUpdateBlock(nn.Module):
         self.disp_head = DispHead(h[2], hidden_dim=256, output_dim=1)
         self.mask_feat_4 = nn.Sequential(nn.Conv2d(h[2], 32, 3, padding=1), nn.ReLU(inplace=True))
 
-    def forward(self, net: Sequence[torch.Tensor], context: Sequence[Sequence[torch.Tensor]], *motion_inputs):
+    def forward(self, net: Sequence[torch.Tensor], context: Sequence[Sequence[torch.Tensor]], *motion_inputs,
+                update_coarse: bool = True):
+        """``update_coarse=False`` runs only the 1/4 GRU (the real-time model's mutual step)."""
         net = list(net)
-        if self.n_gru_layers == 3:
+        if self.n_gru_layers == 3 and update_coarse:
             net[2] = self.gru16(net[2], context[2], pool2x(net[1]))
-        if self.n_gru_layers >= 2:
+        if self.n_gru_layers >= 2 and update_coarse:
             if self.n_gru_layers > 2:
                 net[1] = self.gru08(net[1], context[1], pool2x(net[0]), resize_to(net[2], net[1]))
             else:
@@ -118,3 +120,71 @@ class MultiLevelUpdateBlock(nn.Module):
         else:
             net[0] = self.gru04(net[0], context[0], motion)
         return net, self.mask_feat_4(net[0]), self.disp_head(net[0])
+
+
+class MonoAwareMotionEncoder(nn.Module):
+    """Real-time model's motion encoder: geometry features, the stereo disparity *and* the
+    aligned monocular disparity, ``-> (B, 128, H, W)`` (last channel = stereo disparity)."""
+
+    def __init__(self, geo_dim: int, out_dim: int = 128) -> None:
+        super().__init__()
+        self.out_dim = out_dim
+        self.convc1 = nn.Conv2d(geo_dim, 64, 1, padding=0)
+        self.convc2 = nn.Conv2d(64, 64, 3, padding=1)
+        self.convd1 = nn.Conv2d(1, 64, 7, padding=3)
+        self.convd2 = nn.Conv2d(64, 64, 3, padding=1)
+        self.conv = nn.Conv2d(64 * 3, out_dim - 1, 3, padding=1)
+        self.convd1_mono = nn.Conv2d(1, 64, 7, padding=3)
+        self.convd2_mono = nn.Conv2d(64, 64, 3, padding=1)
+
+    def forward(self, disp: torch.Tensor, mono: torch.Tensor, geo: torch.Tensor) -> torch.Tensor:
+        cor = F.relu(self.convc2(F.relu(self.convc1(geo))))
+        d = F.relu(self.convd2(F.relu(self.convd1(disp))))
+        m = F.relu(self.convd2_mono(F.relu(self.convd1_mono(mono))))
+        return torch.cat([F.relu(self.conv(torch.cat([cor, d, m], dim=1))), disp], dim=1)
+
+
+class CoarseToFineUpdateBlock(nn.Module):
+    """One GRU per resolution (1/16, 1/8, 1/4), of which a stage uses only its own.
+
+    The real-time model keeps one such block per stage (``hidden_dims`` = widths at
+    ``(1/16, 1/8, 1/4)``, ``radii`` = lookup radius per level). ``forward(level, net, context,
+    disp, mono, geo)`` with ``level`` 0 (1/16), 1 (1/8) or 2 (1/4) updates ``net[2 - level]``
+    (``net`` = ``[h_4, h_8, h_16]``); the 1/8 and 1/4 GRUs also see the upsampled coarser state.
+    Returns ``(net, mask_feat (B, 32, h, w), delta (B, 1, h, w))``.
+
+    The weights of the two unused levels stay in the module because the released checkpoints
+    contain them.
+    """
+
+    def __init__(self, hidden_dims: Sequence[int], radii: Sequence[int]) -> None:
+        super().__init__()
+        h16, h8, h4 = hidden_dims
+        self.encoder16 = MonoAwareMotionEncoder(9 * (2 * radii[0] + 1))
+        self.encoder8 = MonoAwareMotionEncoder(9 * (2 * radii[1] + 1))
+        self.encoder4 = MonoAwareMotionEncoder(9 * (2 * radii[2] + 1))
+        enc = 128
+        self.gru04 = ConvGRU(h4, enc + h8)
+        self.gru08_m = ConvGRU(h8, enc + h16)
+        self.gru16_m = ConvGRU(h16, enc)
+        self.disp_head_4x = DispHead(h4, 256, 1)
+        self.disp_head_8x = DispHead(h8, 256, 1)
+        self.disp_head_16x = DispHead(h16, 256, 1)
+        self.mask_feat_4 = nn.Sequential(nn.Conv2d(h4, 32, 3, padding=1), nn.ReLU(inplace=True))
+        self.mask_feat_8 = nn.Sequential(nn.Conv2d(h8, 32, 3, padding=1), nn.ReLU(inplace=True))
+        self.mask_feat_16 = nn.Sequential(nn.Conv2d(h16, 32, 3, padding=1), nn.ReLU(inplace=True))
+
+    def forward(self, level: int, net: Sequence[torch.Tensor], context: Sequence[Sequence[torch.Tensor]],
+                disp: torch.Tensor, mono: torch.Tensor, geo: torch.Tensor):
+        net = list(net)
+        if level == 0:
+            motion = self.encoder16(disp, mono, geo)
+            h = net[2] = self.gru16_m(net[2], context[2], motion)
+            return net, self.mask_feat_16(h), self.disp_head_16x(h)
+        if level == 1:
+            motion = self.encoder8(disp, mono, geo)
+            h = net[1] = self.gru08_m(net[1], context[1], motion, resize_to(net[2], net[1]))
+            return net, self.mask_feat_8(h), self.disp_head_8x(h)
+        motion = self.encoder4(disp, mono, geo)
+        h = net[0] = self.gru04(net[0], context[0], motion, resize_to(net[1], net[0]))
+        return net, self.mask_feat_4(h), self.disp_head_4x(h)

@@ -1,7 +1,7 @@
 """Cost volumes, their 3-D aggregation and the geometry-encoding lookup."""
 
-from .cost import build_gwc_volume, disparity_regression
+from .cost import build_gwc_volume, build_local_gwc_volume, disparity_regression, local_disparity_samples
 from .aggregation import Hourglass
 from .geometry import GeometryEncodingVolume
 
-__all__ = ["build_gwc_volume", "disparity_regression", "Hourglass", "GeometryEncodingVolume"]
+__all__ = ["build_gwc_volume", "build_local_gwc_volume", "local_disparity_samples", "disparity_regression", "Hourglass", "GeometryEncodingVolume"]

@@ -29,3 +29,45 @@ def disparity_regression(prob: torch.Tensor, max_disp: int) -> torch.Tensor:
     """Soft-argmin: ``(B, D, H, W)`` probabilities over disparities ``0..D-1`` -> ``(B, 1, H, W)``."""
     values = torch.arange(max_disp, dtype=prob.dtype, device=prob.device).view(1, max_disp, 1, 1)
     return (prob * values).sum(1, keepdim=True)
+
+
+def local_disparity_samples(disp: torch.Tensor, num: int, interval: float) -> torch.Tensor:
+    """Per-pixel disparity hypotheses around a previous estimate, clipped to the image.
+
+    ``disp (B, 1, H, W)`` in pixels of this resolution -> ``(B, num, H, W)``. The official rule
+    (which differs from the paper's symmetric formula): ``d_min = max(0, d - num/2 * interval)``,
+    ``d_max = min(W, d_min + (num - 1) * interval)``, samples evenly spaced from ``d_min`` to
+    ``d_max``; clipping at the right end shrinks the spacing.
+    """
+    w = float(disp.shape[-1])
+    d_min = (disp - num / 2 * interval).clamp(min=0.0)
+    d_max = (d_min + (num - 1) * interval).clamp(max=w)
+    step = (d_max - d_min) / (num - 1)
+    n = torch.arange(num, device=disp.device, dtype=disp.dtype).view(1, num, 1, 1)
+    return d_min + n * step
+
+
+def build_local_gwc_volume(left: torch.Tensor, right: torch.Tensor, samples: torch.Tensor, num_groups: int) -> torch.Tensor:
+    """Group-wise correlation at per-pixel hypotheses ``samples (B, D, H, W)``.
+
+    ``left``, ``right``: ``(B, C, H, W)``. Returns ``(B, G, D, H, W)``; entries whose hypothesis
+    exceeds the column index are zero.
+
+    Fidelity note: as in the official real-time model, the right features are sampled at
+    ``(x - d, y)`` with corners-aligned normalisation but ``align_corners=False`` sampling
+    (zeros outside), i.e. at ``((x - d) * W / (W - 1) - 0.5, y * H / (H - 1) - 0.5)``; the
+    released weights were trained on exactly this volume.
+    """
+    b, c, h, w = right.shape
+    d = samples.shape[1]
+    ys = torch.arange(h, device=right.device, dtype=right.dtype).view(1, 1, h, 1).expand(b, d, h, w)
+    xs = torch.arange(w, device=right.device, dtype=right.dtype).view(1, 1, 1, w).expand(b, d, h, w)
+    gx = (xs - samples) / ((w - 1.0) / 2.0) - 1.0
+    gy = ys / ((h - 1.0) / 2.0) - 1.0
+    grid = torch.stack([gx, gy], dim=4).view(b, d * h, w, 2)
+    warped = F.grid_sample(right, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+    warped = warped.view(b, c, d, h, w)
+    valid = (xs >= samples).unsqueeze(1)
+    ref = torch.where(valid, left.unsqueeze(2), torch.zeros((), dtype=left.dtype, device=left.device))
+    cost = (ref * warped).view(b, num_groups, c // num_groups, d, h, w).mean(dim=2)
+    return cost.contiguous()

@@ -3,14 +3,14 @@ all-pairs correlation around the current disparity, over a small pyramid."""
 
 from __future__ import annotations
 
-from typing import List
+from typing import List, Optional
 
 import torch
 import torch.nn.functional as F
 
 
-def _sample_1d(volume: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-    """Linear interpolation along the last axis with zeros outside.
+def _sample_1d(volume: torch.Tensor, x: torch.Tensor, padding_mode: str = "zeros") -> torch.Tensor:
+    """Linear interpolation along the last axis (zeros or clamped values outside).
 
     ``volume (N, C, 1, L)``, ``x (N, 1, K, 1)`` positions in samples -> ``(N, C, 1, K)``.
     grid_sample with corners aligned maps -1..1 to the first..last sample, as the reference does.
@@ -18,7 +18,7 @@ def _sample_1d(volume: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     length = volume.shape[-1]
     gx = 2 * x / (length - 1) - 1
     grid = torch.cat([gx, torch.zeros_like(gx)], dim=-1)
-    return F.grid_sample(volume, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    return F.grid_sample(volume, grid, mode="bilinear", padding_mode=padding_mode, align_corners=True)
 
 
 class GeometryEncodingVolume:
@@ -28,12 +28,20 @@ class GeometryEncodingVolume:
     ``__call__(disp (B, 1, H, W), coords (B, H, W, 1))`` returns
     ``(B, levels * (G + 1) * (2r + 1), H, W)``: per level, G x (2r+1) volume samples around ``disp``
     and (2r+1) correlation samples around the matched column ``x - disp``.
+
+    ``padding_mode``: ``"zeros"`` (accuracy model) or ``"border"`` (real-time model), as the
+    respective official models sample. ``fixed_center``: for a *local* volume whose hypotheses
+    are already centred on the previous estimate, the real-time model reads the volume at this
+    constant index (``D // 2``) instead of at ``disp``; only the correlation part follows ``disp``.
     """
 
     def __init__(self, left: torch.Tensor, right: torch.Tensor, volume: torch.Tensor,
-                 num_levels: int = 2, radius: int = 4) -> None:
+                 num_levels: int = 2, radius: int = 4, padding_mode: str = "zeros",
+                 fixed_center: Optional[int] = None) -> None:
         self.num_levels = num_levels
         self.radius = radius
+        self.padding_mode = padding_mode
+        self.fixed_center = fixed_center
         b, c, d, h, w = volume.shape
         geo = volume.permute(0, 3, 4, 1, 2).reshape(b * h * w, c, 1, d)
         corr = torch.einsum("bchw,bchv->bhwv", left, right).reshape(b * h * w, 1, 1, right.shape[-1])
@@ -52,8 +60,12 @@ class GeometryEncodingVolume:
         d = disp.reshape(b * h * w, 1, 1, 1)
         x = coords.reshape(b * h * w, 1, 1, 1)
         out = []
+        pad = self.padding_mode
         for i in range(self.num_levels):
             f = 2 ** i
-            out.append(_sample_1d(self.geo_pyramid[i], dx + d / f).view(b, h, w, -1))
-            out.append(_sample_1d(self.corr_pyramid[i], x / f - d / f + dx).view(b, h, w, -1))
+            centre = dx + float(self.fixed_center) if self.fixed_center is not None else dx + d / f
+            if self.fixed_center is not None:
+                centre = centre.expand(b * h * w, 1, 2 * r + 1, 1)
+            out.append(_sample_1d(self.geo_pyramid[i], centre, pad).view(b, h, w, -1))
+            out.append(_sample_1d(self.corr_pyramid[i], x / f - d / f + dx, pad).view(b, h, w, -1))
         return torch.cat(out, dim=-1).permute(0, 3, 1, 2).contiguous().float()
