@@ -1,0 +1,306 @@
+"""The evaluation harness: run a predictor over a benchmark split with that benchmark's protocol.
+
+A *predictor* is any callable ``(left, right) -> disp``: uint8 (H, W, 3) RGB
+views in, float32 (H, W) left disparity out, ``inf`` where it makes no
+estimate. :class:`ModelPredictor` wraps a MonSter++ checkpoint (padding to a
+multiple of 32, centred and replicated, through :func:`monsterpp.inference.predict`),
+:class:`SGBMPredictor` wraps OpenCV's StereoSGBM, and tests pass fakes.
+
+Protocols (``protocol=``):
+
+* ``"official"``: the benchmark's own devkit rules (:mod:`monsterpp.eval.metrics`):
+  KITTI 2015 D1 bg/fg/all Noc/All pooled, KITTI 2012 Out-x per image,
+  Middlebury v3 at full resolution, ETH3D with coverage.
+* ``"monster"``: the MonSter++ / IGEV ``evaluate_stereo.py`` validators (benchmarks.md B,
+  "Repo evaluators"): KITTI 2015 ``disp_noc_0`` |d|<192 >3 px pooled, Middlebury
+  nocc & d<192 >2 px at the split's resolution, ETH3D nocc >1 px per image.
+  Those validators assume dense predictions, so ``inf`` holes (SGBM) are filled
+  with the KITTI background interpolation first; ``nan`` is kept, so a broken
+  image is skipped as ``validate_sceneflow`` does.
+
+SceneFlow has one protocol (the repo's: Things TEST finalpass, D1 = >3 px pooled, EPE per image).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, List, Optional
+
+import numpy as np
+
+from monsterpp.data import datasets as dsets
+from monsterpp.data.formats import atomic_write
+from monsterpp.eval import metrics as M
+
+__all__ = ["Predictor", "ModelPredictor", "SGBMPredictor", "METHODS", "register_method", "load_method",
+           "BENCHMARKS", "evaluate", "format_table", "write_json"]
+
+Predictor = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+# ----------------------------------------------------------------------------- predictors
+class ModelPredictor:
+    """A MonSter++ checkpoint as a predictor (``monsterpp.checkpoints.load_model`` + ``inference.predict``)."""
+
+    def __init__(self, weights: str, device: str = "cpu", iters: Optional[int] = None,
+                 max_disp: Optional[int] = None) -> None:
+        from monsterpp.checkpoints import load_model  # heavy import only when a model is wanted
+
+        if not os.path.isfile(weights):
+            raise FileNotFoundError(f"checkpoint not found: {weights}")
+        self.device, self.iters, self.max_disp = device, iters, max_disp
+        self.model = load_model(weights, device=device, max_disp=max_disp)
+
+    def __call__(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        from monsterpp.inference import predict
+
+        return predict(self.model, left, right, iters=self.iters, max_disp=self.max_disp, device=self.device)
+
+
+class SGBMPredictor:
+    """OpenCV semi-global block matching (``cv2.StereoSGBM``, 3-way mode) as a baseline.
+
+    ``num_disparities`` is rounded up to a multiple of 16 (an OpenCV requirement);
+    pixels SGBM rejects (uniqueness, left-right check, speckles, the left band it
+    cannot search) come back as ``inf`` = no estimate.
+    """
+
+    def __init__(self, num_disparities: int = 192, block_size: int = 5) -> None:
+        try:
+            import cv2
+        except ImportError:
+            raise ImportError("--method sgbm needs OpenCV: pip install 'monsterpp[eval]' "
+                              "(opencv-python-headless)") from None
+        self._cv2 = cv2
+        self.num_disparities = int(math.ceil(max(num_disparities, 16) / 16.0) * 16)
+        bs = block_size
+        self.matcher = cv2.StereoSGBM_create(
+            minDisparity=0, numDisparities=self.num_disparities, blockSize=bs,
+            P1=8 * 3 * bs * bs, P2=32 * 3 * bs * bs, disp12MaxDiff=1, uniquenessRatio=10,
+            speckleWindowSize=100, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+
+    def __call__(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        cv2 = self._cv2
+        raw = self.matcher.compute(cv2.cvtColor(left, cv2.COLOR_RGB2BGR), cv2.cvtColor(right, cv2.COLOR_RGB2BGR))
+        disp = raw.astype(np.float32) / 16.0  # fixed point with 4 fractional bits
+        disp[raw < 0] = np.inf  # (minDisparity - 1) * 16 marks rejected pixels
+        return disp
+
+
+# name -> factory(options) -> predictor; options: weights, device, iters, max_disp
+METHODS: Dict[str, Callable[[Dict[str, Any]], Predictor]] = {
+    "model": lambda o: ModelPredictor(o["weights"], o.get("device", "cpu"), o.get("iters"), o.get("max_disp")),
+    "sgbm": lambda o: SGBMPredictor(o.get("max_disp") or 192),
+}
+
+
+def register_method(name: str, factory: Callable[[Dict[str, Any]], Predictor]) -> None:
+    """Make ``--method name`` available; ``factory(options)`` returns a predictor."""
+    METHODS[name] = factory
+
+
+def load_method(spec: str, options: Dict[str, Any]) -> Predictor:
+    """A predictor from a registered name or ``package.module:attr`` (a predictor, or a class built with no args)."""
+    if spec in METHODS:
+        if spec == "model" and not options.get("weights"):
+            raise ValueError("--method model needs --weights PATH (or use --method sgbm, which needs none)")
+        return METHODS[spec](options)
+    if ":" not in spec:
+        raise ValueError(f"unknown --method {spec!r}; use one of {', '.join(sorted(METHODS))} or module:callable")
+    mod, attr = spec.split(":", 1)
+    obj = getattr(importlib.import_module(mod), attr)
+    return obj() if isinstance(obj, type) else obj
+
+
+# ----------------------------------------------------------------------------- protocols
+def _dense(pred: np.ndarray) -> np.ndarray:
+    holes = np.isinf(pred)
+    return M.kitti_interpolate_background(np.where(holes, 0.0, pred), ~holes) if holes.any() else pred
+
+
+def _gt_inf(s: Dict[str, Any]) -> np.ndarray:
+    return np.where(s["valid"], s["disp"], np.inf)
+
+
+class _Scorer:
+    """Adapts one accumulator to samples; ``score(pred, sample)``, ``result()``."""
+
+    def __init__(self, acc: Any, fn: Callable[[Any, np.ndarray, Dict[str, Any]], None]) -> None:
+        self.acc, self.fn = acc, fn
+
+    def score(self, pred: np.ndarray, s: Dict[str, Any]) -> None:
+        self.fn(self.acc, pred, s)
+
+    def result(self) -> Dict[str, float]:
+        return self.acc.result()
+
+
+def _mask(s: Dict[str, Any], key: str) -> np.ndarray:
+    if key not in s:
+        raise ValueError(f"{s['meta']['name']}: this protocol needs the '{key}' mask, which the dataset lacks")
+    return s[key]
+
+
+def _midd_official(acc: M.MiddleburyAccumulator, pred: np.ndarray, s: Dict[str, Any]) -> None:
+    calib = s["meta"].get("calib")
+    acc.update(pred, _gt_inf(s), s.get("nocc"), maxdisp=calib.ndisp if calib else None,
+               rounddisp=bool(calib.isint) if calib else False, name=s["meta"]["name"])
+
+
+@dataclass
+class Benchmark:
+    """How to load a benchmark split and score it under each protocol."""
+
+    dataset: Callable[[str, Optional[str], str], Any]          # (root, split, protocol) -> dataset
+    scorers: Dict[str, Callable[[], _Scorer]]
+    default_split: str
+    table: Dict[str, List[str]]                                 # protocol -> keys to print
+    submission: Optional[str] = None                            # submission writer name
+
+
+def _kitti_ds(cls: Any) -> Callable[[str, Optional[str], str], Any]:
+    return lambda root, split, proto: cls(root, split or "training", gt="noc" if proto == "monster" else "occ")
+
+
+def _midd_ds(root: str, split: Optional[str], proto: str) -> Any:
+    res = (split or "H")[-1]
+    part = "test" if (split or "").startswith("test") else "training"
+    gt_res = "F" if proto == "official" and part == "training" else "same"
+    return dsets.MiddEval3(root, part, res, gt_resolution=gt_res)
+
+
+_MIDD_KEYS = [f"{m}-{r}" for r in ("nonocc", "all") for m in ("bad0.5", "bad1", "bad2", "bad4", "invalid", "avgerr", "rms")]
+_ETH_KEYS = [f"{m}-{r}" for r in ("nocc", "all") for m in ("bad0.5", "bad1", "bad2", "bad4", "avgerr", "rms", "A90", "coverage")]
+
+BENCHMARKS: Dict[str, Benchmark] = {
+    "sceneflow": Benchmark(
+        lambda root, split, proto: dsets.SceneFlow(root, "TEST", "finalpass", subset="raft400" if split == "raft400" else None),
+        {"official": lambda: _Scorer(M.StereoAccumulator.sceneflow(), lambda a, p, s: a.update(p, s["disp"], s["valid"], s["meta"]["name"]))},
+        "TEST", {"official": ["epe", "bad1", "bad3", "n_images", "n_skipped"]}),
+    "kitti2015": Benchmark(
+        _kitti_ds(dsets.KITTI2015),
+        {"official": lambda: _Scorer(M.Kitti2015Accumulator(), lambda a, p, s: a.update(
+            p, s["disp"], s["valid"], s.get("nocc"), s.get("obj_map"), s["meta"]["name"])),
+         "monster": lambda: _Scorer(M.StereoAccumulator.kitti(), lambda a, p, s: a.update(
+             _dense(p), s["disp"], s["valid"], s["meta"]["name"]))},
+        "training", {"official": [f"D1-{r}-{t}" for t in ("Noc", "All") for r in ("bg", "fg", "all")] + ["EPE-Noc", "EPE-All", "density"],
+                     "monster": ["epe", "bad3", "n_images"]}, "kitti"),
+    "kitti2012": Benchmark(
+        _kitti_ds(dsets.KITTI2012),
+        {"official": lambda: _Scorer(M.Kitti2012Accumulator(), lambda a, p, s: a.update(
+            p, s["disp"], s["valid"], s.get("nocc"), s["meta"]["name"])),
+         "monster": lambda: _Scorer(M.StereoAccumulator.kitti(), lambda a, p, s: a.update(
+             _dense(p), s["disp"], s["valid"], s["meta"]["name"]))},
+        "training", {"official": [f"Out-{x}-{t}" for t in ("Noc", "All") for x in (2, 3, 4, 5)] + ["Avg-Noc", "Avg-All", "density"],
+                     "monster": ["epe", "bad3", "n_images"]}, "kitti"),
+    "middlebury": Benchmark(
+        _midd_ds,
+        {"official": lambda: _Scorer(M.MiddleburyAccumulator(), _midd_official),
+         "monster": lambda: _Scorer(M.StereoAccumulator.middlebury(), lambda a, p, s: a.update(
+             _dense(p), s["disp"], s["valid"] & _mask(s, "nocc"), s["meta"]["name"]))},
+        "trainingH", {"official": _MIDD_KEYS, "monster": ["epe", "bad2", "n_images"]}, "middlebury"),
+    "middlebury2014": Benchmark(
+        lambda root, split, proto: dsets.Middlebury2014(root),
+        {"official": lambda: _Scorer(M.MiddleburyAccumulator(), _midd_official),
+         "monster": lambda: _Scorer(M.StereoAccumulator.middlebury(), lambda a, p, s: a.update(
+             _dense(p), s["disp"], s["valid"] & s.get("nocc", s["valid"]), s["meta"]["name"]))},
+        "all", {"official": _MIDD_KEYS, "monster": ["epe", "bad2", "n_images"]}),
+    "eth3d": Benchmark(
+        lambda root, split, proto: dsets.ETH3D(root, split or "training"),
+        {"official": lambda: _Scorer(M.ETH3DAccumulator(), lambda a, p, s: a.update(
+            p, _gt_inf(s), s.get("nocc"), s["meta"]["name"])),
+         "monster": lambda: _Scorer(M.StereoAccumulator.eth3d(), lambda a, p, s: a.update(
+             _dense(p), s["disp"], s["valid"] & _mask(s, "nocc"), s["meta"]["name"]))},
+        "training", {"official": _ETH_KEYS, "monster": ["epe", "bad1", "n_images"]}, "eth3d"),
+}
+
+
+# ----------------------------------------------------------------------------- harness
+def evaluate(predictor: Predictor, benchmark: str, root: str, split: Optional[str] = None,
+             protocol: str = "official", max_samples: Optional[int] = None, progress: bool = True,
+             submission_dir: Optional[str] = None) -> Dict[str, Any]:
+    """Run ``predictor`` over a benchmark split and score it.
+
+    Returns ``{"benchmark", "protocol", "split", "root", "n_samples", "metrics", "runtime_s",
+    "per_image": [{"name", "runtime_s"}...]}``. Splits without GT (test sets) are only
+    predicted; give ``submission_dir`` to write the benchmark's submission files.
+    """
+    if benchmark not in BENCHMARKS:
+        raise ValueError(f"unknown benchmark {benchmark!r}; known: {', '.join(sorted(BENCHMARKS))}")
+    bm = BENCHMARKS[benchmark]
+    if protocol not in bm.scorers:
+        raise ValueError(f"{benchmark} has protocols {', '.join(bm.scorers)}, not {protocol!r}")
+    ds = bm.dataset(root, split, protocol)
+    scorer = bm.scorers[protocol]()
+    writer = None
+    if submission_dir is not None:
+        from monsterpp.eval.submission import submission_writer
+
+        res = getattr(ds, "resolution", "H")
+        writer = submission_writer(bm.submission or benchmark, submission_dir,
+                                   split="test" if (split or "").startswith("test") else "training", resolution=res)
+        if writer is None:
+            raise ValueError(f"{benchmark} has no submission format")
+    n = len(ds) if max_samples is None else min(len(ds), max_samples)
+    from tqdm import tqdm
+
+    per_image: List[Dict[str, Any]] = []
+    scored = 0
+    for i in tqdm(range(n), desc=f"{benchmark}/{protocol}", unit="pair", disable=not progress):
+        s = ds[i]
+        t0 = time.perf_counter()
+        pred = np.asarray(predictor(s["left"], s["right"]), dtype=np.float32)
+        dt = time.perf_counter() - t0
+        if pred.shape != s["left"].shape[:2]:
+            raise ValueError(f"predictor returned {pred.shape} for {s['meta']['left']}, "
+                             f"expected (H, W) = {s['left'].shape[:2]}")
+        if "disp" in s:
+            scorer.score(pred, s)
+            scored += 1
+        if writer is not None:
+            writer(s["meta"]["name"], pred, dt)
+        per_image.append({"name": s["meta"]["name"], "runtime_s": dt})
+    metrics = scorer.result() if scored else {}
+    return {"benchmark": benchmark, "protocol": protocol, "split": split or bm.default_split,
+            "root": os.path.abspath(root), "n_samples": n, "metrics": metrics,
+            "runtime_s": float(np.mean([p["runtime_s"] for p in per_image])) if per_image else float("nan"),
+            "table": bm.table[protocol], "per_image": per_image}
+
+
+def format_table(result: Dict[str, Any]) -> str:
+    """A two-column text table of the headline metrics."""
+    m = result["metrics"]
+    keys = [k for k in result.get("table", m) if k in m] or list(m)
+    title = f"{result['benchmark']} ({result['protocol']} protocol, split {result['split']}, {result['n_samples']} pairs)"
+    w = max([len(k) for k in keys] + [6])
+    lines = [title, f"{'metric':<{w}}  value", f"{'-' * w}  ----------"]
+    for k in keys:
+        v = m[k]
+        lines.append(f"{k:<{w}}  {v:d}" if isinstance(v, int) else f"{k:<{w}}  {v:.4f}")
+    if not keys:
+        lines.append("(no ground truth in this split: nothing scored)")
+    return "\n".join(lines)
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None  # strict JSON has no NaN/inf
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def write_json(path: str, result: Dict[str, Any]) -> None:
+    """Write ``result`` as strict JSON (NaN/inf → null), atomically."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with atomic_write(path) as f:
+        f.write(json.dumps(_jsonable(result), indent=2, sort_keys=False).encode("utf-8"))
