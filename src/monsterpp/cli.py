@@ -1,0 +1,264 @@
+"""The ``monsterpp`` command line.
+
+``predict`` lives here. Other subcommands come from other subpackages through one small contract: a
+module listed in :data:`SUBCOMMAND_MODULES` defines ``add_parser(subparsers) -> None``, which adds its
+parser(s) to the ``argparse`` subparsers object and sets ``func=`` (a callable taking the parsed
+namespace and returning an exit code) with ``set_defaults``. Modules that do not exist yet are skipped;
+one whose own dependencies are missing becomes a placeholder that says what to install.
+
+Errors a user can fix (the package's own :class:`~monsterpp.errors.MonsterError`, ``OSError``,
+``ValueError``) print one line, ``monsterpp: error: ...``, and exit with status 2; anything else is a
+bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+from monsterpp.errors import CheckpointError, InputError, MonsterError
+
+__all__ = ["main", "build_parser", "SUBCOMMAND_MODULES", "WEIGHTS_ENV"]
+
+SUBCOMMAND_MODULES: Dict[str, str] = {
+    "evaluate": "monsterpp.eval.cli",
+    "export": "monsterpp.export.cli",
+    "train": "monsterpp.train.cli",
+}
+WEIGHTS_ENV = "MONSTERPP_WEIGHTS"
+RELEASE_HINT = (
+    "the released checkpoints (MonSter++: Mix_all_large.pth, KITTI_large.pth, ETH3D_large.pth, "
+    "Middlebury_large.pth; RT-MonSter++: KITTI_2012.pth, KITTI_2015.pth, Zero_shot.pth) are linked from "
+    "the README of the official MonSter-plusplus GitHub repository (see README.md, 'Checkpoints')"
+)
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff", ".webp")
+
+
+def _load_model(weights: str, *, device: Any, max_disp: Optional[int]) -> Any:
+    """The one place the CLI builds a model (tests replace this function with a fake)."""
+    from monsterpp.checkpoints import load_model
+
+    return load_model(weights, device=device, max_disp=max_disp)
+
+
+# ---------------------------------------------------------------------------------------- inputs
+def _has_glob(spec: str) -> bool:
+    return any(c in spec for c in "*?[")
+
+
+def _expand(spec: str, flag: str) -> Tuple[List[str], str]:
+    """Files named by ``--left``/``--right``: one file, a folder's images, or a glob; sorted, with the kind."""
+    if os.path.isdir(spec):
+        files = [os.path.join(spec, n) for n in os.listdir(spec) if n.lower().endswith(IMAGE_EXTENSIONS)]
+        kind = "folder"
+    elif os.path.isfile(spec):
+        return [spec], "file"
+    elif _has_glob(spec):
+        import glob
+
+        files = glob.glob(spec, recursive=True)
+        kind = "glob"
+    else:
+        raise FileNotFoundError(f"{flag} {spec}: no such file or folder")
+    files = sorted(p for p in files if os.path.isfile(p))
+    if not files:
+        raise InputError(f"{flag} {spec} matches no image files")
+    return files, kind
+
+
+def _output_names(lefts: Sequence[str]) -> List[str]:
+    """Output names from the left paths: the stem, keeping subfolders below the common folder (so the
+    Middlebury layout ``*/im0.png`` gives ``SCENE/im0`` rather than one ``im0`` written over and over)."""
+    if len(lefts) == 1:
+        return [os.path.splitext(os.path.basename(lefts[0]))[0]]
+    base = os.path.commonpath([os.path.dirname(os.path.abspath(p)) for p in lefts])
+    names = [os.path.splitext(os.path.relpath(os.path.abspath(p), base))[0] for p in lefts]
+    seen: Dict[str, str] = {}
+    for name, path in zip(names, lefts):
+        if name in seen:
+            raise InputError(f"{seen[name]} and {path} would both be written as '{name}'; rename one of them")
+        seen[name] = path
+    return names
+
+
+def pair_inputs(left: str, right: str) -> List[Tuple[str, str, str]]:
+    """Resolve ``--left``/``--right`` into ``(name, left_path, right_path)`` triples.
+
+    Two folders are paired by file name (KITTI's ``image_2``/``image_3`` layout); anything else
+    (globs, a folder and a glob) is paired in sorted order.
+    """
+    lefts, lkind = _expand(left, "--left")
+    rights, rkind = _expand(right, "--right")
+    if lkind == "folder" and rkind == "folder":
+        by_name = {os.path.basename(p): p for p in rights}
+        left_names = {os.path.basename(p) for p in lefts}
+        only_left = sorted(left_names - set(by_name))
+        only_right = sorted(set(by_name) - left_names)
+        if only_left or only_right:
+            example, where = (only_left[0], left) if only_left else (only_right[0], right)
+            raise InputError(
+                f"--left {left} and --right {right} must hold the same file names, but {example} is only in {where}"
+            )
+        rights = [by_name[os.path.basename(p)] for p in lefts]
+    elif len(lefts) != len(rights):
+        raise InputError(
+            f"--left matches {len(lefts)} images but --right matches {len(rights)}; "
+            "pairs are matched in sorted order, so the counts must agree"
+        )
+    return list(zip(_output_names(lefts), lefts, rights))
+
+
+def _resolve_device(name: str) -> Any:
+    import torch
+
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except (RuntimeError, TypeError):
+        raise InputError(f"unknown --device {name!r}; use auto, cpu, cuda or cuda:N") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise InputError(f"--device {name} was requested, but this PyTorch build sees no CUDA GPU")
+    return device
+
+
+# --------------------------------------------------------------------------------------- predict
+def _cmd_predict(args: argparse.Namespace) -> int:
+    import numpy as np
+    from tqdm import tqdm
+
+    from monsterpp.data.formats import atomic_write, write_image, write_kitti_disparity, write_pfm
+    from monsterpp.inference import predict
+    from monsterpp.viz import colorize_disparity
+
+    device = _resolve_device(args.device)
+    pairs = pair_inputs(args.left, args.right)
+    inputs = {os.path.abspath(p) for _, lp, rp in pairs for p in (lp, rp)}
+    for name, _, _ in pairs:
+        for suffix in (".pfm", ".png", "_color.png", ".npy"):
+            target = os.path.abspath(os.path.join(args.out, name + suffix))
+            if target in inputs:
+                raise InputError(f"writing {target} would overwrite an input image; choose another --out")
+
+    weights = args.weights or os.environ.get(WEIGHTS_ENV)
+    if not weights:
+        raise InputError(
+            f"no checkpoint given: pass --weights PATH or set {WEIGHTS_ENV}=PATH "
+            f"(for example Mix_all_large.pth); {RELEASE_HINT}"
+        )
+    if not os.path.isfile(weights):
+        raise FileNotFoundError(f"checkpoint not found: {weights}; {RELEASE_HINT}")
+    try:
+        model = _load_model(weights, device=device, max_disp=args.max_disp)
+    except CheckpointError as e:
+        if weights in str(e):
+            raise
+        raise CheckpointError(f"checkpoint {weights} does not fit: {e}") from e
+
+    bar = tqdm(pairs, unit="pair", file=sys.stderr, disable=True if len(pairs) == 1 else None)
+    for name, left, right in bar:
+        try:
+            disp = predict(model, left, right, iters=args.iters, max_disp=args.max_disp, device=device)
+        except InputError as e:
+            if left in str(e) or right in str(e):
+                raise
+            raise InputError(f"{left} and {right}: {e}") from e
+        stem = os.path.join(args.out, name)
+        os.makedirs(os.path.dirname(stem) or ".", exist_ok=True)
+        write_pfm(stem + ".pfm", disp)
+        write_kitti_disparity(stem + ".png", disp)
+        if not args.no_color:
+            write_image(stem + "_color.png", colorize_disparity(disp))
+        if args.save_npy:
+            with atomic_write(stem + ".npy") as f:
+                np.save(f, disp)
+    print(f"monsterpp: wrote {len(pairs)} disparity map{'s' if len(pairs) != 1 else ''} to {args.out}")
+    return 0
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _add_predict(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "predict",
+        help="estimate disparity for rectified stereo pairs",
+        description="Estimate left-view disparity. For each pair, writes NAME.pfm (float disparity), "
+        "NAME.png (16-bit, disparity*256, KITTI convention) and NAME_color.png under --out.",
+    )
+    p.add_argument("--weights", metavar="W", help=f"checkpoint file (default: ${WEIGHTS_ENV})")
+    p.add_argument("--left", required=True, metavar="L", help="left image, folder of images, or glob")
+    p.add_argument("--right", required=True, metavar="R", help="right image, folder of images, or glob")
+    p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
+    p.add_argument("--iters", type=_positive_int, metavar="N", help="refinement iterations (default: the model's)")
+    p.add_argument("--max-disp", type=_positive_int, metavar="D", help="maximum disparity (default: the model's)")
+    p.add_argument("--device", default="auto", help="auto (default: cuda if available), cpu, cuda, cuda:N")
+    p.add_argument("--no-color", action="store_true", help="do not write NAME_color.png")
+    p.add_argument("--save-npy", action="store_true", help="also write NAME.npy (float32 disparity)")
+    p.set_defaults(func=_cmd_predict)
+
+
+# ------------------------------------------------------------------------------- plugins and main
+def _placeholder(name: str, missing: str) -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:
+        raise MonsterError(
+            f"monsterpp {name} needs the Python module '{missing}', which is not installed; "
+            "install the extras with: pip install -e '.[dev,export,eval]'"
+        )
+
+    return run
+
+
+def _add_plugins(subparsers: Any) -> None:
+    for name, module_name in SUBCOMMAND_MODULES.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as e:
+            if e.name and (module_name == e.name or module_name.startswith(e.name + ".")):
+                continue  # the subcommand has not been written yet
+            p = subparsers.add_parser(name, help=f"(unavailable: needs {e.name})")
+            p.set_defaults(func=_placeholder(name, str(e.name)), takes_any_arguments=True)
+            continue
+        module.add_parser(subparsers)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from monsterpp import __version__
+
+    parser = argparse.ArgumentParser(prog="monsterpp", description="MonSter++ stereo matching.")
+    parser.add_argument("--version", action="version", version=f"monsterpp {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    _add_predict(subparsers)
+    _add_plugins(subparsers)
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the command line; returns the exit status (argparse usage errors exit with 2 themselves)."""
+    parser = build_parser()
+    args, unknown = parser.parse_known_args(argv)
+    if unknown and not getattr(args, "takes_any_arguments", False):
+        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
+    try:
+        return int(args.func(args) or 0)
+    except (MonsterError, OSError, ValueError) as e:
+        message = " ".join(line.strip() for line in str(e).splitlines() if line.strip()) or type(e).__name__
+        print(f"monsterpp: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("monsterpp: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,321 @@
+"""The ``monsterpp`` command line, end to end in temporary folders with a fake model."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import types
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from _helpers_io import REPO_ROOT, SAMPLE_DIR, FakeStereoModel, expected_fake_disparity, random_rgb
+from monsterpp import cli
+from monsterpp.data.formats import read_pfm, write_image
+from monsterpp.errors import CheckpointError
+from monsterpp.viz import colorize_disparity
+
+
+@pytest.fixture
+def fake_loader(monkeypatch, tmp_path):
+    """Replace the CLI's model loader; returns (weights path, list of recorded load calls)."""
+    weights = tmp_path / "fake_weights.pth"
+    weights.write_bytes(b"never read by the fake loader")
+    calls = []
+
+    def load(path, *, device, max_disp):
+        calls.append(dict(path=path, device=device, max_disp=max_disp))
+        return FakeStereoModel(iters=4)
+
+    monkeypatch.setattr(cli, "_load_model", load)
+    monkeypatch.delenv(cli.WEIGHTS_ENV, raising=False)
+    return str(weights), calls
+
+
+def run_cli(capsys, *argv):
+    rc = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def assert_one_error_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("monsterpp: error: ")
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def make_pair(folder, name, h=40, w=70, seed=0):
+    os.makedirs(folder, exist_ok=True)
+    left, right = random_rgb(h, w, seed), random_rgb(h, w, seed + 100)
+    write_image(os.path.join(folder, name), left)
+    return left, right
+
+
+# ---------------------------------------------------------------------------------------- errors
+def test_no_weights_says_which_checkpoint_to_supply(capsys, monkeypatch, tmp_path):
+    monkeypatch.delenv(cli.WEIGHTS_ENV, raising=False)
+    left = os.path.join(SAMPLE_DIR, "left.png")
+    rc, _, err = run_cli(capsys, "predict", "--left", left, "--right", left, "--out", tmp_path)
+    line = assert_one_error_line(err)
+    assert rc == 2
+    assert line.startswith(
+        "monsterpp: error: no checkpoint given: pass --weights PATH or set MONSTERPP_WEIGHTS=PATH "
+        "(for example Mix_all_large.pth); the released checkpoints"
+    )
+    assert "official MonSter-plusplus GitHub repository" in line
+    assert os.listdir(tmp_path) == []
+
+
+def test_missing_weights_file(capsys, monkeypatch, tmp_path):
+    monkeypatch.setenv(cli.WEIGHTS_ENV, str(tmp_path / "Mix_all_large.pth"))
+    left = os.path.join(SAMPLE_DIR, "left.png")
+    rc, _, err = run_cli(capsys, "predict", "--left", left, "--right", left, "--out", tmp_path / "o")
+    line = assert_one_error_line(err)
+    assert rc == 2
+    assert line.startswith(f"monsterpp: error: checkpoint not found: {tmp_path / 'Mix_all_large.pth'}; ")
+    assert "KITTI_large.pth" in line and "Zero_shot.pth" in line
+
+
+def test_garbage_checkpoint_through_the_real_loader_is_one_line(capsys, monkeypatch, tmp_path):
+    monkeypatch.delenv(cli.WEIGHTS_ENV, raising=False)
+    bad = tmp_path / "Mix_all_large.pth"
+    bad.write_bytes(b"this is not a checkpoint")
+    left = os.path.join(SAMPLE_DIR, "left.png")
+    rc, _, err = run_cli(capsys, "predict", "--weights", bad, "--left", left, "--right", left, "--out", tmp_path)
+    line = assert_one_error_line(err)
+    assert rc == 2 and str(bad) in line
+
+
+def test_checkpoint_error_from_loader_names_the_file(capsys, monkeypatch, fake_loader, tmp_path):
+    weights, _ = fake_loader
+
+    def refuse(path, **kw):
+        raise CheckpointError("unexpected key 'foo.weight'")
+
+    monkeypatch.setattr(cli, "_load_model", refuse)
+    left = os.path.join(SAMPLE_DIR, "left.png")
+    rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--left", left, "--right", left, "--out", tmp_path)
+    assert rc == 2
+    assert assert_one_error_line(err) == (
+        f"monsterpp: error: checkpoint {weights} does not fit: unexpected key 'foo.weight'"
+    )
+
+
+def test_unexpected_errors_keep_their_traceback(monkeypatch, fake_loader, tmp_path):
+    weights, _ = fake_loader
+
+    def bug(path, **kw):
+        raise RuntimeError("a bug, not a user error")
+
+    monkeypatch.setattr(cli, "_load_model", bug)
+    left = os.path.join(SAMPLE_DIR, "left.png")
+    with pytest.raises(RuntimeError, match="a bug"):
+        cli.main(["predict", "--weights", weights, "--left", left, "--right", left, "--out", str(tmp_path)])
+
+
+def test_mismatched_pair_sizes(capsys, fake_loader, tmp_path):
+    weights, _ = fake_loader
+    write_image(tmp_path / "l.png", random_rgb(40, 50))
+    write_image(tmp_path / "r.png", random_rgb(40, 52))
+    rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "l.png",
+                         "--right", tmp_path / "r.png", "--out", tmp_path / "o")
+    assert rc == 2
+    assert assert_one_error_line(err) == (
+        f"monsterpp: error: {tmp_path / 'l.png'} and {tmp_path / 'r.png'}: left and right images differ in size: "
+        "left is 40x50 (HxW), right is 40x52 (HxW); a rectified stereo pair has two views of the same size"
+    )
+
+
+def test_unreadable_image(capsys, fake_loader, tmp_path):
+    weights, _ = fake_loader
+    write_image(tmp_path / "l.png", random_rgb(8, 8))
+    (tmp_path / "r.png").write_bytes(b"\x89PNG broken")
+    rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "l.png",
+                         "--right", tmp_path / "r.png", "--out", tmp_path / "o")
+    assert rc == 2
+    assert assert_one_error_line(err).startswith(f"monsterpp: error: cannot read image {tmp_path / 'r.png'}: ")
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--left", "NOPE/l.png", "--right", "NOPE/r.png"], "monsterpp: error: --left NOPE/l.png: no such file or folder"),
+        (["--left", "{d}/*.png", "--right", "{d}/*.jpg"], "monsterpp: error: --right {d}/*.jpg matches no image files"),
+        (["--left", "{d}/a*.png", "--right", "{d}/*.png"],
+         "monsterpp: error: --left matches 1 images but --right matches 2; "
+         "pairs are matched in sorted order, so the counts must agree"),
+        (["--left", "{d}/a.png", "--right", "{d}/b.png", "--out", "{d}"],
+         "monsterpp: error: writing {d}/a.png would overwrite an input image; choose another --out"),
+        (["--left", "{d}/a.png", "--right", "{d}/b.png", "--device", "cuda:0"], None),
+    ],
+)
+def test_input_resolution_errors(capsys, fake_loader, tmp_path, argv, message):
+    weights, calls = fake_loader
+    d = str(tmp_path)
+    write_image(tmp_path / "a.png", random_rgb(8, 8))
+    write_image(tmp_path / "b.png", random_rgb(8, 8))
+    argv = [a.format(d=d) for a in argv]
+    if "--out" not in argv:
+        argv += ["--out", os.path.join(d, "o")]
+    if message is None:  # --device cuda on a machine without one
+        import torch
+
+        if torch.cuda.is_available():
+            pytest.skip("this machine has CUDA")
+        message = "monsterpp: error: --device cuda:0 was requested, but this PyTorch build sees no CUDA GPU"
+    rc, _, err = run_cli(capsys, "predict", "--weights", weights, *argv)
+    assert rc == 2
+    assert assert_one_error_line(err) == message.format(d=d)
+    assert calls == []  # inputs are checked before any model is loaded
+
+
+def test_bad_iters_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as info:
+        cli.main(["predict", "--left", "a", "--right", "b", "--iters", "0"])
+    assert info.value.code == 2
+    assert "--iters: expected a positive integer, got 0" in capsys.readouterr().err
+
+
+# -------------------------------------------------------------------------------------- outputs
+def test_predict_writes_pfm_png_and_colour(capsys, fake_loader, tmp_path):
+    weights, calls = fake_loader
+    left = random_rgb(45, 70, seed=5)
+    write_image(tmp_path / "scene.png", left)
+    write_image(tmp_path / "scene_r.png", random_rgb(45, 70, seed=6))
+    out = tmp_path / "out"
+    rc, stdout, _ = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "scene.png",
+                            "--right", tmp_path / "scene_r.png", "--out", out, "--iters", 6, "--max-disp", 128,
+                            "--device", "cpu", "--save-npy")
+    assert rc == 0
+    assert stdout.strip() == f"monsterpp: wrote 1 disparity map to {out}"
+    assert calls == [dict(path=weights, device=__import__("torch").device("cpu"), max_disp=128)]
+    assert sorted(os.listdir(out)) == ["scene.npy", "scene.pfm", "scene.png", "scene_color.png"]
+
+    expected = expected_fake_disparity(left, iters=6)
+    np.testing.assert_array_equal(read_pfm(out / "scene.pfm"), expected)
+    np.testing.assert_array_equal(np.load(out / "scene.npy"), expected)
+    png = Image.open(out / "scene.png")
+    assert png.mode == "I;16"
+    np.testing.assert_array_equal(np.asarray(png), np.clip(np.rint(expected.astype(np.float64) * 256), 1, 65535))
+    np.testing.assert_array_equal(np.asarray(Image.open(out / "scene_color.png")), colorize_disparity(expected))
+
+
+def test_predict_env_weights_and_no_color(capsys, fake_loader, monkeypatch, tmp_path):
+    weights, calls = fake_loader
+    monkeypatch.setenv(cli.WEIGHTS_ENV, weights)
+    rc, _, _ = run_cli(capsys, "predict", "--left", os.path.join(SAMPLE_DIR, "left.png"),
+                       "--right", os.path.join(SAMPLE_DIR, "right.png"), "--out", tmp_path / "o", "--no-color")
+    assert rc == 0 and calls[0]["path"] == weights and calls[0]["max_disp"] is None
+    assert sorted(os.listdir(tmp_path / "o")) == ["left.pfm", "left.png"]
+    assert read_pfm(tmp_path / "o" / "left.pfm").shape == (256, 512)
+
+
+def test_folders_are_paired_by_file_name(capsys, fake_loader, tmp_path):
+    weights, _ = fake_loader
+    lefts = {}
+    os.makedirs(tmp_path / "image_3")
+    for i, name in enumerate(["000010_10.png", "000002_10.png"]):
+        lefts[name], right = make_pair(tmp_path / "image_2", name, seed=i)
+        write_image(tmp_path / "image_3" / name, right)
+    rc, stdout, _ = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "image_2",
+                            "--right", tmp_path / "image_3", "--out", tmp_path / "o", "--no-color")
+    assert rc == 0 and "wrote 2 disparity maps" in stdout
+    for name, left in lefts.items():
+        np.testing.assert_array_equal(read_pfm(tmp_path / "o" / name.replace(".png", ".pfm")),
+                                      expected_fake_disparity(left))
+
+
+def test_folders_with_different_names_are_refused(capsys, fake_loader, tmp_path):
+    weights, _ = fake_loader
+    make_pair(tmp_path / "L", "a.png")
+    make_pair(tmp_path / "R", "b.png")
+    rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "L",
+                         "--right", tmp_path / "R", "--out", tmp_path / "o")
+    assert rc == 2
+    assert assert_one_error_line(err) == (
+        f"monsterpp: error: --left {tmp_path / 'L'} and --right {tmp_path / 'R'} must hold the same file names, "
+        f"but a.png is only in {tmp_path / 'L'}"
+    )
+
+
+def test_globs_keep_scene_folders_so_outputs_do_not_collide(capsys, fake_loader, tmp_path):
+    weights, _ = fake_loader
+    lefts = {}
+    for i, scene in enumerate(["Adirondack", "Jadeplant"]):  # the Middlebury layout: SCENE/im0.png, im1.png
+        lefts[scene], right = make_pair(tmp_path / scene, "im0.png", seed=10 + i)
+        write_image(tmp_path / scene / "im1.png", right)
+    rc, _, _ = run_cli(capsys, "predict", "--weights", weights, "--left", f"{tmp_path}/*/im0.png",
+                       "--right", f"{tmp_path}/*/im1.png", "--out", tmp_path / "o")
+    assert rc == 0
+    for scene, left in lefts.items():
+        assert sorted(os.listdir(tmp_path / "o" / scene)) == ["im0.pfm", "im0.png", "im0_color.png"]
+        np.testing.assert_array_equal(read_pfm(tmp_path / "o" / scene / "im0.pfm"), expected_fake_disparity(left))
+
+
+def test_two_left_images_with_one_output_name_are_refused(capsys, fake_loader, tmp_path):
+    weights, _ = fake_loader
+    make_pair(tmp_path / "L", "x.png")
+    make_pair(tmp_path / "L", "x.jpg")
+    rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "L",
+                         "--right", f"{tmp_path}/L/*", "--out", tmp_path / "o")
+    assert rc == 2 and "would both be written as 'x'; rename one of them" in assert_one_error_line(err)
+
+
+# ---------------------------------------------------------------------------------- subcommands
+def test_subcommand_modules_register_and_placeholders(capsys, monkeypatch):
+    seen = {}
+    plugin = types.ModuleType("fake_monsterpp_plugin")
+
+    def run_evaluate(args):
+        seen["split"] = args.split
+        return 0
+
+    def add_parser(subparsers):
+        p = subparsers.add_parser("evaluate", help="fake")
+        p.add_argument("--split", default="val")
+        p.set_defaults(func=run_evaluate)
+
+    plugin.add_parser = add_parser
+    monkeypatch.setitem(sys.modules, "fake_monsterpp_plugin", plugin)
+    monkeypatch.setattr(cli, "SUBCOMMAND_MODULES", {
+        "evaluate": "fake_monsterpp_plugin",
+        "export": "monsterpp.no_such_subpackage.cli",
+        "train": "monsterpp_fake_train_cli_needing_dep",
+    })
+
+    real_import = cli.importlib.import_module
+
+    def fake_import(name):
+        if name == "monsterpp_fake_train_cli_needing_dep":
+            err = ModuleNotFoundError("No module named 'onnxruntime'")
+            err.name = "onnxruntime"
+            raise err
+        return real_import(name)
+
+    monkeypatch.setattr(cli.importlib, "import_module", fake_import)
+    assert cli.main(["evaluate", "--split", "test"]) == 0 and seen["split"] == "test"
+
+    rc = cli.main(["train", "--anything"])
+    assert rc == 2
+    assert assert_one_error_line(capsys.readouterr().err) == (
+        "monsterpp: error: monsterpp train needs the Python module 'onnxruntime', which is not installed; "
+        "install the extras with: pip install -e '.[dev,export,eval]'"
+    )
+    with pytest.raises(SystemExit):  # a subcommand whose module does not exist is simply not there
+        cli.main(["export"])
+    assert "invalid choice: 'export'" in capsys.readouterr().err
+
+
+def test_console_entry_point_runs_without_traceback(tmp_path):
+    env = dict(os.environ)
+    env.pop(cli.WEIGHTS_ENV, None)
+    left = os.path.join(SAMPLE_DIR, "left.png")
+    proc = subprocess.run([sys.executable, "-m", "monsterpp.cli", "predict", "--left", left, "--right", left,
+                           "--out", str(tmp_path)], capture_output=True, text=True, env=env, cwd=REPO_ROOT,
+                          timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("monsterpp: error: no checkpoint given") and "Traceback" not in proc.stderr
