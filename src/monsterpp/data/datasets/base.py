@@ -8,7 +8,8 @@ and decodes a record on ``__getitem__`` into a sample dict::
     valid       : bool (H, W), pixels whose ``disp`` is ground truth
     nocc, occ   : bool (H, W), non-occluded / occluded GT pixels, where the benchmark has them
     obj_map     : uint8 (H, W), KITTI 2015 object map (0 = background)
-    meta        : {"dataset", "name", "index", "left", "right", "disp", ...} (str paths, calib)
+    meta        : {"dataset", "name", "index", "left", "right", "disp", "files": {role: path}},
+                  plus decoded extras such as ``calib`` (MiddleburyCalib) and ``scale``
 
 Valid rules follow the MonSter++ loaders (benchmarks.md A): a dense dataset
 whose reader has no mask uses ``valid = finite & |d| < 512``; sparse datasets
@@ -120,7 +121,7 @@ class StereoDataset:
                                      f"but the image {rec.left} is {left.shape[:2]}")
                 sample[k] = v
             meta["disp"] = rec.disp
-            meta.update({k: v for k, v in rec.extra.items() if isinstance(v, str)})
+        meta["files"] = dict(rec.extra)  # further GT files (masks, calib, camera json) by role
         sample["meta"] = meta
         return sample
 
