@@ -326,7 +326,8 @@ def _load_npy(path: PathLike, what: str) -> np.ndarray:
         arr = np.load(p, allow_pickle=False)
     except (ValueError, OSError, EOFError) as e:
         raise FormatError(f"cannot read {what} {p}: corrupt or truncated .npy ({e})") from None
-    arr = np.squeeze(arr)
+    if arr.ndim == 3 and arr.shape[2] == 1:  # (H, W, 1) files exist; drop only that axis
+        arr = arr[..., 0]
     if arr.ndim != 2 or not np.issubdtype(arr.dtype, np.number):
         raise FormatError(f"{what} {p} must hold a numeric (H, W) array, got {arr.dtype} {arr.shape}")
     return arr
