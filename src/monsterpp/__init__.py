@@ -1,3 +1,36 @@
-"""MonSter++: stereo matching with monocular depth priors."""
+"""MonSter++: stereo matching with monocular depth priors.
+
+Public API::
+
+    model = monsterpp.load_model("Mix_all_large.pth")          # official .pth or our .safetensors
+    disp = monsterpp.predict(model, left_rgb, right_rgb)        # (H, W) float32 disparity in px
+"""
 
 __version__ = "0.1.0"
+
+from .checkpoints import convert_checkpoint, load_model, save_model
+from .config import MonsterConfig, monster_config, rt_config
+from .errors import CheckpointError, InputError, MonsterError
+from .registry import RELEASES, model_config
+
+
+def create_model(name_or_config="monsterpp_vitl", **overrides):
+    """Build an untrained model from a registry name (``monsterpp_vits`` ... ``rt_monsterpp``) or a config."""
+    from .checkpoints import build_model
+
+    cfg = name_or_config if isinstance(name_or_config, MonsterConfig) else model_config(name_or_config, **overrides)
+    return build_model(cfg)
+
+
+def __getattr__(name):
+    # The inference helpers import numpy/PIL-heavy modules; load them on first use.
+    if name in ("predict", "disparity_to_depth", "disparity_to_pointcloud"):
+        from . import inference
+        return getattr(inference, name)
+    raise AttributeError(f"module 'monsterpp' has no attribute {name!r}")
+
+
+__all__ = [
+    "CheckpointError", "InputError", "MonsterConfig", "MonsterError", "RELEASES", "convert_checkpoint",
+    "create_model", "load_model", "model_config", "monster_config", "predict", "rt_config", "save_model",
+]

@@ -191,7 +191,11 @@ def detect_encoder(sd: Mapping[str, torch.Tensor]) -> str:
 
 
 def detect_hidden_dims(sd: Mapping[str, torch.Tensor], variant: str) -> Tuple[int, int, int]:
-    """GRU widths from the context convolutions: ``context_zqr.i`` outputs ``3 * hidden_dims[i]``."""
+    """GRU widths from the context convolutions.
+
+    ``context_zqr.i`` outputs ``3 x`` the hidden width at level i (i = 0 is 1/4); ``hidden_dims``
+    lists the widths from 1/16 to 1/4, as the official configs do (``[32, 64, 96]`` for RT).
+    """
     out = []
     for i in range(3):
         for key in (f"context_zqr_convs.{i}.weight", f"context_zqr.{i}.weight"):
@@ -200,7 +204,7 @@ def detect_hidden_dims(sd: Mapping[str, torch.Tensor], variant: str) -> Tuple[in
                 break
     if len(out) != 3:
         raise CheckpointError("cannot find the three context convolutions ('context_zqr_convs.{0,1,2}')")
-    return tuple(out)  # type: ignore[return-value]
+    return tuple(reversed(out))  # type: ignore[return-value]
 
 
 # ------------------------------------------------------------------------------ conversion

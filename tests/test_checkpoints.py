@@ -1,0 +1,182 @@
+"""Checkpoint loading, conversion and refusal of files that do not fit."""
+
+import json
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import monsterpp
+from monsterpp.checkpoints import (build_model, convert_checkpoint, detect_encoder, detect_variant,
+                                   official_to_ours, ours_to_official, read_state_dict, save_model)
+from monsterpp.config import monster_config, rt_config
+from monsterpp.errors import CheckpointError
+from parity_weights import load_layout, official_state_dict
+
+LAYOUTS = {
+    "monster_vits": monster_config("vits"),
+    "monster_vitb": monster_config("vitb"),
+    "monster_vitl": monster_config("vitl"),
+    "rt_vits": rt_config("vits"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUTS))
+def test_layout_maps_one_to_one(name):
+    """Every official key maps onto exactly one of our tensors with the same shape and dtype, and
+    every one of our tensors is covered (nothing left over either way)."""
+    cfg = LAYOUTS[name]
+    with torch.device("meta"):  # shapes only: no memory for the 390M-parameter ViT-L model
+        model = build_model(cfg)
+    ours = model.state_dict()
+    layout = load_layout(name)
+    mapped = {}
+    for key, shape, dtype in layout:
+        new = official_to_ours(key, cfg.variant)
+        assert new is not None, f"no rule for {key}"
+        assert new not in mapped, f"{key} and {mapped.get(new)} both map to {new}"
+        mapped[new] = key
+        assert new in ours, f"{key} -> {new} is not a parameter of our model"
+        assert list(ours[new].shape) == list(shape), f"{key}: {shape} vs {list(ours[new].shape)}"
+        assert str(ours[new].dtype).replace("torch.", "") == dtype, key
+        assert ours_to_official(new, cfg.variant) == key
+    assert set(ours) == set(mapped), f"not in the official layout: {sorted(set(ours) - set(mapped))[:5]}"
+    assert len(layout) == len(ours)
+
+
+def test_detection_from_keys_and_shapes():
+    assert detect_variant(k for k, _, _ in load_layout("rt_vits")) == "rt"
+    assert detect_variant(k for k, _, _ in load_layout("monster_vitb")) == "monster"
+    for name, enc in (("monster_vits", "vits"), ("monster_vitb", "vitb"), ("monster_vitl", "vitl")):
+        shapes = {k: torch.empty(s, device="meta") for k, s, _ in load_layout(name) if "patch_embed" in k}
+        assert detect_encoder(shapes) == enc
+    with pytest.raises(CheckpointError, match="neither MonSter"):
+        detect_variant(["backbone.conv1.weight"])
+
+
+@pytest.fixture(scope="module")
+def rt_official():
+    return official_state_dict("rt_vits", seed=8)
+
+
+@pytest.mark.parametrize("wrap", ["plain", "state_dict", "ckpt", "model", "module_prefix", "nested"])
+def test_wrappers_and_prefixes(tmp_path, rt_official, wrap):
+    sd = rt_official
+    if wrap == "state_dict":
+        obj = {"state_dict": sd, "optimizer": {}}
+    elif wrap == "ckpt":
+        obj = {"ckpt": sd, "step": 3}
+    elif wrap == "model":
+        obj = {"model": sd}
+    elif wrap == "module_prefix":
+        obj = {f"module.{k}": v for k, v in sd.items()}
+    elif wrap == "nested":
+        obj = {"state_dict": {f"module.{k}": v for k, v in sd.items()}}
+    else:
+        obj = sd
+    path = tmp_path / "KITTI_2015.pth"
+    torch.save(obj, path)
+    model = monsterpp.load_model(path)
+    assert model.config.variant == "rt" and model.config.encoder == "vits"
+    assert model.config.hidden_dims == (32, 64, 96)
+    assert not model.training
+    key = "update_block_list.2.gru04.convq.bias"
+    assert torch.equal(model.state_dict()[official_to_ours(key, "rt")], sd[key])
+
+
+def test_release_settings_by_file_name_and_override(tmp_path, rt_official):
+    for name, expected in (("Zero_shot.pth", 416), ("KITTI_2012.pth", 192), ("my_finetune.pth", 192)):
+        path = tmp_path / name
+        torch.save(rt_official, path)
+        assert monsterpp.load_model(path).config.max_disp == expected
+    assert monsterpp.load_model(tmp_path / "Zero_shot.pth", max_disp=256, iters=8).config.max_disp == 256
+    assert monsterpp.RELEASES["Middlebury_large.pth"].config.max_disp == 768
+    assert monsterpp.RELEASES["Mix_all_large.pth"].config.max_disp == 416
+
+
+def test_refuses_checkpoint_that_does_not_fit(tmp_path, rt_official):
+    sd = dict(rt_official)
+    del sd["update_block_mix_mono.disp_head.conv2.bias"]
+    sd["extra_head.weight"] = torch.zeros(3)
+    sd["classifier.weight"] = torch.zeros(1, 8, 3, 3, 1)
+    path = tmp_path / "broken.pth"
+    torch.save(sd, path)
+    with pytest.raises(CheckpointError) as err:
+        monsterpp.load_model(path)
+    msg = str(err.value)
+    assert "broken.pth does not fit RT-MonSter++" in msg
+    assert "1 missing: gru_sga.disp_head.conv2.bias" in msg
+    assert "1 unexpected: extra_head.weight" in msg
+    assert "classifier.weight: checkpoint (1, 8, 3, 3, 1) vs model (1, 8, 3, 3, 3)" in msg
+
+
+def test_refuses_unreadable_and_unsafe_files(tmp_path):
+    with pytest.raises(FileNotFoundError, match="checkpoint not found"):
+        monsterpp.load_model(tmp_path / "nope.pth")
+    corrupt = tmp_path / "corrupt.pth"
+    corrupt.write_bytes(b"PK\x03\x04 this is not a checkpoint")
+    with pytest.raises(CheckpointError, match="corrupt.pth: cannot be read"):
+        monsterpp.load_model(corrupt)
+
+    class Evil:
+        def __reduce__(self):
+            return (print, ("code ran",))
+
+    evil = tmp_path / "evil.pth"
+    with open(evil, "wb") as f:
+        pickle.dump({"state_dict": Evil()}, f)
+    with pytest.raises(CheckpointError, match="weights_only=True"):
+        monsterpp.load_model(evil)
+    notsd = tmp_path / "list.pth"
+    torch.save([1, 2, 3], notsd)
+    with pytest.raises(CheckpointError, match="no state dict found"):
+        monsterpp.load_model(notsd)
+    bad_st = tmp_path / "bad.safetensors"
+    bad_st.write_bytes(b"\x00" * 20)
+    with pytest.raises(CheckpointError, match="not a readable safetensors"):
+        monsterpp.load_model(bad_st)
+
+
+def test_safetensors_and_official_round_trip(tmp_path, rt_official):
+    src = tmp_path / "Zero_shot.pth"
+    torch.save({"state_dict": rt_official}, src)
+    ours = convert_checkpoint(src, tmp_path / "rt.safetensors")
+    cfg = json.loads(ours.with_suffix(".json").read_text())
+    assert cfg["variant"] == "rt" and cfg["max_disp"] == 416 and cfg["hidden_dims"] == [32, 64, 96]
+    model = monsterpp.load_model(ours)
+    assert model.config.max_disp == 416  # from the embedded config, not from the file name
+    back = convert_checkpoint(ours, tmp_path / "back.pth")
+    sd_back = torch.load(back, weights_only=True)
+    assert set(sd_back) == set(rt_official)
+    assert all(torch.equal(sd_back[k], rt_official[k]) for k in rt_official)
+
+    torch.manual_seed(0)
+    left, right = torch.rand(2, 1, 3, 64, 128) * 255
+    a = monsterpp.load_model(src)(left, right)
+    b = model(left, right)
+    assert torch.equal(a, b)
+
+
+def test_save_is_atomic_and_keeps_old_file_on_failure(tmp_path, monkeypatch):
+    model = build_model(rt_config("vits"))
+    path = save_model(model, tmp_path / "m.safetensors")
+    before = path.read_bytes()
+    import safetensors.torch as st
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(st, "save_file", boom)
+    with pytest.raises(RuntimeError, match="disk full"):
+        save_model(model, path)
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")] == []
+
+
+def test_create_model_registry():
+    m = monsterpp.create_model("rt_monsterpp", max_disp=256)
+    assert m.config.variant == "rt" and m.config.max_disp == 256
+    with pytest.raises(ValueError, match="unknown model"):
+        monsterpp.create_model("nonexistent")
