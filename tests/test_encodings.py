@@ -37,7 +37,8 @@ def test_uint16_encodings(tmp_path):
     p = _png(tmp_path / "d.png", raw)
     np.testing.assert_allclose(E.read_crestereo_disparity(p), [[0, 1, 200]])
     d, v = E.read_instereo2k_disparity(p)
-    np.testing.assert_allclose(d, [[0, 0.32, 64]]) and np.testing.assert_array_equal(v, [[False, True, True]])
+    np.testing.assert_allclose(d, [[0, 0.32, 64]])
+    np.testing.assert_array_equal(v, [[False, True, True]])
     np.testing.assert_allclose(E.read_drivingstereo_disparity(p)[0], [[0, 0.125, 25]])
     np.testing.assert_allclose(E.read_drivingstereo_disparity(p, full_size=True)[0], [[0, 0.25, 50]])
 
@@ -45,7 +46,8 @@ def test_uint16_encodings(tmp_path):
 def test_depth_conversions(tmp_path):
     np.save(tmp_path / "d.npy", np.array([[1.0, 8.0, 0.0]], np.float32))
     d, v = E.read_tartanair_disparity(tmp_path / "d.npy")
-    np.testing.assert_allclose(d, [[80.0, 10.0, 0.0]]) and np.testing.assert_array_equal(v, [[True, True, False]])
+    np.testing.assert_allclose(d, [[80.0, 10.0, 0.0]])
+    np.testing.assert_array_equal(v, [[True, True, False]])
     # VKITTI2: 1000 cm -> 10 m; 65535 (sky, 655.35 m) is invalid
     d, v = E.read_vkitti2_disparity(_png(tmp_path / "v.png", np.array([[1000, 65535]], np.uint16)))
     np.testing.assert_allclose(d[0, 0], 725.0087 * 0.532725 / 10.0, rtol=1e-6)
@@ -54,9 +56,10 @@ def test_depth_conversions(tmp_path):
     cam = tmp_path / "_camera_settings.json"
     cam.write_text(json.dumps({"camera_settings": [{"intrinsic_settings": {"fx": 768.0}}]}))
     d, v = E.read_fallingthings_disparity(_png(tmp_path / "f.png", np.array([[4800, 0]], np.uint16)), cam)
-    np.testing.assert_allclose(d, [[96.0, 0.0]]) and np.testing.assert_array_equal(v, [[True, False]])
+    np.testing.assert_allclose(d, [[96.0, 0.0]])
+    np.testing.assert_array_equal(v, [[True, False]])
     assert E.kenburns_focal(90.0) == pytest.approx(256.0)
-    z = E.disparity_to_depth(np.array([[10.0, -5.0]]), 100.0, 2.0, doffs=10.0)
+    z = E.disparity_to_depth(np.array([[10.0, -15.0]]), 100.0, 2.0, doffs=10.0)
     assert z[0, 0] == pytest.approx(10.0) and np.isinf(z[0, 1])
     assert E.depth_to_disparity(np.array([[10.0]]), 100.0, 2.0, doffs=10.0)[0][0, 0] == pytest.approx(10.0)
     raw = np.array([[np.float16(2.5).view(np.uint16)]], np.uint16)
