@@ -319,3 +319,21 @@ def test_console_entry_point_runs_without_traceback(tmp_path):
                           timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.startswith("monsterpp: error: no checkpoint given") and "Traceback" not in proc.stderr
+
+
+def test_predict_with_a_real_random_weight_rt_checkpoint(capsys, monkeypatch, tmp_path):
+    """The real loader and model behind the CLI: an official-layout RT-MonSter++ file, random weights."""
+    import torch
+    from parity_weights import official_state_dict  # the lead's deterministic official-layout weights
+
+    monkeypatch.delenv(cli.WEIGHTS_ENV, raising=False)
+    torch.save(official_state_dict("rt_vits", 0), tmp_path / "Zero_shot.pth")
+    for side in ("left", "right"):  # a crop that needs padding on both axes
+        img = np.asarray(Image.open(os.path.join(SAMPLE_DIR, f"{side}.png")))[:70, :100]
+        write_image(tmp_path / f"{side}.png", np.ascontiguousarray(img))
+    rc, _, err = run_cli(capsys, "predict", "--weights", tmp_path / "Zero_shot.pth", "--left", tmp_path / "left.png",
+                         "--right", tmp_path / "right.png", "--out", tmp_path / "o", "--iters", 4, "--device", "cpu")
+    assert rc == 0, err
+    disp = read_pfm(tmp_path / "o" / "left.pfm")
+    assert disp.shape == (70, 100) and np.isfinite(disp).all()
+    assert np.asarray(Image.open(tmp_path / "o" / "left_color.png")).shape == (70, 100, 3)

@@ -32,7 +32,8 @@ WEIGHTS_ENV = "MONSTERPP_WEIGHTS"
 RELEASE_HINT = (
     "the released checkpoints (MonSter++: Mix_all_large.pth, KITTI_large.pth, ETH3D_large.pth, "
     "Middlebury_large.pth; RT-MonSter++: KITTI_2012.pth, KITTI_2015.pth, Zero_shot.pth) are linked from "
-    "the README of the official MonSter-plusplus GitHub repository (see README.md, 'Checkpoints')"
+    "the README of the official MonSter-plusplus GitHub repository, github.com/Junda24/MonSter-plusplus "
+    "(files on Hugging Face: cjd24/MonSter-plusplus); see README.md, 'Checkpoints'"
 )
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff", ".webp")
 
