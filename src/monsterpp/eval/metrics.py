@@ -394,7 +394,7 @@ class MiddleburyAccumulator:
         if pred.ndim != 2 or gt.ndim != 2:
             raise ValueError("Middlebury prediction and GT must be (H, W) arrays")
         scale = int(round(gt.shape[1] / pred.shape[1]))
-        if scale not in (1, 2, 4):
+        if scale not in (1, 2, 4) or abs(pred.shape[1] * scale - gt.shape[1]) >= scale:
             raise ValueError(f"prediction width {pred.shape[1]} is not 1/1, 1/2 or 1/4 of GT width {gt.shape[1]}")
         if scale > 1 or pred.shape != gt.shape:
             pred = _replicate(pred, gt.shape, scale)
@@ -437,8 +437,8 @@ class MiddleburyAccumulator:
         if not self.images:
             return res
         w = np.array([wt for _, wt, _ in self.images])
-        for k in self.images[0][2]:
-            v = np.array([m[k] for _, _, m in self.images])
+        for k in dict.fromkeys(k for _, _, m in self.images for k in m):
+            v = np.array([m.get(k, np.nan) for _, _, m in self.images])
             ok = np.isfinite(v)
             res[k] = float((v[ok] * w[ok]).sum() / w[ok].sum()) if ok.any() else float("nan")
         return res
@@ -497,8 +497,8 @@ class ETH3DAccumulator:
         """Mean over images of each per-image number (images lacking it are skipped)."""
         res: Dict[str, float] = {"n_images": len(self.images)}
         if self.images:
-            for k in self.images[0][1]:
-                v = np.array([m[k] for _, m in self.images])
+            for k in dict.fromkeys(k for _, m in self.images for k in m):
+                v = np.array([m.get(k, np.nan) for _, m in self.images])
                 res[k] = float(v[np.isfinite(v)].mean()) if np.isfinite(v).any() else float("nan")
         return res
 
