@@ -48,11 +48,13 @@ def assert_one_error_line(err: str) -> str:
     return lines[0]
 
 
-def make_pair(folder, name, h=40, w=70, seed=0):
-    os.makedirs(folder, exist_ok=True)
-    left, right = random_rgb(h, w, seed), random_rgb(h, w, seed + 100)
-    write_image(os.path.join(folder, name), left)
-    return left, right
+def make_pair(left_path, right_path, h=40, w=70, seed=0):
+    """Write a random pair (creating folders); returns the left image."""
+    left = random_rgb(h, w, seed)
+    for path, img in ((left_path, left), (right_path, random_rgb(h, w, seed + 100))):
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        write_image(path, img)
+    return left
 
 
 # ---------------------------------------------------------------------------------------- errors
@@ -217,10 +219,8 @@ def test_predict_env_weights_and_no_color(capsys, fake_loader, monkeypatch, tmp_
 def test_folders_are_paired_by_file_name(capsys, fake_loader, tmp_path):
     weights, _ = fake_loader
     lefts = {}
-    os.makedirs(tmp_path / "image_3")
     for i, name in enumerate(["000010_10.png", "000002_10.png"]):
-        lefts[name], right = make_pair(tmp_path / "image_2", name, seed=i)
-        write_image(tmp_path / "image_3" / name, right)
+        lefts[name] = make_pair(tmp_path / "image_2" / name, tmp_path / "image_3" / name, seed=i)
     rc, stdout, _ = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "image_2",
                             "--right", tmp_path / "image_3", "--out", tmp_path / "o", "--no-color")
     assert rc == 0 and "wrote 2 disparity maps" in stdout
@@ -231,8 +231,7 @@ def test_folders_are_paired_by_file_name(capsys, fake_loader, tmp_path):
 
 def test_folders_with_different_names_are_refused(capsys, fake_loader, tmp_path):
     weights, _ = fake_loader
-    make_pair(tmp_path / "L", "a.png")
-    make_pair(tmp_path / "R", "b.png")
+    make_pair(tmp_path / "L" / "a.png", tmp_path / "R" / "b.png")
     rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "L",
                          "--right", tmp_path / "R", "--out", tmp_path / "o")
     assert rc == 2
@@ -246,8 +245,7 @@ def test_globs_keep_scene_folders_so_outputs_do_not_collide(capsys, fake_loader,
     weights, _ = fake_loader
     lefts = {}
     for i, scene in enumerate(["Adirondack", "Jadeplant"]):  # the Middlebury layout: SCENE/im0.png, im1.png
-        lefts[scene], right = make_pair(tmp_path / scene, "im0.png", seed=10 + i)
-        write_image(tmp_path / scene / "im1.png", right)
+        lefts[scene] = make_pair(tmp_path / scene / "im0.png", tmp_path / scene / "im1.png", seed=10 + i)
     rc, _, _ = run_cli(capsys, "predict", "--weights", weights, "--left", f"{tmp_path}/*/im0.png",
                        "--right", f"{tmp_path}/*/im1.png", "--out", tmp_path / "o")
     assert rc == 0
@@ -258,10 +256,10 @@ def test_globs_keep_scene_folders_so_outputs_do_not_collide(capsys, fake_loader,
 
 def test_two_left_images_with_one_output_name_are_refused(capsys, fake_loader, tmp_path):
     weights, _ = fake_loader
-    make_pair(tmp_path / "L", "x.png")
-    make_pair(tmp_path / "L", "x.jpg")
+    make_pair(tmp_path / "L" / "x.png", tmp_path / "R" / "1.png")
+    make_pair(tmp_path / "L" / "x.jpg", tmp_path / "R" / "2.png")
     rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "L",
-                         "--right", f"{tmp_path}/L/*", "--out", tmp_path / "o")
+                         "--right", f"{tmp_path}/R/*", "--out", tmp_path / "o")
     assert rc == 2 and "would both be written as 'x'; rename one of them" in assert_one_error_line(err)
 
 

@@ -64,14 +64,14 @@ def atomic_write(path: PathLike) -> Iterator[IO[bytes]]:
         raise
 
 
-def _read_bytes(path: PathLike, what: str) -> bytes:
+def _existing_file(path: PathLike, what: str) -> str:
+    """``path`` as a string, after checking that it names a file (``what`` says which, in the error)."""
     p = os.fspath(path)
     if not os.path.exists(p):
         raise FileNotFoundError(f"{what} not found: {p}")
     if os.path.isdir(p):
         raise FormatError(f"{what} {p} is a directory, not a file")
-    with open(p, "rb") as f:
-        return f.read()
+    return p
 
 
 # ----------------------------------------------------------------------------------------------- PFM
@@ -88,8 +88,9 @@ def read_pfm(path: PathLike) -> np.ndarray:
         Infinite values (Middlebury marks unknown disparity with ``inf``) are returned as they are.
         The magnitude of the scale line is ignored, as every stereo benchmark's own reader does.
     """
-    p = os.fspath(path)
-    data = _read_bytes(p, "PFM file")
+    p = _existing_file(path, "PFM file")
+    with open(p, "rb") as f:
+        data = f.read()
     if data[:2] not in (b"PF", b"Pf"):
         raise FormatError(f"{p} is not a PFM file: it starts with {data[:2]!r}, expected b'PF' or b'Pf'")
     m = _PFM_HEADER.match(data[:512])
@@ -154,11 +155,7 @@ _SIXTEEN_BIT_MODES = ("I;16", "I;16B", "I;16L", "I;16N")
 
 def _open_image(path: PathLike, what: str) -> Image.Image:
     """Open and fully decode an image, turning every decoder failure into one clear error."""
-    p = os.fspath(path)
-    if not os.path.exists(p):
-        raise FileNotFoundError(f"{what} not found: {p}")
-    if os.path.isdir(p):
-        raise FormatError(f"{what} {p} is a directory, not a file")
+    p = _existing_file(path, what)
     try:
         with Image.open(p) as img:
             img.load()  # decode now: a truncated file fails here, not later in a conversion
