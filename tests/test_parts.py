@@ -107,9 +107,21 @@ def test_alignment_matches_least_squares_per_sample():
         assert torch.allclose(out[i].double(), ref, atol=1e-4), (out[i] - ref).abs().max()
 
 
+def test_alignment_solvers_agree_when_well_conditioned():
+    torch.manual_seed(3)
+    mono = torch.rand(2, 1, 20, 30) * 2 + 0.5
+    stereo = 30 * mono + 5 + torch.randn_like(mono)
+    a = align_scale_shift(mono, stereo, solver="stable")
+    b = align_scale_shift(mono, stereo, solver="official")
+    assert torch.allclose(a, b, rtol=1e-5, atol=1e-4)
+    with pytest.raises(ValueError, match="solver"):
+        align_scale_shift(mono, stereo, solver="magic")
+
+
 def test_alignment_empty_mask_gives_zero_like_official():
     mono = torch.full((1, 1, 4, 4), 0.001)  # all below the 1e-2 floor
-    assert torch.equal(align_scale_shift(mono, torch.ones_like(mono)), torch.zeros_like(mono))
+    for solver in ("stable", "official"):
+        assert torch.equal(align_scale_shift(mono, torch.ones_like(mono), solver=solver), torch.zeros_like(mono))
 
 
 def test_disp_warp_reproduces_official_convention():
@@ -131,6 +143,9 @@ def test_schedules():
     assert schedule(7) == (0, 0)
     assert schedule(5) == (0, None)  # official: no alignment with fewer than 7 iterations
     assert rt_schedule(4) == (1, 1, 2) and rt_schedule(8) == (2, 2, 4)
+    assert rt_schedule(4, test_mode=True) == (1, 1, 2)
+    with pytest.warns(UserWarning, match="fixed"):
+        assert rt_schedule(8, test_mode=True) == (1, 1, 2)
     with pytest.raises(InputError, match="iters >= 4"):
         rt_schedule(3)
 

@@ -101,15 +101,25 @@ class ContextTransfer(nn.Module):
         ]
 
 
+def neighbourhood3x3(x: torch.Tensor) -> torch.Tensor:
+    """The 3x3 neighbourhood of every pixel, zero padded: ``(B, 1, h, w) -> (B, 9, h, w)``.
+
+    Same values and channel order as ``F.unfold(x, 3, padding=1)`` (row-major over the window),
+    written as shifted slices so it exports to ONNX and compiles without an im2col kernel.
+    """
+    h, w = x.shape[-2:]
+    p = F.pad(x, (1, 1, 1, 1))
+    return torch.cat([p[:, :, dy:dy + h, dx:dx + w] for dy in range(3) for dx in range(3)], dim=1)
+
+
 def context_upsample(disp_low: torch.Tensor, weights: torch.Tensor, factor: int = 4) -> torch.Tensor:
     """Convex upsampling: each output pixel mixes the 3x3 neighbourhood of its low-res pixel.
 
     ``disp_low (B, 1, h, w)``, ``weights (B, 9, factor*h, factor*w)`` (softmax over 9) ->
     ``(B, 1, factor*h, factor*w)``. The caller scales disparities to the new resolution.
     """
-    b, c, h, w = disp_low.shape
-    patches = F.unfold(disp_low, 3, 1, 1).reshape(b, -1, h, w)
-    patches = F.interpolate(patches, (h * factor, w * factor), mode="nearest")
+    h, w = disp_low.shape[-2:]
+    patches = F.interpolate(neighbourhood3x3(disp_low), (h * factor, w * factor), mode="nearest")
     return (patches * weights).sum(1, keepdim=True)
 
 

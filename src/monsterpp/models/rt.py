@@ -8,6 +8,7 @@ the stereo estimate at every iteration of every stage and conditions each GRU up
 
 from __future__ import annotations
 
+import warnings
 from typing import List, Optional, Tuple, Union
 
 import torch
@@ -31,13 +32,18 @@ IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
-def rt_schedule(iters: int) -> Tuple[int, int, int]:
-    """GRU iterations at (1/16, 1/8, 1/4): ``(iters // 4, iters // 4, iters // 2)``.
+def rt_schedule(iters: int, test_mode: bool = False) -> Tuple[int, int, int]:
+    """GRU iterations at (1/16, 1/8, 1/4), as the official model runs them.
 
-    The official model uses this in training and always (1, 1, 2) at test time, which is the
-    same for its default ``iters = 4``; here the rule applies in both modes so that ``iters``
-    means the same thing everywhere.
+    Training: ``(iters // 4, iters // 4, iters // 2)``. Inference: always ``(1, 1, 2)``, the
+    schedule the released real-time checkpoints are evaluated with, whatever ``iters`` is (the
+    official model ignores it there; so does this one, with a warning).
     """
+    if test_mode:
+        if iters != 4:
+            warnings.warn(f"RT-MonSter++ runs its fixed (1, 1, 2) inference schedule; iters={iters} "
+                          "only changes training-mode (test_mode=False) forwards", stacklevel=3)
+        return 1, 1, 2
     if iters < 4:
         raise InputError(f"RT-MonSter++ needs iters >= 4 (one update per coarse stage), got {iters}")
     return iters // 4, iters // 4, iters // 2
@@ -137,7 +143,7 @@ class RTMonSter(nn.Module):
         if hgt % 32 or wid % 32:
             raise InputError(f"H and W must be multiples of 32 (pad the images), got {hgt}x{wid}")
         iters = self.config.iters if iters is None else int(iters)
-        n_iters = rt_schedule(iters)
+        n_iters = rt_schedule(iters, test_mode)
         max_disp = self.config.max_disp if max_disp is None else int(max_disp)
         if max_disp < 32 or max_disp % 32:
             raise InputError(f"max_disp must be a positive multiple of 32, got {max_disp}")

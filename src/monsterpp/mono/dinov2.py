@@ -138,23 +138,22 @@ class DinoVisionTransformer(nn.Module):
     def interpolate_pos_encoding(self, n_tokens: int, h: int, w: int) -> torch.Tensor:
         """Position embeddings for an ``h x w`` pixel input, ``(1, 1 + h/14 * w/14, D)``.
 
-        Bicubic resampling of the 37 x 37 grid by a scale *factor* with DINOv2's +0.1 offset:
-        the released weights were trained with exactly this resampling, so sampling positions
-        must match (resampling to a target size would shift them slightly).
+        DINOv2 resamples its 37 x 37 grid bicubically by a scale *factor* ``(h/14 + 0.1) / 37``
+        (not to a target size), and the released weights were trained with exactly these
+        sampling positions. The resampling is written as two small interpolation matrices, which
+        gives PyTorch's bicubic kernel's values while keeping the output size symbolic for export.
         """
         n_grid = self.pos_embed.shape[1] - 1
         if n_tokens - 1 == n_grid and h == w:
             return self.pos_embed
+        side = int(math.sqrt(n_grid))
+        gh, gw = h // self.patch_size, w // self.patch_size
         pos = self.pos_embed.float()
-        cls_pos, patch_pos = pos[:, :1], pos[:, 1:]
-        side = math.sqrt(n_grid)
-        gh = h // self.patch_size + 0.1
-        gw = w // self.patch_size + 0.1
-        patch_pos = patch_pos.reshape(1, int(side), int(side), -1).permute(0, 3, 1, 2)
-        patch_pos = F.interpolate(patch_pos, scale_factor=(gh / side, gw / side), mode="bicubic",
-                                  antialias=False)
-        patch_pos = patch_pos.permute(0, 2, 3, 1).reshape(1, -1, self.embed_dim)
-        return torch.cat((cls_pos, patch_pos), dim=1).to(self.pos_embed.dtype)
+        patch = pos[0, 1:].reshape(side, side, -1)
+        rows = _bicubic_matrix(gh, side, (gh + 0.1) / side, pos.device)  # (gh, side)
+        cols = _bicubic_matrix(gw, side, (gw + 0.1) / side, pos.device)  # (gw, side)
+        patch = torch.einsum("ys,stc,xt->yxc", rows, patch, cols).reshape(1, gh * gw, -1)
+        return torch.cat((pos[:, :1], patch), dim=1).to(self.pos_embed.dtype)
 
     def get_intermediate_layers(self, x: torch.Tensor, layers: Sequence[int]) -> List[torch.Tensor]:
         h, w = x.shape[-2:]
@@ -170,6 +169,24 @@ class DinoVisionTransformer(nn.Module):
             if i >= max(layers):
                 break  # later blocks do not contribute to any requested output
         return outputs
+
+
+def _bicubic_matrix(n_out, n_in: int, scale_factor, device) -> torch.Tensor:
+    """``(n_out, n_in)`` weights of 1-D bicubic resampling by ``scale_factor`` (A = -0.75,
+    half-pixel centres, edge-clamped taps): the rule of ``F.interpolate(mode="bicubic",
+    scale_factor=..., align_corners=False)``."""
+    a = -0.75
+    dst = torch.arange(n_out, device=device, dtype=torch.float32)
+    src = (dst + 0.5) * (1.0 / scale_factor) - 0.5
+    base = torch.floor(src)
+    t = (src - base).unsqueeze(1)  # (n_out, 1)
+    dist = torch.cat([t + 1, t, 1 - t, 2 - t], dim=1)  # distance to taps base-1 .. base+2
+    near = ((a + 2) * dist - (a + 3)) * dist * dist + 1
+    far = ((a * dist - 5 * a) * dist + 8 * a) * dist - 4 * a
+    weights = torch.where(dist <= 1, near, far)  # (n_out, 4)
+    taps = (base.unsqueeze(1) + torch.arange(-1, 3, device=device, dtype=torch.float32)).clamp(0, n_in - 1).long()
+    # Clamped taps can repeat (at the borders); scatter-add sums their weights as the kernel does.
+    return torch.zeros(n_out, n_in, device=device, dtype=torch.float32).scatter_add_(1, taps, weights)
 
 
 def build_vit(encoder: str) -> DinoVisionTransformer:

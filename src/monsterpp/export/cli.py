@@ -1,0 +1,45 @@
+"""``monsterpp export``: write a deployable ONNX graph of a checkpoint."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ..checkpoints import load_model
+    from .onnx import export_onnx, verify_onnx
+
+    model = load_model(args.weights, device="cpu", max_disp=args.max_disp, iters=args.iters)
+    out = Path(args.out) if args.out else Path(args.weights).with_suffix(
+        f".{args.height}x{args.width}{'.dyn' if args.dynamic_shape else ''}.onnx")
+    name = "RT-MonSter++" if model.config.variant == "rt" else "MonSter++"
+    print(f"exporting {name} ({model.config.encoder}, iters={model.config.iters}, max_disp={model.config.max_disp}) "
+          f"at {args.height}x{args.width}{' with dynamic shape' if args.dynamic_shape else ''} -> {out}")
+    export_onnx(model, out, args.height, args.width, dynamic_shape=args.dynamic_shape, opset=args.opset)
+    if args.verify:
+        r = verify_onnx(out, model, args.height, args.width)
+        print(f"onnxruntime vs PyTorch on a fresh input: mean |diff| {r['mean_abs_diff']:.2e} px, "
+              f"max {r['max_abs_diff']:.2e} px")
+    print(f"wrote {out}")
+    return 0
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "export", help="export a checkpoint for deployment (ONNX)",
+        description="Export MonSter++ / RT-MonSter++ to ONNX. Inputs of the graph: left, right float32 "
+                    "(B, 3, H, W) RGB in [0, 255], H and W multiples of 32; output: disparity (B, 1, H, W).")
+    p.add_argument("--weights", required=True, help="official .pth or monsterpp .safetensors checkpoint")
+    p.add_argument("--format", choices=["onnx"], default="onnx")
+    p.add_argument("--height", type=int, required=True, help="example/fixed input height (multiple of 32)")
+    p.add_argument("--width", type=int, required=True, help="example/fixed input width (multiple of 32)")
+    p.add_argument("--dynamic-shape", action="store_true", help="symbolic batch-free H and W (multiples of 32)")
+    p.add_argument("--iters", type=int, default=None, help="GRU iterations baked into the graph")
+    p.add_argument("--max-disp", type=int, default=None, help="disparity range baked into the graph")
+    p.add_argument("--opset", type=int, default=18)
+    p.add_argument("--out", default=None, help="output .onnx path (default: next to the weights)")
+    p.add_argument("--no-verify", dest="verify", action="store_false",
+                   help="skip the onnxruntime-vs-PyTorch check on a fresh input")
+    p.set_defaults(func=_run)

@@ -1,0 +1,144 @@
+"""ONNX export through ``torch.export`` (the dynamo exporter) and an onnxruntime check.
+
+The exported graph takes ``left``, ``right`` float32 ``(B, 3, H, W)`` RGB in [0, 255] (H, W
+multiples of 32; pad as :class:`monsterpp.inference.InputPadder` does) and returns
+``disparity`` ``(B, 1, H, W)``. Iterations and the disparity range are fixed at export time.
+
+Export works because the forward pass has no host synchronisation: the monocular alignment is
+tensor arithmetic, loops run over Python integers derived from shapes, and every op has an ONNX
+counterpart (grid_sample -> GridSample, convex upsampling without im2col).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Dict, Optional, Union
+
+import torch
+import torch.nn as nn
+
+from ..errors import InputError, MonsterError
+
+
+class _Exportable(nn.Module):
+    """Freezes ``iters`` / ``max_disp`` and the test-mode return type for tracing."""
+
+    def __init__(self, model: nn.Module, iters: int, max_disp: int) -> None:
+        super().__init__()
+        self.model = model
+        self.iters = iters
+        self.max_disp = max_disp
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        return self.model(left, right, iters=self.iters, test_mode=True, max_disp=self.max_disp)
+
+
+def _require(module: str):
+    try:
+        return __import__(module)
+    except ImportError:
+        raise MonsterError(f"ONNX export needs the '{module}' package: pip install 'monsterpp[export]'") from None
+
+
+def export_onnx(
+    model: nn.Module,
+    path: Union[str, os.PathLike],
+    height: int,
+    width: int,
+    *,
+    iters: Optional[int] = None,
+    max_disp: Optional[int] = None,
+    dynamic_shape: bool = False,
+    batch_size: int = 1,
+    opset: int = 18,
+) -> Path:
+    """Export ``model`` to ONNX at ``height`` x ``width`` and write it atomically to ``path``.
+
+    ``dynamic_shape=True`` makes batch, height and width symbolic (height and width stay
+    multiples of 32; the example size must then be at least 64 x 64). Returns the path.
+    """
+    _require("onnx")
+    _require("onnxscript")
+    if height % 32 or width % 32 or height <= 0 or width <= 0:
+        raise InputError(f"export size must be positive multiples of 32, got {height}x{width}")
+    cfg = model.config
+    iters = cfg.iters if iters is None else int(iters)
+    max_disp = cfg.max_disp if max_disp is None else int(max_disp)
+    wrapper = _Exportable(model.eval(), iters, max_disp).eval()
+    device = next(model.parameters()).device
+    g = torch.Generator().manual_seed(0)
+    left = (torch.rand(batch_size, 3, height, width, generator=g) * 255).to(device)
+    right = torch.roll(left, shifts=-4, dims=-1)
+
+    kwargs: Dict = {}
+    if dynamic_shape:
+        from torch.export import Dim
+
+        if height < 64 or width < 64:
+            raise InputError("dynamic-shape export needs an example size of at least 64x64")
+        # Multiples of 32 keep every pyramid level integral; the bounds are generous, not a promise
+        # that such sizes fit in memory.
+        hs = Dim("h32", min=2, max=256)
+        ws = Dim("w32", min=2, max=256)
+        spec = {2: 32 * hs, 3: 32 * ws}
+        kwargs["dynamic_shapes"] = (spec, spec)
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=f".{path.name}.", suffix=".tmp.onnx")
+    os.close(fd)
+    try:
+        with torch.inference_mode(False), torch.no_grad():
+            program = torch.onnx.export(
+                wrapper, (left, right), dynamo=True, opset_version=opset, input_names=["left", "right"],
+                output_names=["disparity"], verbose=False, **kwargs,
+            )
+        # Weights inline when they fit a protobuf (< 2 GiB): a single self-contained file.
+        program.save(tmp, external_data=False)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def verify_onnx(
+    path: Union[str, os.PathLike],
+    model: nn.Module,
+    height: int,
+    width: int,
+    *,
+    iters: Optional[int] = None,
+    max_disp: Optional[int] = None,
+    batch_size: int = 1,
+    seed: int = 123,
+) -> Dict[str, float]:
+    """Run the exported graph with onnxruntime (CPU) and the PyTorch model on fresh random inputs.
+
+    Returns ``{"mean_abs_diff", "max_abs_diff", "onnx_seconds", "torch_seconds"}`` in pixels/seconds.
+    """
+    ort = _require("onnxruntime")
+    import numpy as np
+
+    cfg = model.config
+    iters = cfg.iters if iters is None else int(iters)
+    max_disp = cfg.max_disp if max_disp is None else int(max_disp)
+    g = torch.Generator().manual_seed(seed)
+    left = torch.rand(batch_size, 3, height, width, generator=g) * 255
+    right = torch.roll(left, shifts=-6, dims=-1)
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    t = time.perf_counter()
+    out = sess.run(["disparity"], {"left": left.numpy(), "right": right.numpy()})[0]
+    t_onnx = time.perf_counter() - t
+    device = next(model.parameters()).device
+    t = time.perf_counter()
+    with torch.inference_mode():
+        ref = model(left.to(device), right.to(device), iters=iters, test_mode=True, max_disp=max_disp).cpu().numpy()
+    t_torch = time.perf_counter() - t
+    diff = np.abs(out - ref)
+    return {"mean_abs_diff": float(diff.mean()), "max_abs_diff": float(diff.max()),
+            "onnx_seconds": t_onnx, "torch_seconds": t_torch}
