@@ -117,7 +117,7 @@ def test_refuses_unreadable_and_unsafe_files(tmp_path):
         monsterpp.load_model(tmp_path / "nope.pth")
     corrupt = tmp_path / "corrupt.pth"
     corrupt.write_bytes(b"PK\x03\x04 this is not a checkpoint")
-    with pytest.raises(CheckpointError, match="corrupt.pth: cannot be read"):
+    with pytest.raises(CheckpointError, match=r"corrupt.pth: cannot be read as a PyTorch checkpoint \(corrupt or truncated file\)"):
         monsterpp.load_model(corrupt)
 
     class Evil:
@@ -127,8 +127,13 @@ def test_refuses_unreadable_and_unsafe_files(tmp_path):
     evil = tmp_path / "evil.pth"
     with open(evil, "wb") as f:
         pickle.dump({"state_dict": Evil()}, f)
-    with pytest.raises(CheckpointError, match="weights_only=True"):
+    with pytest.raises(CheckpointError, match="pickled Python objects besides tensors"):
         monsterpp.load_model(evil)
+    truncated = tmp_path / "truncated.pth"
+    torch.save({"w": torch.zeros(100)}, truncated)
+    truncated.write_bytes(truncated.read_bytes()[:200])
+    with pytest.raises(CheckpointError, match="truncated.pth: cannot be read"):
+        monsterpp.load_model(truncated)
     notsd = tmp_path / "list.pth"
     torch.save([1, 2, 3], notsd)
     with pytest.raises(CheckpointError, match="no state dict found"):
@@ -168,7 +173,7 @@ def test_save_is_atomic_and_keeps_old_file_on_failure(tmp_path, monkeypatch):
     def boom(*a, **k):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(st, "save_file", boom)
+    monkeypatch.setattr(st, "save", boom)
     with pytest.raises(RuntimeError, match="disk full"):
         save_model(model, path)
     assert path.read_bytes() == before

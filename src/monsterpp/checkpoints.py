@@ -11,14 +11,16 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
+import warnings
 import re
-import tempfile
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
 
 import torch
 
 from .config import MonsterConfig
+from .data.formats import atomic_write
 from .errors import CheckpointError
 
 PathLike = Union[str, os.PathLike]
@@ -139,10 +141,20 @@ def read_state_dict(path: PathLike) -> Tuple[Dict[str, torch.Tensor], Optional[D
         cfg = _read_safetensors_config(path)
         return sd, cfg
     try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # pickle-protocol chatter from the safe unpickler
+            obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - torch raises many types for corrupt / unsafe files
-        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise CheckpointError(f"{path}: cannot be read as a PyTorch checkpoint with weights_only=True ({msg})") from None
+        text = str(e)
+        if "Weights only load failed" in text or "weights_only" in text:
+            raise CheckpointError(
+                f"{path}: cannot be read with weights_only=True: it holds pickled Python objects besides "
+                "tensors, which monsterpp never unpickles. If you trust the file, re-save just its tensors "
+                "(torch.save(state_dict, 'clean.pth')) and load that") from None
+        first = text.strip().splitlines()[0] if text.strip() else type(e).__name__
+        if "zip archive" in first or "PytorchStreamReader" in first or isinstance(e, (EOFError, pickle.UnpicklingError)):
+            first = "corrupt or truncated file"
+        raise CheckpointError(f"{path}: cannot be read as a PyTorch checkpoint ({first})") from None
     return _unwrap(obj, path), None
 
 
@@ -338,30 +350,21 @@ def load_model(
 
 # --------------------------------------------------------------------------------- writing
 
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_model(model: torch.nn.Module, path: PathLike) -> Path:
     """Save as ``.safetensors`` with the config embedded in the metadata and beside it as JSON."""
-    from safetensors.torch import save_file
+    import safetensors.torch
 
     path = Path(path)
     if path.suffix != ".safetensors":
         path = path.with_suffix(".safetensors")
+    path.parent.mkdir(parents=True, exist_ok=True)
     cfg_json = model.config.to_json()
     sd = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
-    _atomic_write(path, lambda tmp: save_file(sd, tmp, metadata={"monsterpp_config": cfg_json, "format": "monsterpp"}))
-    _atomic_write(path.with_suffix(".json"), lambda tmp: Path(tmp).write_text(cfg_json + "\n"))
+    blob = safetensors.torch.save(sd, metadata={"monsterpp_config": cfg_json, "format": "monsterpp"})
+    with atomic_write(path) as f:
+        f.write(blob)
+    with atomic_write(path.with_suffix(".json")) as f:
+        f.write((cfg_json + "\n").encode())
     return path
 
 
@@ -372,6 +375,8 @@ def convert_checkpoint(src: PathLike, dst: PathLike, **overrides: Any) -> Path:
     model = load_model(src, **overrides)
     if dst.suffix in (".pth", ".pt"):
         official = to_official_state_dict(model.state_dict(), model.config.variant)
-        _atomic_write(dst, lambda tmp: torch.save(official, tmp))
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(dst) as f:
+            torch.save(official, f)
         return dst
     return save_model(model, dst)
