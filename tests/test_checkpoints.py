@@ -185,3 +185,29 @@ def test_create_model_registry():
     assert m.config.variant == "rt" and m.config.max_disp == 256
     with pytest.raises(ValueError, match="unknown model"):
         monsterpp.create_model("nonexistent")
+
+
+def test_load_depth_anything_v2_checkpoint(tmp_path):
+    """A file in the official Depth Anything V2 layout initialises the monocular branch."""
+    sd = official_state_dict("monster_vits", seed=4)
+    da = {"pretrained." + k[len("mono_encoder."):]: v for k, v in sd.items() if k.startswith("mono_encoder.")}
+    da.update({"depth_head." + k[len("mono_decoder."):]: v for k, v in sd.items() if k.startswith("mono_decoder.")})
+    path = tmp_path / "depth_anything_v2_vits.pth"
+    torch.save(da, path)
+    model = monsterpp.create_model("monsterpp_vits")
+    before = model.stem2[0].conv.weight.clone()
+    counts = monsterpp.checkpoints.load_depth_anything(model, path)
+    assert counts == {"encoder": 175, "depth_head": 64, "feature_head": 58}
+    assert torch.equal(model.mono.encoder.blocks[3].attn.qkv.weight, da["pretrained.blocks.3.attn.qkv.weight"])
+    assert torch.equal(model.mono.depth_head.scratch.output_conv2[2].weight, da["depth_head.scratch.output_conv2.2.weight"])
+    # The feature head starts as a copy of the depth head's shared layers.
+    assert torch.equal(model.mono.feature_head.scratch.refinenet2.out_conv.weight,
+                       da["depth_head.scratch.refinenet2.out_conv.weight"])
+    assert torch.equal(model.stem2[0].conv.weight, before)
+
+    vitb = monsterpp.create_model("monsterpp_vitb")
+    with pytest.raises(CheckpointError, match="ViT width 384 does not match the model's vitb encoder"):
+        monsterpp.checkpoints.load_depth_anything(vitb, path)
+    torch.save(sd, tmp_path / "monster.pth")
+    with pytest.raises(CheckpointError, match="not a Depth Anything V2 checkpoint"):
+        monsterpp.checkpoints.load_depth_anything(model, tmp_path / "monster.pth")

@@ -14,12 +14,19 @@ from .errors import CheckpointError, InputError, MonsterError
 from .registry import RELEASES, model_config
 
 
-def create_model(name_or_config="monsterpp_vitl", **overrides):
-    """Build an untrained model from a registry name (``monsterpp_vits`` ... ``rt_monsterpp``) or a config."""
-    from .checkpoints import build_model
+def create_model(name_or_config="monsterpp_vitl", *, depth_anything=None, **overrides):
+    """Build a model from a registry name (``monsterpp_vits`` ... ``rt_monsterpp``) or a config.
+
+    ``depth_anything``: optional path of an official ``depth_anything_v2_vit*.pth`` that initialises
+    the monocular branch (for training from scratch); otherwise all weights are random.
+    """
+    from .checkpoints import build_model, load_depth_anything
 
     cfg = name_or_config if isinstance(name_or_config, MonsterConfig) else model_config(name_or_config, **overrides)
-    return build_model(cfg)
+    model = build_model(cfg)
+    if depth_anything is not None:
+        load_depth_anything(model, depth_anything)
+    return model
 
 
 def __getattr__(name):

@@ -270,7 +270,7 @@ def check_fits(model: torch.nn.Module, sd: Mapping[str, torch.Tensor], source: s
 
 def _describe(model: torch.nn.Module) -> str:
     cfg = getattr(model, "config", None)
-    if cfg is None:
+    if not isinstance(cfg, MonsterConfig):
         return type(model).__name__
     return f"{'RT-MonSter++' if cfg.variant == 'rt' else 'MonSter++'} ({cfg.encoder}, hidden_dims={list(cfg.hidden_dims)})"
 
@@ -380,3 +380,38 @@ def convert_checkpoint(src: PathLike, dst: PathLike, **overrides: Any) -> Path:
             torch.save(official, f)
         return dst
     return save_model(model, dst)
+
+
+# ------------------------------------------------------------------- Depth Anything V2 weights
+
+def load_depth_anything(model: torch.nn.Module, path: PathLike) -> Dict[str, int]:
+    """Initialise the monocular branch from an official Depth Anything V2 checkpoint
+    (``depth_anything_v2_vit{s,b,l,g}.pth``: keys ``pretrained.*`` and ``depth_head.*``).
+
+    As the official MonSter++ constructor does: the ViT and the depth head are loaded strictly,
+    and the feature head starts from the depth head's weights (all its layers but the output
+    convolutions). The rest of the model is untouched. For training from scratch; released
+    MonSter++ checkpoints already contain these weights. Returns counts of loaded tensors.
+    """
+    path = str(path)
+    sd, _ = read_state_dict(path)
+    enc = {k[len("pretrained."):]: v for k, v in sd.items() if k.startswith("pretrained.")}
+    head = {k[len("depth_head."):]: v for k, v in sd.items() if k.startswith("depth_head.")}
+    other = [k for k in sd if not k.startswith(("pretrained.", "depth_head."))]
+    if not enc or not head or other:
+        detail = f"unexpected keys such as {other[:3]}" if other else "no 'pretrained.*' / 'depth_head.*' keys"
+        raise CheckpointError(f"{path}: not a Depth Anything V2 checkpoint ({detail})")
+    mono = model.mono
+    expected_width = mono.encoder.embed_dim
+    width = int(enc["patch_embed.proj.weight"].shape[0]) if "patch_embed.proj.weight" in enc else -1
+    if width != expected_width:
+        raise CheckpointError(f"{path}: ViT width {width} does not match the model's {mono.encoder_name} "
+                              f"encoder (width {expected_width})")
+    for name, module, part in (("pretrained", mono.encoder, enc), ("depth_head", mono.depth_head, head)):
+        check_fits(module, part, f"{path} ({name}.*)")
+        module.load_state_dict(part, strict=True)
+    feat_keys = mono.feature_head.state_dict().keys()
+    feat = {k: v for k, v in head.items() if k in feat_keys}
+    check_fits(mono.feature_head, feat, f"{path} (depth_head.* for the feature head)")
+    mono.feature_head.load_state_dict(feat, strict=True)
+    return {"encoder": len(enc), "depth_head": len(head), "feature_head": len(feat)}
