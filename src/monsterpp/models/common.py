@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import List, Optional, Sequence
+from typing import List, Optional, Sequence, Tuple
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from ..errors import InputError
 from ..layers import ConvNormAct, UpConcat
 
 
@@ -26,6 +27,27 @@ class StereoOutput:
     init_disp: torch.Tensor
     disp_preds: List[torch.Tensor] = field(default_factory=list)
     depth_mono: Optional[torch.Tensor] = None
+
+
+def resolve_call(config, left: torch.Tensor, right: torch.Tensor, iters: Optional[int],
+                 max_disp: Optional[int]) -> Tuple[int, int]:
+    """Validate a forward call (shapes only, no host sync) and fill in defaults.
+
+    Returns ``(iters, max_disp)``; raises :class:`~monsterpp.errors.InputError` naming the problem.
+    """
+    if left.dim() != 4 or left.shape[1] != 3 or left.shape != right.shape:
+        raise InputError(f"expected left and right of equal shape (B, 3, H, W), got "
+                         f"{tuple(left.shape)} and {tuple(right.shape)}")
+    h, w = left.shape[-2:]
+    if h % 32 or w % 32:
+        raise InputError(f"H and W must be multiples of 32 (pad the images), got {h}x{w}")
+    iters = config.iters if iters is None else int(iters)
+    if iters < 1:
+        raise InputError(f"iters must be >= 1, got {iters}")
+    max_disp = config.max_disp if max_disp is None else int(max_disp)
+    if max_disp < 32 or max_disp % 32:
+        raise InputError(f"max_disp must be a positive multiple of 32, got {max_disp}")
+    return iters, max_disp
 
 
 def normalize_image(img: torch.Tensor) -> torch.Tensor:

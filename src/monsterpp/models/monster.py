@@ -9,13 +9,12 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from ..config import MonsterConfig
-from ..errors import InputError
 from ..layers import ConvNormAct, FeatureAttention
 from ..mono import MonoBranch, align_scale_shift
 from ..refine import DualMotionEncoder, MotionEncoder, MultiLevelUpdateBlock, ResidualRefinement, disp_warp
 from ..volume import GeometryEncodingVolume, Hourglass, build_gwc_volume, disparity_regression
 from .common import (ContextTransfer, ConvexUpsampler, FeatureTransfer, StereoOutput, context_upsample,
-                     normalize_image, stem)
+                     normalize_image, resolve_call, stem)
 
 # Number of final iterations that run the mutual (SGA + MGR) refinement; the global alignment
 # happens at the first of them. Official schedule: the first ``iters - 7`` iterations are
@@ -91,14 +90,6 @@ class MonSter(nn.Module):
             if isinstance(m, (nn.BatchNorm2d, nn.BatchNorm3d, nn.SyncBatchNorm)):
                 m.eval()
 
-    def _check_inputs(self, left: torch.Tensor, right: torch.Tensor) -> None:
-        if left.dim() != 4 or left.shape[1] != 3 or left.shape != right.shape:
-            raise InputError(f"expected left and right of equal shape (B, 3, H, W), got "
-                             f"{tuple(left.shape)} and {tuple(right.shape)}")
-        h, w = left.shape[-2:]
-        if h % 32 or w % 32:
-            raise InputError(f"H and W must be multiples of 32 (pad the images), got {h}x{w}")
-
     def forward(
         self,
         left: torch.Tensor,
@@ -107,13 +98,7 @@ class MonSter(nn.Module):
         test_mode: bool = True,
         max_disp: Optional[int] = None,
     ) -> Union[torch.Tensor, StereoOutput]:
-        self._check_inputs(left, right)
-        iters = self.config.iters if iters is None else int(iters)
-        if iters < 1:
-            raise InputError(f"iters must be >= 1, got {iters}")
-        max_disp = self.config.max_disp if max_disp is None else int(max_disp)
-        if max_disp < 32 or max_disp % 32:
-            raise InputError(f"max_disp must be a positive multiple of 32, got {max_disp}")
+        iters, max_disp = resolve_call(self.config, left, right, iters, max_disp)
         d4 = max_disp // 4
 
         image1 = normalize_image(left)

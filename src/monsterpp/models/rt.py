@@ -23,7 +23,7 @@ from ..refine import CoarseToFineUpdateBlock, DualMotionEncoder, MultiLevelUpdat
 from ..volume import (GeometryEncodingVolume, build_gwc_volume, build_local_gwc_volume, disparity_regression,
                       local_disparity_samples)
 from .common import (ContextTransfer, ConvexUpsampler, FeatureTransfer, StereoOutput, context_upsample,
-                     normalize_image, stem)
+                     normalize_image, resolve_call, stem)
 
 # Local volumes at 1/8 and 1/4: number of hypotheses and their spacing (pixels of that level).
 LOCAL_SAMPLES = (15, 13)
@@ -136,17 +136,9 @@ class RTMonSter(nn.Module):
         test_mode: bool = True,
         max_disp: Optional[int] = None,
     ) -> Union[torch.Tensor, StereoOutput]:
-        if left.dim() != 4 or left.shape[1] != 3 or left.shape != right.shape:
-            raise InputError(f"expected left and right of equal shape (B, 3, H, W), got "
-                             f"{tuple(left.shape)} and {tuple(right.shape)}")
-        hgt, wid = left.shape[-2:]
-        if hgt % 32 or wid % 32:
-            raise InputError(f"H and W must be multiples of 32 (pad the images), got {hgt}x{wid}")
-        iters = self.config.iters if iters is None else int(iters)
+        iters, max_disp = resolve_call(self.config, left, right, iters, max_disp)
         n_iters = rt_schedule(iters, test_mode)
-        max_disp = self.config.max_disp if max_disp is None else int(max_disp)
-        if max_disp < 32 or max_disp % 32:
-            raise InputError(f"max_disp must be a positive multiple of 32, got {max_disp}")
+        hgt, wid = left.shape[-2:]
         b = left.shape[0]
         size = (hgt, wid)
 

@@ -25,14 +25,14 @@ class MotionEncoder(nn.Module):
     channel is ``disp`` itself.
     """
 
-    def __init__(self, geo_dim: int, out_dim: int = 128) -> None:
+    def __init__(self, geo_dim: int, out_dim: int = 128, n_disp_inputs: int = 1) -> None:
         super().__init__()
         self.out_dim = out_dim
         self.convc1 = nn.Conv2d(geo_dim, 64, 1, padding=0)
         self.convc2 = nn.Conv2d(64, 64, 3, padding=1)
         self.convd1 = nn.Conv2d(1, 64, 7, padding=3)
         self.convd2 = nn.Conv2d(64, 64, 3, padding=1)
-        self.conv = nn.Conv2d(128, out_dim - 1, 3, padding=1)
+        self.conv = nn.Conv2d(64 * (1 + n_disp_inputs), out_dim - 1, 3, padding=1)
 
     def forward(self, disp: torch.Tensor, geo: torch.Tensor) -> torch.Tensor:
         cor = F.relu(self.convc2(F.relu(self.convc1(geo))))
@@ -122,18 +122,12 @@ class MultiLevelUpdateBlock(nn.Module):
         return net, self.mask_feat_4(net[0]), self.disp_head(net[0])
 
 
-class MonoAwareMotionEncoder(nn.Module):
+class MonoAwareMotionEncoder(MotionEncoder):
     """Real-time model's motion encoder: geometry features, the stereo disparity *and* the
     aligned monocular disparity, ``-> (B, 128, H, W)`` (last channel = stereo disparity)."""
 
     def __init__(self, geo_dim: int, out_dim: int = 128) -> None:
-        super().__init__()
-        self.out_dim = out_dim
-        self.convc1 = nn.Conv2d(geo_dim, 64, 1, padding=0)
-        self.convc2 = nn.Conv2d(64, 64, 3, padding=1)
-        self.convd1 = nn.Conv2d(1, 64, 7, padding=3)
-        self.convd2 = nn.Conv2d(64, 64, 3, padding=1)
-        self.conv = nn.Conv2d(64 * 3, out_dim - 1, 3, padding=1)
+        super().__init__(geo_dim, out_dim, n_disp_inputs=2)
         self.convd1_mono = nn.Conv2d(1, 64, 7, padding=3)
         self.convd2_mono = nn.Conv2d(64, 64, 3, padding=1)
 
