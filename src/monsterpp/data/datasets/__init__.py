@@ -23,6 +23,11 @@ DATASETS: Dict[str, Type[StereoDataset]] = {
                 InStereo2K, KenBurns3D, IRS, Booster, CARLAHighRes, VirtualKITTI2)
 }
 
+# procedural pairs (monsterpp.data.scenes): build_dataset("synthetic", root_ignored, length=..., ...)
+from ..scenes import SyntheticStereo, SyntheticStereoDataset  # noqa: E402
+
+DATASETS[SyntheticStereoDataset.name] = SyntheticStereoDataset  # type: ignore[assignment]
+
 
 def build_dataset(name: str, root: str, **kwargs: Any) -> StereoDataset:
     """Instantiate the dataset registered as ``name`` (see ``DATASETS``) over ``root``."""
@@ -39,4 +44,5 @@ __all__ = [
     "SceneFlow", "FlyingThings3D", "Monkaa", "Driving", "KITTI2012", "KITTI2015", "MiddEval3",
     "Middlebury2014", "Middlebury2021", "MiddleburyLegacy", "ETH3D", "FSD", "CREStereo", "TartanAir",
     "SintelStereo", "FallingThings", "InStereo2K", "KenBurns3D", "IRS", "Booster", "CARLAHighRes", "VirtualKITTI2",
+    "SyntheticStereo",
 ]
