@@ -1,0 +1,217 @@
+"""Training and validation data: mixtures from config parts, seeded augmentation, resumable sharding.
+
+Determinism: the augmentation of a sample depends only on ``(seed, epoch, index)`` (its generator is
+``numpy.random.default_rng([seed, epoch, index])``), and the order of the samples only on
+``(seed, epoch)`` (as :class:`torch.utils.data.DistributedSampler`). So what a process sees does
+not depend on the number of data-loader workers, and a run resumed mid-epoch (the sampler skips
+the samples already consumed) sees exactly what an uninterrupted run would have seen.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset, DistributedSampler
+
+from .config import ConfigError
+from .recipes import UNAVAILABLE_DATASETS
+
+__all__ = ["build_part", "build_train_dataset", "build_val_datasets", "TrainDataset", "ValDataset",
+           "ResumableSampler", "to_tensors", "seed_worker"]
+
+
+def build_part(spec: Mapping[str, Any], data_root: str) -> Any:
+    """Instantiate one mixture part (``{"dataset", "root", "args"}``) over ``data_root/root``."""
+    name = str(spec["dataset"]).lower()
+    args = dict(spec.get("args") or {})
+    if name == "synthetic":
+        from monsterpp.data.scenes import SyntheticStereo
+        return SyntheticStereo(**args)
+    from monsterpp.data.datasets import DATASETS, build_dataset
+    if name not in DATASETS:
+        why = ("has no loader in monsterpp.data.datasets yet" if name in UNAVAILABLE_DATASETS
+               else f"is not a known dataset (known: synthetic, {', '.join(sorted(DATASETS))})")
+        raise ConfigError(f"training part {name!r} {why}; remove it from data.train or set data.skip_unavailable=true")
+    root = spec.get("root") or name
+    path = root if os.path.isabs(root) else os.path.join(data_root, root)
+    return build_dataset(name, path, **args)
+
+
+def _parts(specs: Sequence[Mapping[str, Any]], data_root: str, skip_unavailable: bool) -> List[Tuple[Any, int, Any]]:
+    out = []
+    for spec in specs:
+        try:
+            ds = build_part(spec, data_root)
+        except (ConfigError, FileNotFoundError) as e:
+            if skip_unavailable:
+                print(f"monsterpp train: skipping {spec.get('dataset')!r}: {str(e).splitlines()[0]}", flush=True)
+                continue
+            raise
+        out.append((ds, int(spec.get("repeat", 1)), spec))
+    if not out:
+        raise ConfigError("data.train has no usable part")
+    return out
+
+
+def to_tensors(s: Mapping[str, Any]) -> Dict[str, Any]:
+    """Numpy sample -> tensors: left/right (3, H, W) float32 in [0, 255], disp (1, H, W), valid (H, W)."""
+    out: Dict[str, Any] = {
+        "left": torch.from_numpy(np.ascontiguousarray(np.asarray(s["left"]).transpose(2, 0, 1), dtype=np.float32)),
+        "right": torch.from_numpy(np.ascontiguousarray(np.asarray(s["right"]).transpose(2, 0, 1), dtype=np.float32)),
+    }
+    if "disp" in s:
+        out["disp"] = torch.from_numpy(np.ascontiguousarray(s["disp"], dtype=np.float32))[None]
+        valid = s.get("valid")
+        valid = np.isfinite(s["disp"]) if valid is None else valid
+        out["valid"] = torch.from_numpy(np.ascontiguousarray(valid, dtype=np.float32))
+    return out
+
+
+class TrainDataset(Dataset):
+    """A mixture of ``(dataset, repeat)`` parts with a per-part augmentor.
+
+    Indexed by ``(index, epoch)`` pairs (what :class:`ResumableSampler` yields); the sample's
+    augmentation generator is seeded with ``[seed, epoch, index]``.
+    """
+
+    def __init__(self, parts: Sequence[Tuple[Any, int]], augmentors: Sequence[Optional[Callable]], seed: int = 0) -> None:
+        if len(parts) != len(augmentors):
+            raise ValueError("need one augmentor (or None) per part")
+        self.parts = [(ds, int(k)) for ds, k in parts]
+        self.augmentors = list(augmentors)
+        self.seed = int(seed)
+        self.ends: List[int] = []
+        total = 0
+        for ds, k in self.parts:
+            total += len(ds) * k
+            self.ends.append(total)
+        if total == 0:
+            raise ConfigError("the training mixture is empty")
+
+    def __len__(self) -> int:
+        return self.ends[-1]
+
+    def locate(self, index: int) -> Tuple[int, int]:
+        import bisect
+        part = bisect.bisect_right(self.ends, index)
+        start = self.ends[part - 1] if part else 0
+        return part, (index - start) % len(self.parts[part][0])
+
+    def __getitem__(self, key: Any) -> Dict[str, Any]:
+        index, epoch = key if isinstance(key, tuple) else (key, 0)
+        index = int(index)
+        if not 0 <= index < len(self):
+            raise IndexError(f"index {index} out of range for {len(self)} samples")
+        part, local = self.locate(index)
+        sample = self.parts[part][0][local]
+        aug = self.augmentors[part]
+        if aug is not None:
+            sample = aug(sample, np.random.default_rng([self.seed, int(epoch), index]))
+        out = to_tensors(sample)
+        out["index"] = index
+        return out
+
+
+class ValDataset(Dataset):
+    """Full-size, un-augmented samples of one dataset (``max_samples`` > 0 keeps the first ones)."""
+
+    def __init__(self, dataset: Any, name: str, threshold: float = 3.0, max_disp: Optional[float] = None,
+                 max_samples: int = 0) -> None:
+        self.dataset, self.name, self.threshold, self.max_disp = dataset, name, float(threshold), max_disp
+        n = len(dataset)
+        self.n = min(n, int(max_samples)) if max_samples else n
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, index: int) -> Dict[str, Any]:
+        s = self.dataset[index]
+        out = to_tensors(s)
+        for k in ("nocc",):
+            if k in s:
+                out[k] = torch.from_numpy(np.ascontiguousarray(s[k], dtype=np.float32))
+        return out
+
+
+class ResumableSampler(DistributedSampler):
+    """:class:`DistributedSampler` (same shuffling: ``randperm`` seeded with ``seed + epoch``; same
+    sharding) that yields ``(index, epoch)`` and can start part-way into an epoch."""
+
+    def __init__(self, dataset: Dataset, num_replicas: int = 1, rank: int = 0, shuffle: bool = True,
+                 seed: int = 0, drop_last: bool = False) -> None:
+        super().__init__(dataset, num_replicas=num_replicas, rank=rank, shuffle=shuffle, seed=seed,
+                         drop_last=drop_last)
+        self.start = 0
+
+    def set_start(self, start: int) -> None:
+        """Skip the first ``start`` samples of this rank's shard in the current epoch."""
+        self.start = int(start)
+
+    def __iter__(self) -> Iterator[Tuple[int, int]]:  # type: ignore[override]
+        indices = list(super().__iter__())[self.start:]
+        return iter([(int(i), self.epoch) for i in indices])
+
+    def __len__(self) -> int:
+        return max(0, self.num_samples - self.start)
+
+
+def seed_worker(worker_id: int) -> None:
+    """DataLoader ``worker_init_fn``: seeds Python and NumPy from the worker's torch seed (which the
+    loader derives from its seeded generator), so any global randomness in datasets is reproducible."""
+    s = torch.initial_seed() % 2**32
+    random.seed(s)
+    np.random.seed(s)
+
+
+def _augmentor(cfg: Mapping[str, Any], sparse: bool) -> Optional[Callable]:
+    aug = dict(cfg["augment"])
+    if not aug.pop("enabled", True):
+        return _CenterCrop(aug["crop_size"])
+    from monsterpp.data.augment import build_augmentor
+    return build_augmentor(aug, sparse=sparse)
+
+
+class _CenterCrop:
+    """Augmentation off: crop (or zero-pad) to ``crop_size`` around the centre, nothing random."""
+
+    def __init__(self, crop_size: Sequence[int]) -> None:
+        self.h, self.w = int(crop_size[0]), int(crop_size[1])
+
+    def __call__(self, s: Dict[str, Any], rng: Any = None) -> Dict[str, Any]:
+        h, w = np.asarray(s["left"]).shape[:2]
+        out = dict(s)
+        y0, x0 = max(0, (h - self.h) // 2), max(0, (w - self.w) // 2)
+        for k, v in s.items():
+            if isinstance(v, np.ndarray) and v.shape[:2] == (h, w):
+                v = v[y0:y0 + self.h, x0:x0 + self.w]
+                ph, pw = self.h - v.shape[0], self.w - v.shape[1]
+                if ph or pw:
+                    v = np.pad(v, [(0, ph), (0, pw)] + [(0, 0)] * (v.ndim - 2))
+                out[k] = np.ascontiguousarray(v)
+        return out
+
+
+def build_train_dataset(cfg: Mapping[str, Any]) -> TrainDataset:
+    """The training mixture of ``cfg["data"]["train"]`` with one augmentor per part (sparse or dense as
+    the part's dataset is, unless the part sets ``sparse``)."""
+    data = cfg["data"]
+    parts = _parts(data["train"], data["root"], bool(data.get("skip_unavailable", False)))
+    augs = []
+    for ds, _, spec in parts:
+        sparse = spec.get("sparse")
+        sparse = bool(getattr(ds, "sparse", False)) if sparse is None else bool(sparse)
+        augs.append(_augmentor(cfg, sparse))
+    return TrainDataset([(ds, k) for ds, k, _ in parts], augs, seed=int(cfg["train"]["seed"]))
+
+
+def build_val_datasets(cfg: Mapping[str, Any]) -> List[ValDataset]:
+    out = []
+    for spec in cfg["val"]["datasets"]:
+        ds = build_part(spec, cfg["data"]["root"])
+        out.append(ValDataset(ds, spec.get("name") or spec["dataset"], spec.get("threshold", 3.0),
+                              spec.get("max_disp"), int(spec.get("max_samples") or 0)))
+    return out

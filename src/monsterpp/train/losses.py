@@ -1,0 +1,152 @@
+"""Training loss of MonSter++ and RT-MonSter++, as the official training scripts compute it.
+
+Both variants supervise every entry of the model's ``disp_preds`` (official order, see
+:class:`~monsterpp.models.common.StereoOutput`) with an L1 loss weighted exponentially towards the
+last prediction, plus a smooth-L1 loss on the initial (cost-volume regression) disparity::
+
+    loss = 1.0 * smooth_l1(init_disp, gt)                      (beta 1, mean over valid pixels)
+         + sum_i  w_i * mean(|disp_preds[i] - gt|)              (mean over valid pixels)
+    w_i  = g ** (n - i - 1),  n = len(disp_preds)
+
+* MonSter++: ``g = gamma ** (15 / (n - 1))`` ("adjusted gamma"), so the first prediction always
+  weighs ``gamma ** 15`` whatever the number of iterations. ``n`` counts *every* entry: with
+  ``iters = N`` the model returns ``N - 7`` stereo predictions and then 7 (mono, stereo) pairs, so
+  ``n = N + 7`` (29 for the official ``train_iters = 22``). The monocular-branch loss of the paper
+  (L_Mono) is exactly the mono entries of those pairs; there is no separate term, and the raw
+  ``depth_mono`` is not supervised.
+* RT-MonSter++: ``g = gamma`` (no adjustment); ``n`` counts the 1/16, 1/8 and 1/4 predictions and
+  the one mono prediction (``iters // 4 + iters // 4 + iters // 2 + 1`` entries).
+
+Valid pixels: ``valid >= 0.5`` and ``|gt| < max_disp``; NaN predictions are excluded per term.
+Metrics (last prediction, valid pixels): ``epe`` (mean absolute error) and the *fractions of
+pixels with error below* 1, 3 and 5 px (``1px``, ``3px``, ``5px``), as the official scripts log
+them under ``train/``.
+
+One deliberate difference: where a term has no valid pixel at all the official code produces a
+NaN loss (mean of an empty tensor); here such a term contributes an exact zero that stays attached
+to the graph (so distributed training still gets a gradient for every parameter).
+
+Note that the paper's equation writes the weights as ``gamma ** (N1 + N2 - i)``; the released code,
+followed here, uses the exponent ``n - i - 1`` and (for MonSter++) the adjusted gamma.
+"""
+
+from __future__ import annotations
+
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import torch
+import torch.nn.functional as F
+
+__all__ = ["sequence_loss", "sequence_weights", "valid_mask", "disparity_metrics", "VARIANTS"]
+
+VARIANTS = ("monster", "rt")
+#: the exponent the MonSter++ "adjusted gamma" normalises to (official constant)
+ADJUSTED_GAMMA_SPAN = 15.0
+
+
+def sequence_weights(n: int, gamma: float = 0.9, adjusted: bool = True) -> List[float]:
+    """Weights of the ``n`` sequence predictions, first to last (the last weighs 1).
+
+    ``adjusted=True`` (MonSter++): ``(gamma ** (15 / (n - 1))) ** (n - i - 1)``; ``adjusted=False``
+    (RT-MonSter++): ``gamma ** (n - i - 1)``. A single prediction weighs 1 either way (the official
+    adjusted formula divides by zero there).
+    """
+    if n < 1:
+        raise ValueError(f"need at least one prediction, got {n}")
+    if n == 1:
+        return [1.0]
+    g = gamma ** (ADJUSTED_GAMMA_SPAN / (n - 1)) if adjusted else gamma
+    return [g ** (n - i - 1) for i in range(n)]
+
+
+def valid_mask(disp_gt: torch.Tensor, valid: torch.Tensor, max_disp: float) -> torch.Tensor:
+    """``(B, 1, H, W)`` bool: ``valid >= 0.5`` and ``|gt| < max_disp``.
+
+    ``disp_gt`` is ``(B, 1, H, W)``; ``valid`` is ``(B, H, W)`` or ``(B, 1, H, W)`` (float or bool).
+    """
+    if disp_gt.dim() != 4 or disp_gt.shape[1] != 1:
+        raise ValueError(f"disp_gt must be (B, 1, H, W), got {tuple(disp_gt.shape)}")
+    if valid.dim() == 3:
+        valid = valid.unsqueeze(1)
+    if valid.shape != disp_gt.shape:
+        raise ValueError(f"valid {tuple(valid.shape)} does not match disp_gt {tuple(disp_gt.shape)}")
+    return (valid.float() >= 0.5) & (disp_gt.abs() < max_disp)
+
+
+def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    if bool(mask.any()):
+        return x[mask].mean()
+    return (x.nan_to_num(0.0) * 0.0).sum()  # empty: exact zero, still on the graph
+
+
+@torch.no_grad()
+def disparity_metrics(pred: torch.Tensor, disp_gt: torch.Tensor, mask: torch.Tensor,
+                      prefix: str = "train/") -> Dict[str, torch.Tensor]:
+    """EPE and the fractions of valid pixels with error < 1, 3, 5 px (0-d float tensors).
+
+    Without any valid pixel the official code reports ``epe = 0`` (and so fractions of 1); same here.
+    """
+    epe = (pred.detach().float() - disp_gt.float()).abs()[mask]
+    if epe.numel() == 0:
+        epe = torch.zeros(1, device=pred.device)
+    return {
+        f"{prefix}epe": epe.mean(),
+        f"{prefix}1px": (epe < 1).float().mean(),
+        f"{prefix}3px": (epe < 3).float().mean(),
+        f"{prefix}5px": (epe < 5).float().mean(),
+    }
+
+
+def sequence_loss(
+    disp_preds: Sequence[torch.Tensor],
+    init_disp: Optional[torch.Tensor],
+    disp_gt: torch.Tensor,
+    valid: torch.Tensor,
+    *,
+    variant: str = "monster",
+    gamma: float = 0.9,
+    max_disp: float = 192,
+    init_weight: float = 1.0,
+    adjusted: Optional[bool] = None,
+) -> Tuple[torch.Tensor, Dict[str, torch.Tensor]]:
+    """The official training loss; returns ``(loss, metrics)``.
+
+    ``disp_preds``: list of ``(B, 1, H, W)`` predictions in the model's official order;
+    ``init_disp``: ``(B, 1, H, W)`` (or None to leave the smooth-L1 term out); ``disp_gt``:
+    ``(B, 1, H, W)``; ``valid``: ``(B, H, W)`` or ``(B, 1, H, W)``. ``variant`` picks the weighting
+    ("monster": adjusted gamma, "rt": plain gamma); ``adjusted`` overrides that choice. Everything
+    is computed in float32 (predictions from a bf16/fp16 forward are cast up first).
+    Metrics also hold ``train/loss_init`` and ``train/loss_seq`` (detached parts of the loss).
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    n = len(disp_preds)
+    if n < 1:
+        raise ValueError("disp_preds is empty")
+    gt = disp_gt.float()
+    mask = valid_mask(gt, valid, max_disp)
+    if bool(torch.isinf(gt[mask]).any()):
+        raise ValueError("ground truth has infinite values at valid pixels")
+    weights = sequence_weights(n, gamma, variant == "monster" if adjusted is None else adjusted)
+
+    loss_init = gt.new_zeros(())
+    if init_disp is not None and init_weight:
+        init = init_disp.float()
+        m = mask & ~torch.isnan(init)
+        if bool(m.any()):
+            loss_init = init_weight * F.smooth_l1_loss(init[m], gt[m], reduction="mean")
+        else:
+            loss_init = (init.nan_to_num(0.0) * 0.0).sum()
+    loss = loss_init  # accumulated in the official order: init term first, then each prediction
+    loss_seq = gt.new_zeros(())
+    for w, pred in zip(weights, disp_preds):
+        if pred.shape != gt.shape:
+            raise ValueError(f"prediction {tuple(pred.shape)} does not match ground truth {tuple(gt.shape)}")
+        err = (pred.float() - gt).abs()
+        term = w * _masked_mean(err, mask & ~torch.isnan(err))
+        loss = loss + term
+        loss_seq = loss_seq + term.detach()
+    metrics = disparity_metrics(disp_preds[-1], gt, mask)
+    metrics["train/loss_init"] = loss_init.detach()
+    metrics["train/loss_seq"] = loss_seq.detach()
+    return loss, metrics

@@ -1,0 +1,236 @@
+"""Training recipes: the official MonSter++ / RT-MonSter++ setups as overrides of the defaults.
+
+Every number below comes from the official training configurations and scripts (``config/*.yaml``,
+``train_*.py``, ``core/stereo_datasets.py`` of the two official repositories) unless the recipe's
+``description`` says it is reconstructed. Shared by all of them (official scripts): AdamW with eps
+1e-8 and weight decay 1e-5, the DPT feature decoder at half the learning rate, one-cycle schedule
+(pct_start 0.01, linear, over max_steps + 100), gradient-norm clipping at 1.0, bf16 autocast,
+BatchNorm2d frozen, ``do_flip`` False, no vertical jitter; the batch size is the *global* one.
+
+Dataset mixtures keep the official repeat factors; part roots are relative to ``data.root``
+(``data.root=/data/StereoData``) and each can be overridden on its own through
+``data.train`` (as JSON). Parts whose dataset has no loader in :mod:`monsterpp.data.datasets` yet
+(VA, Dynamic Replica, Spring, StereoBlur, UnrealStereo4K, SimSIN: the Full Training Set extras)
+stop the run with a message naming them, unless ``data.skip_unavailable=true``.
+
+``synthetic`` / ``synthetic_rt`` train on procedural scenes (:mod:`monsterpp.data.scenes`); they
+need no download and are sized for CPU smoke runs and the training benchmark.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Optional
+
+from .config import DEFAULTS, ConfigError, merge
+
+__all__ = ["RECIPES", "recipe", "recipe_names", "part", "UNAVAILABLE_DATASETS"]
+
+#: Datasets of the official mixtures that monsterpp.data.datasets has no loader for (yet).
+UNAVAILABLE_DATASETS = ("va", "dynamic_replica", "spring", "stereoblur", "unrealstereo4k", "simsin")
+
+
+def part(dataset: str, root: Optional[str] = None, repeat: int = 1, sparse: Optional[bool] = None,
+         **args: Any) -> Dict[str, Any]:
+    """One entry of a mixture: ``repeat`` copies of ``dataset`` (registry name) under ``data.root/root``."""
+    return {"dataset": dataset, "root": root if root is not None else dataset, "repeat": repeat,
+            "sparse": sparse, "args": args}
+
+
+# ----------------------------------------------------------------------------- dataset mixtures
+def _sceneflow() -> Dict[str, Any]:
+    return part("sceneflow", "sceneflow", split="TRAIN", dstype="finalpass")
+
+
+def _kitti(sparse: Optional[bool] = None, repeat: int = 1) -> List[Dict[str, Any]]:
+    # Official 'kitti' (class KITTI): KITTI 2012 colored_0/1 + disp_occ and KITTI 2015 image_2/3 +
+    # disp_occ_0, all training pairs.
+    return [part("kitti2012", "kitti/2012", repeat, sparse, gt="occ"),
+            part("kitti2015", "kitti/2015", repeat, sparse, gt="occ")]
+
+
+def _middlebury_all(mb_repeat: int = 200, eval3_f: bool = False) -> List[Dict[str, Any]]:
+    # Official class Middlebury: 2005/2006 with every Illum/Exp variant, 2014 with im1, im1E, im1L
+    # (the official list order E, L, ""), 2021, MiddEval3 training (H; and F for fine-tuning).
+    out = [part("middlebury_legacy", "middlebury/2005", mb_repeat, illuminations=True),
+           part("middlebury_legacy", "middlebury/2006", mb_repeat, illuminations=True),
+           part("middlebury2014", "middlebury/2014", mb_repeat, rights=["im1E", "im1L", "im1"]),
+           part("middlebury2021", "middlebury/2021", mb_repeat),
+           part("middeval3", "middlebury", mb_repeat, split="training", resolution="H", nocc_only=True)]
+    if eval3_f:
+        out.append(part("middeval3", "middlebury", 2 * mb_repeat, split="training", resolution="F", nocc_only=True))
+    return out
+
+
+def _full_training_set() -> List[Dict[str, Any]]:
+    # Official 'mix_all' (MonSter++) / 'zero_shot' (RT) mixture; identical lists and factors.
+    return [part("fsd"), part("tartanair"), part("crestereo"), part("3dkenburns"), part("irs"),
+            part("dynamic_replica"), part("fallingthings"), _sceneflow(), part("vkitti2", repeat=4),
+            part("spring", repeat=4), part("va", repeat=10), part("sintel", "sintelstereo", 10),
+            part("instereo2k", repeat=40), part("booster", repeat=60), part("carla_highres", "carla-highres", 100),
+            part("stereoblur", repeat=2), part("simsin"), part("unrealstereo4k", repeat=10)]
+
+
+def _val(name: str, dataset: str, root: str, threshold: float = 3.0, cap: Optional[float] = None,
+         **args: Any) -> Dict[str, Any]:
+    """A validation set: bad-pixel ``threshold`` (px), GT cap ``|d| < cap`` (None: none)."""
+    d = part(dataset, root, **args)
+    d.update(name=name, threshold=threshold, max_disp=cap, max_samples=0)
+    return d
+
+
+_VAL_SCENEFLOW = [_val("sceneflow", "sceneflow", "sceneflow", 3.0, 192, split="TEST", dstype="finalpass")]
+_VAL_KITTI = [_val("kitti2012", "kitti2012", "kitti/2012", 3.0, gt="occ"),
+              _val("kitti2015", "kitti2015", "kitti/2015", 3.0, gt="occ")]
+_VAL_ETH3D = [_val("eth3d", "eth3d", "eth3d", 1.0)]
+_VAL_MIDDLEBURY = [_val("middlebury", "middeval3", "middlebury", 2.0, split="training", resolution="H",
+                        nocc_only=True)]
+_VAL_ZERO_SHOT = _VAL_KITTI + _VAL_MIDDLEBURY + _VAL_ETH3D
+
+# ----------------------------------------------------------------------------- recipes
+_MONSTER = {"model": {"name": "monsterpp_vitl", "max_disp": 192},
+            "train": {"train_iters": 22}, "val": {"iters": 32}}
+_RT = {"model": {"name": "rt_monsterpp", "max_disp": 192},
+       "train": {"train_iters": 4}, "val": {"iters": 4}}
+_AUG_SF = {"crop_size": [320, 736], "min_scale": -0.2, "max_scale": 0.5, "saturation_range": [0.7, 1.3]}
+_AUG_REAL = {"min_scale": -0.2, "max_scale": 0.4, "saturation_range": [0.0, 1.4]}
+
+
+def _r(base: Dict[str, Any], **sections: Any) -> Dict[str, Any]:
+    return merge(base, sections, strict=False)
+
+
+RECIPES: Dict[str, Dict[str, Any]] = {
+    # ---------------------------------------------------------------- MonSter++ (ViT-L)
+    "sceneflow": _r(_MONSTER,
+        description="MonSter++ pretraining on Scene Flow (official train_sceneflow.yaml; the paper's text says "
+                    "batch 8, the released config 12 over 4 GPUs)",
+        data={"train": [_sceneflow()]}, augment=_AUG_SF,
+        optim={"lr": 2e-4}, train={"batch_size": 12, "max_steps": 200000, "seed": 666},
+        val={"every": 5000, "datasets": _VAL_SCENEFLOW}, ckpt={"every": 5000}),
+    "kitti": _r(_MONSTER,
+        description="MonSter++ fine-tuning on KITTI 2012 + 2015 from the Scene Flow model (official train_kitti.yaml)",
+        model={"init": "sceneflow.pth"}, data={"train": _kitti()}, augment=_AUG_SF,
+        optim={"lr": 1e-4}, train={"batch_size": 12, "max_steps": 50000, "seed": 655},
+        val={"every": 2000, "datasets": _VAL_KITTI}, ckpt={"every": 2000}),
+    "eth3d_stage1": _r(_MONSTER,
+        description="RECONSTRUCTED (no official config): ETH3D stage 1 on the paper's Basic Training Set (Scene "
+                    "Flow, FSD, CREStereo, TartanAir, Sintel, FallingThings, InStereo2K) with the repeat factors of "
+                    "the official RT 'eth3d_train' mixture without ETH3D, pretraining lr/steps, ETH3D-style augmentation",
+        data={"train": [part("fsd"), part("tartanair"), _sceneflow(), part("sintel", "sintelstereo", 50),
+                        part("instereo2k", repeat=100), part("crestereo", repeat=2), part("fallingthings")]},
+        augment=dict(_AUG_REAL, crop_size=[320, 736]),
+        optim={"lr": 2e-4}, train={"batch_size": 12, "max_steps": 200000, "train_iters": 21, "seed": 666},
+        val={"every": 2500, "datasets": _VAL_ETH3D}, ckpt={"every": 2500}),
+    "eth3d": _r(_MONSTER,
+        description="MonSter++ ETH3D stage 2: ETH3D x1000 + InStereo2K x10 + CREStereo (official train_eth3d.yaml, "
+                    "'eth3d_finetune'); init from stage 1 (the official config names ./sceneflow.pth)",
+        model={"init": "eth3d_stage1.pth"},
+        data={"train": [part("eth3d", repeat=1000, split="training"), part("instereo2k", repeat=10), part("crestereo")]},
+        augment=dict(_AUG_REAL, crop_size=[320, 736]),
+        optim={"lr": 1e-4}, train={"batch_size": 12, "max_steps": 100000, "train_iters": 21, "seed": 666},
+        val={"every": 2500, "datasets": _VAL_ETH3D}, ckpt={"every": 2500}),
+    "middlebury_stage1": _r(_MONSTER,
+        description="Middlebury stage 1: the official 'middlebury_train' mixture (TartanAir, Scene Flow, "
+                    "FallingThings, InStereo2K x50, CARLA x50, CREStereo, Middlebury 2005/2006/2014/2021/MiddEval3-H "
+                    "x200); RECONSTRUCTED hyper-parameters (no official config uses it): train_middlebury.yaml with "
+                    "the pretraining lr 2e-4 and 200k steps",
+        model={"max_disp": 768},
+        data={"train": [part("tartanair"), _sceneflow(), part("fallingthings"), part("instereo2k", repeat=50),
+                        part("carla_highres", "carla-highres", 50), part("crestereo")] + _middlebury_all(200)},
+        augment=dict(_AUG_REAL, crop_size=[416, 1216]),
+        optim={"lr": 2e-4}, train={"batch_size": 8, "max_steps": 200000, "train_iters": 20, "seed": 666},
+        val={"every": 2000, "datasets": _VAL_MIDDLEBURY}, ckpt={"every": 2000}),
+    "middlebury": _r(_MONSTER,
+        description="MonSter++ Middlebury stage 2: official 'middlebury_finetune' (CREStereo, InStereo2K x50, CARLA "
+                    "x50, Middlebury x200, MiddEval3-F x400, FallingThings x5, VA, Booster x10), train_middlebury.yaml",
+        model={"max_disp": 768, "init": "middlebury_stage1.pth"},
+        data={"train": [part("crestereo"), part("instereo2k", repeat=50), part("carla_highres", "carla-highres", 50)]
+              + _middlebury_all(200, eval3_f=True)
+              + [part("fallingthings", repeat=5), part("va"), part("booster", repeat=10)]},
+        augment=dict(_AUG_REAL, crop_size=[416, 1216]),
+        optim={"lr": 1e-4}, train={"batch_size": 8, "max_steps": 150000, "train_iters": 20, "seed": 666},
+        val={"every": 2000, "datasets": _VAL_MIDDLEBURY}, ckpt={"every": 2000}),
+    "mix_all": _r(_MONSTER,
+        description="MonSter++ on the Full Training Set (official train_mixall.yaml, 'mix_all'), from the Scene Flow model",
+        model={"max_disp": 416, "init": "sceneflow.pth"}, data={"train": _full_training_set()}, augment=_AUG_SF,
+        optim={"lr": 1e-5}, train={"batch_size": 64, "max_steps": 200000, "seed": 666},
+        val={"every": 2000, "datasets": _VAL_ZERO_SHOT}, ckpt={"every": 2000}),
+    # ---------------------------------------------------------------- RT-MonSter++ (ViT-S)
+    "rt_sceneflow": _r(_RT,
+        description="RT-MonSter++ pretraining on Scene Flow (official RT train_sceneflow.yaml)",
+        data={"train": [_sceneflow()]}, augment=_AUG_SF,
+        optim={"lr": 2e-4}, train={"batch_size": 12, "max_steps": 250000, "seed": 666},
+        val={"every": 5000, "datasets": _VAL_SCENEFLOW}, ckpt={"every": 5000}),
+    "rt_kitti": _r(_RT,
+        description="RT-MonSter++ on KITTI x200 + Virtual KITTI 2 (official RT train_kitti.yaml, 'driving_scene')",
+        model={"init": "rt_sceneflow.pth"},
+        data={"train": _kitti(repeat=200) + [part("vkitti2", sparse=True)]},
+        augment=dict(_AUG_SF, crop_size=[352, 1216]),
+        optim={"lr": 1e-4}, train={"batch_size": 12, "max_steps": 50000, "seed": 655},
+        val={"every": 2000, "datasets": _VAL_KITTI}, ckpt={"every": 2000}),
+    "rt_eth3d": _r(_RT,
+        description="RT-MonSter++ for ETH3D: FSD, TartanAir, Scene Flow, Sintel x50, ETH3D x1000, InStereo2K x100, "
+                    "CREStereo x2 (official RT train_eth3d.yaml, 'eth3d_train')",
+        model={"init": "rt_sceneflow.pth"},
+        data={"train": [part("fsd"), part("tartanair"), _sceneflow(), part("sintel", "sintelstereo", 50),
+                        part("eth3d", repeat=1000, split="training"), part("instereo2k", repeat=100),
+                        part("crestereo", repeat=2)]},
+        augment=dict(_AUG_REAL, crop_size=[416, 800]),
+        optim={"lr": 2e-4}, train={"batch_size": 8, "max_steps": 200000, "seed": 666},
+        val={"every": 1000, "datasets": _VAL_ETH3D}, ckpt={"every": 1000}),
+    "rt_middlebury": _r(_RT,
+        description="RT-MonSter++ for Middlebury: official RT 'middlebury_finetune' (no VA/Booster), "
+                    "RT train_middlebury.yaml (its validation set is KITTI, kept)",
+        model={"max_disp": 768, "init": "rt_sceneflow.pth"},
+        data={"train": [part("crestereo"), part("instereo2k", repeat=50), part("carla_highres", "carla-highres", 50)]
+              + _middlebury_all(200, eval3_f=True) + [part("fallingthings", repeat=5)]},
+        augment=dict(_AUG_REAL, crop_size=[352, 896]),
+        optim={"lr": 1e-4}, train={"batch_size": 8, "max_steps": 100000, "seed": 666},
+        val={"every": 2000, "datasets": _VAL_KITTI}, ckpt={"every": 2000}),
+    "rt_zero_shot": _r(_RT,
+        description="RT-MonSter++ on the Full Training Set (official RT train_zeroshot.yaml, 'zero_shot')",
+        model={"max_disp": 416, "init": "rt_sceneflow.pth"}, data={"train": _full_training_set()}, augment=_AUG_SF,
+        optim={"lr": 2e-4}, train={"batch_size": 128, "max_steps": 500000, "seed": 666},
+        val={"every": 2000, "datasets": _VAL_ZERO_SHOT}, ckpt={"every": 2000}),
+}
+
+
+def _synthetic(model: Dict[str, Any], iters: int, val_iters: int, description: str) -> Dict[str, Any]:
+    return {
+        "description": description,
+        "model": model,
+        "data": {"root": ".", "num_workers": 0, "pin_memory": False,
+                 "train": [part("synthetic", ".", 1, False, length=2000, height=96, width=160, seed=0, max_disp=40.0)]},
+        "augment": {"crop_size": [64, 128], "min_scale": -0.2, "max_scale": 0.4, "saturation_range": [0.7, 1.3]},
+        "optim": {"lr": 2e-4},
+        "train": {"batch_size": 2, "max_steps": 300, "train_iters": iters, "precision": "fp32", "seed": 0},
+        "val": {"every": 100, "iters": val_iters, "at_end": True,
+                "datasets": [dict(_val("synthetic", "synthetic", ".", 3.0, None, length=8, height=64, width=128, max_disp=40.0,
+                                       seed=12345))]},
+        "log": {"every": 10, "image_every": 50},
+        "ckpt": {"every": 100, "keep": 2},
+    }
+
+
+RECIPES["synthetic_rt"] = _synthetic(
+    {"name": "rt_monsterpp", "max_disp": 64}, 4, 4,
+    "RT-MonSter++ on procedural stereo scenes (monsterpp.data.scenes), CPU-sized: smoke runs and benchmarks")
+RECIPES["synthetic"] = _synthetic(
+    {"name": "monsterpp_vits", "max_disp": 64}, 8, 8,
+    "MonSter++ (ViT-S encoder) on procedural stereo scenes, CPU-sized")
+
+
+def recipe_names() -> List[str]:
+    return sorted(RECIPES)
+
+
+def recipe(name: str) -> Dict[str, Any]:
+    """The full configuration of recipe ``name``: ``merge(DEFAULTS, RECIPES[name])``."""
+    if name not in RECIPES:
+        import difflib
+        close = difflib.get_close_matches(name, RECIPES, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ConfigError(f"unknown recipe {name!r}{hint}; known: {', '.join(recipe_names())}")
+    cfg = merge(DEFAULTS, RECIPES[name])
+    cfg["recipe"] = name
+    return cfg
