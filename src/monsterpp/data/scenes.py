@@ -482,7 +482,7 @@ def make_stereo_scene(height: int, width: int, *, seed: int, max_disp: float = 6
     for _ in range(n_objects):
         r_px = rng.uniform(0.06, 0.3) * min(height, width)
         px, py = rng.uniform(-0.1, 1.1) * (width - 1), rng.uniform(-0.1, 1.1) * (height - 1)
-        d0 = rng.uniform(bg_hi, max_disp / (1 + max_slant * 1.5))
+        d0 = rng.uniform(bg_hi, max_disp / (1 + max_slant * 2.0))
         gx = gy = 0.0
         if rng.random() < slant_prob:
             g = rng.uniform(0, max_slant) * d0 / r_px
@@ -594,9 +594,10 @@ def look_at(center: np.ndarray, target: np.ndarray, roll: float = 0.0) -> Tuple[
 
 def make_multiview_scene(n_views: int, height: int, width: int, *, seed: int, n_boxes: int = 4,
                          n_pillars: int = 1) -> Tuple[Scene, List[Camera]]:
-    """A room corner (ground plane ``y = 1``, back and side walls), ``n_boxes`` rotated textured
-    boxes on the ground and ``n_pillars`` cylinders, seen by ``n_views`` cameras on an arc around
-    the scene, each looking at a jittered target with a random roll (general, unrectified poses)."""
+    """A room corner (ground plane ``y = 1``, back wall at z ~ 3, side wall at |x| ~ 5), ``n_boxes``
+    rotated textured boxes on the ground and ``n_pillars`` cylinders (all within ~1.5 of the origin),
+    seen by ``n_views`` cameras on an arc of radius 4-5 in front of the scene, each looking at a
+    jittered target with a random roll (general, unrectified poses)."""
     rng = np.random.default_rng(seed)
     px_per_unit = 0.9 * width / 8.0   # texture units ~ pixels at a distance of ~8 (the far walls)
     surfaces: List[Surface] = []
@@ -609,7 +610,7 @@ def make_multiview_scene(n_views: int, height: int, width: int, *, seed: int, n_
     ang = rng.uniform(-0.3, 0.3)
     surfaces.append(Plane(np.array([0, 0, rng.uniform(2.5, 4.0)]), np.array([math.cos(ang), 0, math.sin(ang)]),
                           np.array([0, 1.0, 0]), tex(), tex_scale=px_per_unit))         # back wall
-    surfaces.append(Plane(np.array([rng.choice([-1, 1]) * rng.uniform(2.5, 4.0), 0, 0]), np.array([0, 0, 1.0]),
+    surfaces.append(Plane(np.array([rng.choice([-1, 1]) * rng.uniform(4.5, 6.0), 0, 0]), np.array([0, 0, 1.0]),
                           np.array([0, 1.0, 0]), tex(), tex_scale=px_per_unit))         # side wall
     for _ in range(n_boxes):
         cx, cz = rng.uniform(-1.5, 1.5, 2)
