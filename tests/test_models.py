@@ -79,3 +79,23 @@ def test_monster_short_schedule_runs_without_alignment():
     # 3 iterations, all mutual (fewer than 7): one [mono, stereo] pair each.
     assert len(out.disp_preds) == 6
     assert out.disp.shape == (1, 1, 64, 128) and torch.isfinite(out.disp).all()
+
+
+@pytest.mark.parametrize("name", ["monsterpp_vits", "rt_monsterpp"])
+def test_forward_is_capturable_as_one_graph(name):
+    """torch.export fails on host synchronisation and data-dependent control flow; a whole-graph
+    capture proves the forward has neither (what graph capture, compile and export need)."""
+    model = monsterpp.create_model(name).eval()
+
+    class Wrapped(torch.nn.Module):
+        def __init__(self, m):
+            super().__init__()
+            self.m = m
+
+        def forward(self, left, right):
+            return self.m(left, right, max_disp=64, iters=8 if name.startswith("monster") else 4)
+
+    left, right = _pair(seed=5)
+    program = torch.export.export(Wrapped(model), (left, right), strict=False)
+    with torch.no_grad():
+        assert torch.allclose(program.module()(left, right), Wrapped(model)(left, right), atol=1e-5)
