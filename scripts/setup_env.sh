@@ -12,7 +12,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${MONSTERPP_VENV:-$ROOT/.venv}"
 # The one list of extras every setup installs: the test suite needs dev (pytest), export (onnx,
 # onnxruntime) and eval (opencv-python-headless, ...). Add new extras here and nowhere else.
-EXTRAS="dev,export,eval"
+EXTRAS="dev,export,eval,train"
 # Pinned, and installed before anything else: resolving the package's loose torch>=2.2 from the
 # index would pull a multi-GB CUDA build, while this version has a CPU wheel at hand.
 TORCH_PIN="torch==2.13.0"
