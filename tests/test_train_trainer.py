@@ -88,9 +88,9 @@ def test_sigterm_saves_and_resume_matches(uninterrupted, tmp_path):
     k = load_checkpoint(ckpts[0])["step"]
     assert 1 <= k < 4
     assert not glob.glob(os.path.join(run, "checkpoints", ".*"))
-    # resume (config read back from the run dir by the CLI path; here the same overrides)
-    res = Trainer(_cfg(), run, resume=True).fit()
-    assert res["step"] == 4
+    # the same command line with --resume continues the run (config read back from the run dir)
+    from monsterpp.cli import main
+    assert main(["train", "--config", "synthetic_rt", "--run-dir", run, "--resume"] + TINY) == 0
     _assert_same_state(_final(uninterrupted), _final(run))
 
 

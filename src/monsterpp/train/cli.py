@@ -4,7 +4,7 @@
 
     monsterpp train --config synthetic_rt --run-dir runs/smoke train.max_steps=20
     torchrun --nproc_per_node 4 -m monsterpp.train --config rt_sceneflow data.root=/data/StereoData
-    monsterpp train --run-dir runs/smoke --resume            # continue (config from the checkpoint)
+    monsterpp train --run-dir runs/smoke --resume            # continue (config from the run dir)
     monsterpp train --list                                   # recipes
 
 Overrides are ``key=value`` with dotted keys (``optim.lr=1e-4``, ``augment.crop_size=320,736``);
@@ -55,8 +55,9 @@ def build_config(name: Optional[str], overrides: Sequence[str] = (), base: Optio
 def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", "-c", metavar="NAME", help="recipe name (see --list)")
     p.add_argument("--run-dir", metavar="DIR", help="output folder (default: runs/<recipe>)")
-    p.add_argument("--resume", nargs="?", const="auto", default=None, metavar="CKPT",
-                   help="continue the run in --run-dir from its newest checkpoint (if any), or from CKPT")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --run-dir from its newest checkpoint, if it has one (else start it)")
+    p.add_argument("--resume-from", metavar="CKPT", help="continue from this training checkpoint")
     p.add_argument("--list", action="store_true", help="list the recipes and exit")
     p.add_argument("--print-config", action="store_true", help="print the merged config as JSON and exit")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="config overrides, e.g. optim.lr=1e-4")
@@ -71,18 +72,26 @@ def add_parser(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _run_dir(args: argparse.Namespace) -> str:
+    return args.run_dir or os.path.join("runs", args.config or "custom")
+
+
 def _resolve(args: argparse.Namespace) -> Dict[str, Any]:
+    """The run's config. Resuming starts from the *saved* config (the run dir's ``config.json`` or the
+    checkpoint's) and applies this command line's overrides on top, so repeating the original command
+    with ``--resume`` (a preemptible job) continues the same run."""
     overrides = list(args.overrides or [])
     saved = None
-    if args.resume is not None and not args.config:
-        if args.resume != "auto":
-            from .trainer import load_checkpoint
-            saved = load_checkpoint(args.resume)["config"]
-        elif args.run_dir and os.path.isfile(os.path.join(args.run_dir, "config.json")):
-            with open(os.path.join(args.run_dir, "config.json")) as f:
-                saved = json.load(f)
-        else:
-            raise ConfigError("--resume without --config needs a --run-dir holding a run (config.json)")
+    if args.resume_from:
+        from .trainer import load_checkpoint
+        saved = load_checkpoint(args.resume_from)["config"]
+    elif args.resume and os.path.isfile(os.path.join(_run_dir(args), "config.json")):
+        with open(os.path.join(_run_dir(args), "config.json")) as f:
+            saved = json.load(f)
+    if saved is not None and args.config and saved.get("recipe") not in (args.config, "", None):
+        raise ConfigError(f"the run to resume used recipe {saved.get('recipe')!r}, not {args.config!r}")
+    if saved is None and args.resume and not args.config:
+        raise ConfigError(f"--resume without --config needs a run dir holding a run ({_run_dir(args)}/config.json)")
     return build_config(args.config, overrides, base=saved)
 
 
@@ -95,12 +104,9 @@ def run(args: argparse.Namespace) -> int:
     if args.print_config:
         print(to_json(cfg))
         return 0
-    run_dir = args.run_dir or os.path.join("runs", cfg.get("recipe") or "custom")
     from .trainer import Trainer
-    resume: Any = False
-    if args.resume is not None:
-        resume = True if args.resume == "auto" else args.resume
-    result = Trainer(cfg, run_dir, resume=resume).fit()
+    resume: Any = args.resume_from or bool(args.resume)
+    result = Trainer(cfg, _run_dir(args), resume=resume).fit()
     return 0 if result is not None else 1
 
 
