@@ -9,7 +9,7 @@ Training pairs: :class:`monsterpp.data.scenes.SyntheticStereo` (seed 0, 96x160, 
 cropped to 64x128 as the ``synthetic_rt`` recipe does). Validation: held-out pairs (seed 12345,
 64x128, never trained on), EPE and % of pixels with error > 3 px, averaged over images.
 
-    python benchmarks/bench_train_rt.py [--steps 300] [--batch-size 2] [--val-pairs 16]
+    python benchmarks/bench_train_rt.py [--steps 600] [--batch-size 2] [--val-pairs 16]
                                         [--run-dir runs/bench_train_rt] [KEY=VALUE ...]
 """
 
@@ -25,7 +25,7 @@ import time
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--steps", type=int, default=600)
     p.add_argument("--batch-size", type=int, default=2)
     p.add_argument("--val-pairs", type=int, default=16)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")
