@@ -214,7 +214,7 @@ def _placeholder(name: str, missing: str) -> Callable[[argparse.Namespace], int]
     def run(args: argparse.Namespace) -> int:
         raise MonsterError(
             f"monsterpp {name} needs the Python module '{missing}', which is not installed; "
-            "install the extras with: pip install -e '.[dev,export,eval]'"
+            "install the extras with: pip install -e '.[dev,export,eval,train]'"
         )
 
     return run

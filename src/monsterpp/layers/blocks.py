@@ -176,3 +176,21 @@ def resize_to(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
     """Bilinear resize (corners aligned) of ``x`` to the spatial size of ``ref``, computed in float32."""
     out = F.interpolate(x.float(), ref.shape[2:], mode="bilinear", align_corners=True)
     return out.to(x.dtype)
+
+
+def freeze_batchnorm(module: nn.Module, mode: str = "official") -> None:
+    """Put BatchNorm layers in eval mode (call after ``module.train()``).
+
+    ``"official"``: ``BatchNorm2d`` and ``SyncBatchNorm``, what the official ``freeze_bn`` does (its
+    BatchNorm3d layers keep updating their statistics); ``"all"``: also ``BatchNorm3d``; ``"none"``.
+    """
+    if mode == "none":
+        return
+    kinds: tuple = (nn.BatchNorm2d, nn.SyncBatchNorm)
+    if mode == "all":
+        kinds = kinds + (nn.BatchNorm3d,)
+    elif mode != "official":
+        raise ValueError(f"freeze_bn mode must be 'official', 'all' or 'none', got {mode!r}")
+    for m in module.modules():
+        if isinstance(m, kinds):
+            m.eval()

@@ -9,7 +9,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from ..config import MonsterConfig
-from ..layers import ConvNormAct, FeatureAttention
+from ..layers import ConvNormAct, freeze_batchnorm, FeatureAttention
 from ..mono import MonoBranch, align_scale_shift
 from ..refine import DualMotionEncoder, MotionEncoder, MultiLevelUpdateBlock, ResidualRefinement, disp_warp
 from ..volume import GeometryEncodingVolume, Hourglass, build_gwc_volume, disparity_regression
@@ -84,11 +84,10 @@ class MonSter(nn.Module):
         self.gru_sga = MultiLevelUpdateBlock(DualMotionEncoder(geo_dim, 96), hd, config.n_gru_layers)
         self.refinement = ResidualRefinement()
 
-    def freeze_bn(self) -> None:
-        """Put every BatchNorm in eval mode (the official fine-tuning recipes do this)."""
-        for m in self.modules():
-            if isinstance(m, (nn.BatchNorm2d, nn.BatchNorm3d, nn.SyncBatchNorm)):
-                m.eval()
+    def freeze_bn(self, mode: str = "official") -> None:
+        """BatchNorm in eval mode as the official fine-tuning recipes do (2-D only; see
+        :func:`monsterpp.layers.freeze_batchnorm`)."""
+        freeze_batchnorm(self, mode)
 
     def forward(
         self,

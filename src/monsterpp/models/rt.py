@@ -17,7 +17,7 @@ import torch.nn.functional as F
 
 from ..config import MonsterConfig
 from ..errors import InputError
-from ..layers import ConvNormAct, FeatureAttention, UpConcat
+from ..layers import ConvNormAct, freeze_batchnorm, FeatureAttention, UpConcat
 from ..mono import MonoBranch, align_scale_shift
 from ..refine import CoarseToFineUpdateBlock, DualMotionEncoder, MultiLevelUpdateBlock, disp_warp
 from ..volume import (GeometryEncodingVolume, build_gwc_volume, build_local_gwc_volume, disparity_regression,
@@ -109,10 +109,10 @@ class RTMonSter(nn.Module):
         self.unused.spx_16 = nn.Sequential(ConvNormAct(192, 96, kernel_size=3, padding=1, norm="instance"),
                                            nn.Conv2d(96, 96, 3, 1, 1, bias=False), nn.InstanceNorm2d(96), nn.ReLU())
 
-    def freeze_bn(self) -> None:
-        for m in self.modules():
-            if isinstance(m, (nn.BatchNorm2d, nn.BatchNorm3d, nn.SyncBatchNorm)):
-                m.eval()
+    def freeze_bn(self, mode: str = "official") -> None:
+        """BatchNorm in eval mode as the official fine-tuning recipes do (2-D only; see
+        :func:`monsterpp.layers.freeze_batchnorm`)."""
+        freeze_batchnorm(self, mode)
 
     def _mono_inputs(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
         """Both views at half resolution, ImageNet-normalised, ``(2B, 3, W/2, W/2)``.

@@ -43,6 +43,7 @@ import torch.distributed as dist
 import torch.nn as nn
 
 from monsterpp.data.formats import atomic_write
+from monsterpp.layers import freeze_batchnorm as _freeze_batchnorm
 
 from .config import ConfigError, merge, DEFAULTS, to_json
 from .losses import sequence_loss
@@ -56,21 +57,11 @@ CHECKPOINT_VERSION = 1
 
 # ----------------------------------------------------------------------------- pieces
 def freeze_batchnorm(model: nn.Module, mode: str = "official") -> None:
-    """Put BatchNorm layers in eval mode (call after ``model.train()``).
-
-    ``"official"``: ``BatchNorm2d`` and ``SyncBatchNorm`` (what the official ``freeze_bn`` does; its
-    BatchNorm3d layers keep training); ``"all"``: also ``BatchNorm3d``; ``"none"``: nothing.
-    """
-    if mode == "none":
-        return
-    kinds: Tuple[type, ...] = (nn.BatchNorm2d, nn.SyncBatchNorm)
-    if mode == "all":
-        kinds = kinds + (nn.BatchNorm3d,)
-    elif mode != "official":
-        raise ConfigError(f"train.freeze_bn must be 'official', 'all' or 'none', got {mode!r}")
-    for m in model.modules():
-        if isinstance(m, kinds):
-            m.eval()
+    """:func:`monsterpp.layers.freeze_batchnorm` with the config's error type."""
+    try:
+        _freeze_batchnorm(model, mode)
+    except ValueError as e:
+        raise ConfigError(f"train.freeze_bn: {e}") from None
 
 
 def param_groups(model: nn.Module, lr: float, feature_head_scale: float) -> List[Dict[str, Any]]:
