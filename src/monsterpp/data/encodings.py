@@ -4,7 +4,7 @@ PFM, the KITTI 16-bit PNG and RGB images live in :mod:`monsterpp.data.formats`;
 this module adds what individual datasets invented on top. Each reader checks
 bit depth, channel count and decodability and raises
 :class:`~monsterpp.data.formats.FormatError` (a ``ValueError``) naming the file.
-Sources are ``/work/shared/reference/benchmarks.md`` (sections A and D) and the
+Sources are ``docs/reference/benchmarks.md`` (sections A and D) and the
 upstream documents named in each docstring.
 
 Depth → disparity uses ``d = f·B / Z − doffs`` (inverse of ``Z = f·B/(d + doffs)``,

@@ -12,7 +12,7 @@ The thing that differs between benchmarks is rarely the per-pixel test; it is
 
 Every accumulator below therefore stores per-image *counts* and decides the
 combination rule in :meth:`result`. Sources are cited per class; they follow
-``/work/shared/reference/benchmarks.md`` section B.
+``docs/reference/benchmarks.md`` section B.
 
 Conventions used everywhere in this module:
 
