@@ -9,6 +9,7 @@ the stereo estimate at every iteration of every stage and conditions each GRU up
 from __future__ import annotations
 
 import warnings
+from collections import OrderedDict
 from typing import List, Optional, Tuple, Union
 
 import torch
@@ -81,11 +82,10 @@ class RTMonSter(nn.Module):
         self.match_desc = nn.Conv2d(96, 96, 1)
         self.volume_stem = ConvNormAct(8, 8, kernel_size=3, padding=1, is_3d=True)
         self.volume_atts = nn.ModuleList(FeatureAttention(8, c) for c in stage_in)
-        # "Lightweight aggregation": one 3-D conv per stage.
+        # "Lightweight aggregation": one 3-D conv per stage (named conv1 as in the checkpoints).
         self.aggregations = nn.ModuleList(
-            nn.Sequential() for _ in range(3))
-        for agg in self.aggregations:
-            agg.add_module("conv1", ConvNormAct(8, 8, kernel_size=3, padding=1, is_3d=True))
+            nn.Sequential(OrderedDict(conv1=ConvNormAct(8, 8, kernel_size=3, padding=1, is_3d=True)))
+            for _ in range(3))
         self.classifier = nn.Conv3d(8, 1, 3, 1, 1, bias=False)
 
         self.gru_stages = nn.ModuleList(CoarseToFineUpdateBlock(config.hidden_dims, config.corr_radius) for _ in range(3))
