@@ -33,6 +33,8 @@ def test_input_errors(rt_model):
         rt_model(left, right, max_disp=100)
     with pytest.raises(InputError, match="iters >= 4"):
         rt_model(left, right, iters=2, test_mode=False)
+    with pytest.raises(InputError, match="at least 64x64 pixels for this model.*got 32x64"):
+        build_model(monster_config("vits"))(left[..., :32, :64], right[..., :32, :64])
     with pytest.raises(InputError, match="iters must be >= 1"):
         build_model(monster_config("vits"))(left, right, iters=0)
 

@@ -30,7 +30,7 @@ class StereoOutput:
 
 
 def resolve_call(config, left: torch.Tensor, right: torch.Tensor, iters: Optional[int],
-                 max_disp: Optional[int]) -> Tuple[int, int]:
+                 max_disp: Optional[int], min_size: int = 32) -> Tuple[int, int]:
     """Validate a forward call (shapes only, no host sync) and fill in defaults.
 
     Returns ``(iters, max_disp)``; raises :class:`~monsterpp.errors.InputError` naming the problem.
@@ -41,6 +41,9 @@ def resolve_call(config, left: torch.Tensor, right: torch.Tensor, iters: Optiona
     h, w = left.shape[-2:]
     if h % 32 or w % 32:
         raise InputError(f"H and W must be multiples of 32 (pad the images), got {h}x{w}")
+    if h < min_size or w < min_size:
+        raise InputError(f"images must be at least {min_size}x{min_size} pixels for this model "
+                         f"(its coarsest feature level is 1/32), got {h}x{w}")
     iters = config.iters if iters is None else int(iters)
     if iters < 1:
         raise InputError(f"iters must be >= 1, got {iters}")

@@ -97,7 +97,8 @@ class MonSter(nn.Module):
         test_mode: bool = True,
         max_disp: Optional[int] = None,
     ) -> Union[torch.Tensor, StereoOutput]:
-        iters, max_disp = resolve_call(self.config, left, right, iters, max_disp)
+        # The 1/32 feature level needs at least 2x2 pixels (instance norm over one pixel is undefined).
+        iters, max_disp = resolve_call(self.config, left, right, iters, max_disp, min_size=64)
         d4 = max_disp // 4
 
         image1 = normalize_image(left)
