@@ -2,15 +2,13 @@
 
 import json
 import pickle
-from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 
 import monsterpp
 from monsterpp.checkpoints import (build_model, convert_checkpoint, detect_encoder, detect_variant,
-                                   official_to_ours, ours_to_official, read_state_dict, save_model)
+                                   official_to_ours, ours_to_official, save_model)
 from monsterpp.config import monster_config, rt_config
 from monsterpp.errors import CheckpointError
 from parity_weights import load_layout, official_state_dict

@@ -4,7 +4,6 @@ import glob
 import json
 import os
 
-import pytest
 
 from _train_helpers import TINY, VAL_PART
 from monsterpp.cli import main

@@ -6,7 +6,7 @@ import pytest
 
 from monsterpp.train.cli import build_config, expand_short_keys
 from monsterpp.train.config import DEFAULTS, ConfigError, apply_overrides, flatten, from_json, merge, to_json
-from monsterpp.train.recipes import RECIPES, recipe, recipe_names
+from monsterpp.train.recipes import recipe, recipe_names
 
 OFFICIAL = {
     # name: (model, lr, global batch, steps, crop, train_iters, max_disp, saturation, scale range, seed)

@@ -13,9 +13,8 @@ import json
 import os
 import pickle
 import warnings
-import re
 from pathlib import Path
-from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, Iterable, Mapping, Optional, Tuple, Union
 
 import torch
 
@@ -202,7 +201,7 @@ def detect_encoder(sd: Mapping[str, torch.Tensor]) -> str:
     raise CheckpointError("no ViT patch embedding ('mono_encoder.patch_embed.proj.weight') in the checkpoint")
 
 
-def detect_hidden_dims(sd: Mapping[str, torch.Tensor], variant: str) -> Tuple[int, int, int]:
+def detect_hidden_dims(sd: Mapping[str, torch.Tensor]) -> Tuple[int, int, int]:
     """GRU widths from the context convolutions.
 
     ``context_zqr.i`` outputs ``3 x`` the hidden width at level i (i = 0 is 1/4); ``hidden_dims``
@@ -291,7 +290,7 @@ def infer_config(sd: Mapping[str, torch.Tensor], path: str = "", **overrides: An
 
     variant = detect_variant(sd.keys())
     encoder = detect_encoder(sd)
-    hidden = detect_hidden_dims(sd, variant)
+    hidden = detect_hidden_dims(sd)
     rel = release_for(path) if path else None
     if rel is not None and rel.config.variant == variant and rel.config.encoder == encoder:
         base = rel.config

@@ -199,8 +199,9 @@ class RTMonSter(nn.Module):
                 disp = disp.detach()
                 geo = geo_fn(disp, coords)
                 monos[i] = align_scale_shift(monos[i], disp)
-                mutual = i == 2 and itr == n_iters[2] - 1
-                if not mutual:
+                # The mutual (SGA + MGR) step is the last 1/4 iteration, the one test mode returns.
+                last = i == 2 and itr == n_iters[2] - 1
+                if not last:
                     net, mask_feat, delta = self.gru_stages[i](i, net, context, disp, monos[i], geo)
                 else:
                     flaw_mono = disp_warp(feat_r, monos[i]) - feat_l
@@ -213,7 +214,6 @@ class RTMonSter(nn.Module):
                     monos[i] = monos[i] + delta_mono
                     disp_preds.append(self.upsampler(monos[i], mask_mono, stem2_l))
                 disp = disp + delta
-                last = i == 2 and itr == n_iters[2] - 1
                 if test_mode and not last:
                     continue
                 if i < 2:

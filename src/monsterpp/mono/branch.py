@@ -21,9 +21,8 @@ class MonoBranch(nn.Module):
     ``(B, 1, 14 * ph, 14 * pw)`` (non-negative, at the ViT input resolution) and the feature
     pyramids of both views, each a list ``[1/4, 1/8, 1/16, 1/32]`` of ``(B, F, ., .)`` maps.
 
-    ``feature_head_in`` is the token width the feature head's projections expect; it equals the
-    ViT width for every released model but is a separate constructor argument in the official
-    code, so it is kept separate here.
+    The feature head's projections take ``out_channels[-1]`` input channels (as the official
+    decoder is built), which equals the ViT width for every encoder size.
     """
 
     def __init__(self, encoder: str, scale: float = 14 / 16) -> None:

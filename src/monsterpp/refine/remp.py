@@ -6,7 +6,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ..layers import ConvNormAct, FeatureAttention, UpConcat
+from ..layers import ConvNormAct, UpConcat
 from .warp import disp_warp
 
 

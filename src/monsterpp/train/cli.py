@@ -19,7 +19,7 @@ import os
 import sys
 from typing import Any, Dict, List, Optional, Sequence
 
-from .config import DEFAULTS, ConfigError, apply_overrides, flatten, from_json, merge, to_json
+from .config import DEFAULTS, ConfigError, apply_overrides, flatten, merge, to_json
 from .recipes import RECIPES, recipe, recipe_names
 
 __all__ = ["add_parser", "main", "build_config", "expand_short_keys"]

@@ -21,7 +21,7 @@ from __future__ import annotations
 import copy
 import difflib
 import json
-from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence
+from typing import Any, Dict, Iterable, List, Mapping, Sequence
 
 from monsterpp.errors import MonsterError
 

@@ -63,9 +63,10 @@ class GeometryEncodingVolume:
         pad = self.padding_mode
         for i in range(self.num_levels):
             f = 2 ** i
-            centre = dx + float(self.fixed_center) if self.fixed_center is not None else dx + d / f
-            if self.fixed_center is not None:
-                centre = centre.expand(b * h * w, 1, 2 * r + 1, 1)
+            if self.fixed_center is None:
+                centre = dx + d / f
+            else:
+                centre = (dx + float(self.fixed_center)).expand(b * h * w, 1, 2 * r + 1, 1)
             out.append(_sample_1d(self.geo_pyramid[i], centre, pad).view(b, h, w, -1))
             out.append(_sample_1d(self.corr_pyramid[i], x / f - d / f + dx, pad).view(b, h, w, -1))
         return torch.cat(out, dim=-1).permute(0, 3, 1, 2).contiguous().float()
