@@ -5,6 +5,10 @@ RT-MonSter++ state dict in any of the wrappings seen in the wild (``state_dict``
 ``model`` wrapper dicts, ``module.`` prefixes from DataParallel), infers the variant and the
 encoder size from the keys and shapes, and renames keys onto this package's module tree.
 Nothing is ever unpickled beyond tensors (``torch.load(weights_only=True)``).
+
+The MVS model (variant ``"mvs"``) has no official release and no official layout: it is saved
+and loaded in our format only, where the embedded config names the variant (its tensors are those
+of the accuracy model, so official stereo weights can initialise it: ``variant="mvs"``).
 """
 
 from __future__ import annotations
@@ -72,6 +76,9 @@ RENAME_RULES: Dict[str, Dict[str, str]] = {
         "update_block_list.": "gru_stages.",
     },
 }
+# The MVS model is the accuracy model's network over another cost volume: same parameters, same
+# names. There is no official MVS release; these rules let official stereo weights initialise it.
+RENAME_RULES["mvs"] = dict(RENAME_RULES["monster"])
 
 
 def _rename(key: str, rules: Mapping[str, str]) -> Optional[str]:
@@ -172,7 +179,11 @@ def _read_safetensors_config(path: str) -> Optional[Dict[str, Any]]:
 # ------------------------------------------------------------------------------- detection
 
 def detect_variant(keys: Iterable[str]) -> str:
-    """``"rt"`` for RT-MonSter++ keys (per-stage update blocks), ``"monster"`` for the accuracy model."""
+    """``"rt"`` for RT-MonSter++ keys (per-stage update blocks), ``"monster"`` for the accuracy model.
+
+    The MVS model has exactly the accuracy model's parameters, so keys alone say ``"monster"`` for it
+    too: an MVS checkpoint is recognised by the config embedded in our ``.safetensors`` (or by
+    ``load_model(..., variant="mvs")`` / ``config=``), never by its tensors."""
     keys = set(keys)
     if any(k.startswith("update_block_list.") for k in keys):
         return "rt"
@@ -236,6 +247,9 @@ def convert_official_state_dict(sd: Mapping[str, torch.Tensor], variant: Optiona
 
 def to_official_state_dict(sd: Mapping[str, torch.Tensor], variant: str) -> Dict[str, torch.Tensor]:
     """Our state dict -> official key names (for use with the official code)."""
+    if variant == "mvs":
+        raise CheckpointError("there is no official MVS checkpoint layout (the official code has no MVS model); "
+                              "save MVS models with monsterpp.save_model (.safetensors with the embedded config)")
     out = {}
     for k, v in sd.items():
         new = ours_to_official(k, variant)
@@ -271,7 +285,8 @@ def _describe(model: torch.nn.Module) -> str:
     cfg = getattr(model, "config", None)
     if not isinstance(cfg, MonsterConfig):
         return type(model).__name__
-    return f"{'RT-MonSter++' if cfg.variant == 'rt' else 'MonSter++'} ({cfg.encoder}, hidden_dims={list(cfg.hidden_dims)})"
+    name = {"rt": "RT-MonSter++", "mvs": "MonSter++ MVS"}.get(cfg.variant, "MonSter++")
+    return f"{name} ({cfg.encoder}, hidden_dims={list(cfg.hidden_dims)})"
 
 
 def build_model(config: MonsterConfig) -> torch.nn.Module:
@@ -279,21 +294,35 @@ def build_model(config: MonsterConfig) -> torch.nn.Module:
     if config.variant == "rt":
         from .models.rt import RTMonSter
         return RTMonSter(config)
+    if config.variant == "mvs":
+        from .models.mvs import MonSterMVS
+        return MonSterMVS(config)
     from .models.monster import MonSter
     return MonSter(config)
 
 
 def infer_config(sd: Mapping[str, torch.Tensor], path: str = "", **overrides: Any) -> MonsterConfig:
-    """Config for a state dict: architecture from the tensors, defaults from the release table."""
-    from .config import monster_config, rt_config
+    """Config for a state dict: architecture from the tensors, defaults from the release table.
+
+    ``variant="mvs"`` builds the MVS model over an accuracy-model state dict (e.g. to start MVS
+    training from released stereo weights); keys cannot tell the two apart."""
+    from .config import monster_config, mvs_config, rt_config
     from .registry import release_for
 
     variant = detect_variant(sd.keys())
+    wanted = overrides.pop("variant", None)
+    if wanted not in (None, variant):
+        if not (wanted == "mvs" and variant == "monster"):
+            raise CheckpointError(f"cannot build variant {wanted!r} from {variant!r} weights "
+                                  "(the MVS model shares the accuracy model's layout, not the real-time one's)")
+        variant = "mvs"
     encoder = detect_encoder(sd)
     hidden = detect_hidden_dims(sd)
     rel = release_for(path) if path else None
     if rel is not None and rel.config.variant == variant and rel.config.encoder == encoder:
         base = rel.config
+    elif variant == "mvs":
+        base = mvs_config(encoder)
     else:
         base = rt_config(encoder) if variant == "rt" else monster_config(encoder)
     base = base.replace(hidden_dims=hidden)
@@ -319,11 +348,14 @@ def load_model(
     config: Optional[MonsterConfig] = None,
     **overrides: Any,
 ) -> torch.nn.Module:
-    """Load a MonSter++ / RT-MonSter++ model from an official ``.pth`` or our ``.safetensors``.
+    """Load a MonSter++ / RT-MonSter++ / MonSter++ MVS model from an official ``.pth`` or our
+    ``.safetensors``.
 
-    The variant, encoder size and GRU widths are read off the tensors; ``max_disp`` and
+    The variant, encoder size and GRU widths are read off the tensors (for our format: from the
+    embedded config, which is the only way an MVS checkpoint is recognised); ``max_disp`` and
     ``iters`` default to the settings of the matching official release (by file name) or to
-    the values saved with our format, and can be overridden. Returns the model in eval mode.
+    the values saved with our format, and can be overridden, as can other config fields
+    (``variant="mvs"`` builds the MVS model over accuracy-model weights). Returns the model in eval mode.
     """
     path = str(path)
     sd, saved_cfg = read_state_dict(path)

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from typing import Any, Dict, Tuple
 
 ENCODERS = ("vitt", "vits", "vitb", "vitl", "vitg")
+VARIANTS = ("monster", "rt", "mvs")
 
 # Channel widths of the official models; the accuracy model can be built narrower (see
 # ``MonsterConfig``), the real-time model only with these.
@@ -23,9 +24,13 @@ class MonsterConfig:
     ``corr_radius``, ``variant``) must match the checkpoint; ``max_disp`` and ``iters`` only set
     defaults that ``forward`` can override.
 
-    * ``variant``: ``"monster"`` (accuracy model) or ``"rt"`` (real-time model).
+    * ``variant``: ``"monster"`` (accuracy model), ``"rt"`` (real-time model) or ``"mvs"``
+      (multi-view stereo: the accuracy model's parts over a plane-sweep variance volume).
     * ``max_disp``: disparity range of the full-resolution cost volume, in pixels
-      (the volume holds ``max_disp // 4`` hypotheses at 1/4 resolution).
+      (the volume holds ``max_disp // 4`` hypotheses at 1/4 resolution). Unused by ``"mvs"``.
+    * ``num_depths``: depth hypotheses of the MVS volume (fronto-parallel planes uniform in log
+      depth between the call's ``d_min`` and ``d_max``), a multiple of 8 (the 3-D hourglass
+      halves that axis three times). Unused by the stereo variants.
     * ``iters``: default number of GRU iterations at inference.
     * ``corr_radius``: lookup radius of the geometry encoding volume (one per stage for RT).
 
@@ -56,10 +61,11 @@ class MonsterConfig:
     head_dim: int = 256
     refine_dim: int = 32
     mutual_iters: int = 7
+    num_depths: int = 96
 
     def __post_init__(self) -> None:
-        if self.variant not in ("monster", "rt"):
-            raise ValueError(f"variant must be 'monster' or 'rt', got {self.variant!r}")
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
         if self.encoder not in ENCODERS:
             raise ValueError(f"encoder must be one of {ENCODERS}, got {self.encoder!r}")
         object.__setattr__(self, "hidden_dims", tuple(int(h) for h in self.hidden_dims))
@@ -88,6 +94,12 @@ class MonsterConfig:
             raise ValueError(f"max_disp must be a positive multiple of 32, got {self.max_disp}")
         if self.iters < 1:
             raise ValueError(f"iters must be >= 1, got {self.iters}")
+        if self.variant == "mvs":
+            if len(self.corr_radius) != 1:
+                raise ValueError("the MVS model has one lookup radius (corr_radius of length 1)")
+            if self.num_depths < 8 or self.num_depths % 8:
+                raise ValueError(f"num_depths must be a positive multiple of 8 (the hourglass halves the "
+                                 f"hypothesis axis three times), got {self.num_depths}")
 
     def widths_changed(self) -> bool:
         """True when any channel width differs from the official models'."""
@@ -122,14 +134,32 @@ def monster_config(encoder: str = "vitl", **overrides: Any) -> MonsterConfig:
     return MonsterConfig(variant="monster", encoder=encoder, **overrides)
 
 
+#: Widths of the small CPU models (``monsterpp_tiny``, ``monsterpp_mvs_tiny``).
+TINY_WIDTHS: Dict[str, Any] = dict(hidden_dims=(64, 64, 64), stem_dims=(16, 24, 48, 96), feat_dims=(24, 32, 96, 80),
+                                   motion_dim=64, head_dim=128, refine_dim=16, mutual_iters=4)
+
+
 def tiny_config(**overrides: Any) -> MonsterConfig:
     """The small accuracy model this package trains on CPU and ships as its default
     (``monsterpp_tiny``): ViT-T/8 encoder, GRUs of 64, narrower stems, features and heads, 4 mutual
     iterations; about 10.7M parameters (21 MB in float16)."""
-    base: Dict[str, Any] = dict(hidden_dims=(64, 64, 64), stem_dims=(16, 24, 48, 96), feat_dims=(24, 32, 96, 80),
-                                motion_dim=64, head_dim=128, refine_dim=16, mutual_iters=4, max_disp=256, iters=12)
+    base: Dict[str, Any] = dict(TINY_WIDTHS, max_disp=256, iters=12)
     base.update(overrides)
     return MonsterConfig(variant="monster", encoder="vitt", **base)
+
+
+def mvs_config(encoder: str = "vitl", **overrides: Any) -> MonsterConfig:
+    """The MVS model: the accuracy model's widths and schedule over ``num_depths`` = 96 log-depth
+    hypotheses at 1/4 resolution (AFNet's count; the paper gives none)."""
+    return MonsterConfig(variant="mvs", encoder=encoder, **overrides)
+
+
+def mvs_tiny_config(**overrides: Any) -> MonsterConfig:
+    """The CPU-sized MVS model (``monsterpp_mvs_tiny``): :data:`TINY_WIDTHS`, ViT-T/8, 48 hypotheses,
+    12 iterations."""
+    base: Dict[str, Any] = dict(TINY_WIDTHS, num_depths=48, iters=12)
+    base.update(overrides)
+    return MonsterConfig(variant="mvs", encoder="vitt", **base)
 
 
 def rt_config(encoder: str = "vits", **overrides: Any) -> MonsterConfig:

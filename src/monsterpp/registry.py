@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Dict, Optional
 
-from .config import MonsterConfig, monster_config, rt_config, tiny_config
+from .config import MonsterConfig, monster_config, mvs_config, mvs_tiny_config, rt_config, tiny_config
 
 RELEASE_PAGE = "https://github.com/Junda24/MonSter-plusplus (README, 'Pretrained models'; files hosted on Hugging Face: cjd24/MonSter-plusplus)"
 
@@ -55,6 +55,12 @@ MODELS: Dict[str, Callable[..., MonsterConfig]] = {
     "monsterpp_vitg": lambda **kw: monster_config("vitg", **kw),
     "rt_monsterpp": lambda **kw: rt_config("vits", **kw),
     "monsterpp_tiny": tiny_config,
+    # Multi-view stereo (no official release exists; the paper's third model).
+    "monsterpp_mvs_vits": lambda **kw: mvs_config("vits", **kw),
+    "monsterpp_mvs_vitb": lambda **kw: mvs_config("vitb", **kw),
+    "monsterpp_mvs_vitl": lambda **kw: mvs_config("vitl", **kw),
+    "monsterpp_mvs_vitg": lambda **kw: mvs_config("vitg", **kw),
+    "monsterpp_mvs_tiny": mvs_tiny_config,
 }
 
 

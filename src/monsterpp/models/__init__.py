@@ -2,5 +2,6 @@
 
 from .common import StereoOutput
 from .monster import MonSter
+from .mvs import MonSterMVS, MVSOutput
 
-__all__ = ["MonSter", "StereoOutput"]
+__all__ = ["MonSter", "MonSterMVS", "MVSOutput", "StereoOutput"]

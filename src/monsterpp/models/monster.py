@@ -2,37 +2,50 @@
 
 from __future__ import annotations
 
-from typing import List, Optional, Tuple, Union
+from typing import Optional, Union
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
 
-from ..config import MonsterConfig
-from ..layers import ConvNormAct, freeze_batchnorm, FeatureAttention
-from ..mono import MonoBranch, align_scale_shift
-from ..refine import DualMotionEncoder, MotionEncoder, MultiLevelUpdateBlock, ResidualRefinement, disp_warp
-from ..volume import GeometryEncodingVolume, Hourglass, build_gwc_volume, disparity_regression
-from .common import (ContextTransfer, ConvexUpsampler, FeatureTransfer, StereoOutput, context_upsample,
-                     normalize_image, resolve_call, stem)
+from ..mono import align_scale_shift
+from ..refine import disp_warp
+from ..volume import GeometryEncodingVolume, build_gwc_volume, disparity_regression
+from .base import N_MUTUAL_ITERS, AccuracyParts, schedule
+from .common import StereoOutput, context_upsample, normalize_image, resolve_call
 
-# Number of final iterations that run the mutual (SGA + MGR) refinement; the global alignment
-# happens at the first of them. Official schedule: the first ``iters - 7`` iterations are
-# stereo-only (``MonsterConfig.mutual_iters`` changes the 7 for the small models).
-N_MUTUAL_ITERS = 7
+__all__ = ["MonSter", "StereoGeometry", "schedule", "N_MUTUAL_ITERS"]
 
 
-def schedule(iters: int, mutual: int = N_MUTUAL_ITERS) -> Tuple[int, Optional[int]]:
-    """``(number of stereo-only iterations, iteration index of the global alignment or None)``.
+class StereoGeometry:
+    """The refinement loop's view of a rectified pair: the iterate is the left-view disparity at
+    1/4 resolution (pixels of that resolution). See :class:`~monsterpp.models.base.IterationGeometry`."""
 
-    Follows the official loop exactly: with fewer than ``mutual`` iterations every iteration is
-    mutual and the alignment never runs (the monocular map enters the refinement unaligned).
-    """
-    n_stereo = max(iters - mutual, 0)
-    return n_stereo, (iters - mutual if iters >= mutual else None)
+    def __init__(self, model: "MonSter", geo_fn: GeometryEncodingVolume, coords: torch.Tensor,
+                 feat_left: torch.Tensor, feat_right: torch.Tensor, stem2: torch.Tensor,
+                 left: torch.Tensor, right: torch.Tensor) -> None:
+        self.model, self.geo_fn, self.coords = model, geo_fn, coords
+        self.feat_left, self.feat_right, self.stem2 = feat_left, feat_right, stem2
+        self.left, self.right = left, right
+
+    def lookup(self, disp: torch.Tensor) -> torch.Tensor:
+        return self.geo_fn(disp, self.coords)
+
+    def align(self, mono: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
+        # Relative inverse depth is affine in disparity: fit scale and shift directly.
+        return align_scale_shift(mono, disp)
+
+    def flaw(self, disp: torch.Tensor) -> torch.Tensor:
+        return disp_warp(self.feat_right, disp) - self.feat_left
+
+    def upsample(self, disp: torch.Tensor, mask_feat: torch.Tensor) -> torch.Tensor:
+        return self.model.upsampler(disp, mask_feat, self.stem2)  # x4: pixels of the full resolution
+
+    def finish(self, mono_up: torch.Tensor, disp_up: torch.Tensor) -> torch.Tensor:
+        # Official output: disp + leaky_relu(disp + residual) (see ResidualRefinement).
+        return disp_up + self.model.refinement(mono_up, disp_up, self.left, self.right)
 
 
-class MonSter(nn.Module):
+class MonSter(AccuracyParts):
     """MonSter++ stereo model.
 
     ``forward(left, right, iters=None, test_mode=True, max_disp=None)``: ``left``/``right``
@@ -41,58 +54,7 @@ class MonSter(nn.Module):
     intermediate prediction for the loss.
     """
 
-    def __init__(self, config: MonsterConfig) -> None:
-        super().__init__()
-        if config.variant != "monster":
-            raise ValueError("MonSter needs a config with variant='monster'")
-        self.config = config
-        hd = config.hidden_dims
-        self.mono = MonoBranch(config.encoder)
-        feat = self.mono.features
-        # The frozen Depth Anything V2 encoder and depth head keep their pretrained behaviour;
-        # the feature head is trained with the stereo network.
-        self.mono.encoder.requires_grad_(False)
-        self.mono.depth_head.requires_grad_(False)
-
-        sd, fd = config.stem_dims, config.feat_dims
-        match_dim = fd[0] + sd[1]  # the 1/4 matching descriptor: transferred features + stem
-        self.stem2 = stem(3, sd[0])
-        self.stem4 = stem(sd[0], sd[1])
-        self.stem8 = stem(sd[1], sd[2])
-        self.stem16 = stem(sd[2], sd[3])
-        self.feature_transfer = FeatureTransfer(feat, levels=4, dims=fd)
-        self.context_transfer = ContextTransfer(feat, (hd[0],) * 3, stem_dims=sd[1:])
-        self.context_zqr = nn.ModuleList(nn.Conv2d(hd[0], hd[i] * 3, 3, padding=1) for i in range(config.n_gru_layers))
-
-        self.match = nn.Sequential(ConvNormAct(match_dim, match_dim, kernel_size=3, padding=1, norm="instance"),
-                                   nn.Conv2d(match_dim, match_dim, 1))
-        self.volume_stem = ConvNormAct(8, 8, kernel_size=3, padding=1, is_3d=True)
-        self.volume_att = FeatureAttention(8, match_dim)
-        self.aggregation = Hourglass(8, feat_channels=fd[1:])
-        self.classifier = nn.Conv3d(8, 1, 3, 1, 1, bias=False)
-
-        self.init_mask = nn.Sequential(
-            ConvNormAct(match_dim, 24, kernel_size=3, padding=1, norm="instance"),
-            nn.Conv2d(24, 24, 3, 1, 1, bias=False), nn.InstanceNorm2d(24), nn.ReLU(),
-        )
-        self.init_upsampler = ConvexUpsampler(24, norm="instance", skip_channels=sd[0])
-        self.upsampler = ConvexUpsampler(32, norm="batch", skip_channels=sd[0])
-
-        radius = config.corr_radius[0]
-        geo_dim = config.corr_levels * (2 * radius + 1) * (8 + 1)
-        md, mw, head = config.motion_dim, config.motion_dim // 2, config.head_dim
-        self.gru_stereo = MultiLevelUpdateBlock(MotionEncoder(geo_dim, md, width=mw), hd, config.n_gru_layers, head)
-        # MGR refines the stereo disparity, SGA the monocular one; same design, own weights.
-        self.gru_mgr = MultiLevelUpdateBlock(DualMotionEncoder(geo_dim, match_dim, md, width=mw), hd,
-                                             config.n_gru_layers, head)
-        self.gru_sga = MultiLevelUpdateBlock(DualMotionEncoder(geo_dim, match_dim, md, width=mw), hd,
-                                             config.n_gru_layers, head)
-        self.refinement = ResidualRefinement(config.refine_dim)
-
-    def freeze_bn(self, mode: str = "official") -> None:
-        """BatchNorm in eval mode as the official fine-tuning recipes do (2-D only; see
-        :func:`monsterpp.layers.freeze_batchnorm`)."""
-        freeze_batchnorm(self, mode)
+    variant = "monster"
 
     def forward(
         self,
@@ -108,80 +70,24 @@ class MonSter(nn.Module):
 
         image1 = normalize_image(left)
         image2 = normalize_image(right)
-        depth_mono, mono_left, mono_right = self.mono(image1, image2)
-        depth_mono = F.interpolate(depth_mono, size=image1.shape[-2:], mode="bilinear", align_corners=False)
-        h4, w4 = depth_mono.shape[-2] // 4, depth_mono.shape[-1] // 4
-        disp_mono = F.interpolate(depth_mono, size=(h4, w4), mode="bilinear", align_corners=False)
+        enc = self.encode(image1, image2)
+        b, _, h4, w4 = enc.match_ref.shape
+        disp_mono = F.interpolate(enc.depth_mono, size=(h4, w4), mode="bilinear", align_corners=False)
 
-        # Shared stems on both views in one batch (identical per-sample results, fewer launches).
-        b = left.shape[0]
-        s2 = self.stem2(torch.cat((image1, image2), 0))
-        s4 = self.stem4(s2)
-        stem2_l, stem4_l, stem4_r = s2[:b], s4[:b], s4[b:]
-        stem8_l = self.stem8(stem4_l)
-        stem16_l = self.stem16(stem8_l)
-
-        feats = self.feature_transfer([torch.cat((l, r), 0) for l, r in zip(mono_left, mono_right)])
-        feats_l = [f[:b] for f in feats]
-        feats_r = [f[b:] for f in feats]
-        feats_l[0] = torch.cat((feats_l[0], stem4_l), 1)
-        feats_r[0] = torch.cat((feats_r[0], stem4_r), 1)
-
-        match = self.match(torch.cat((feats_l[0], feats_r[0]), 0))
-        match_l, match_r = match[:b], match[b:]
-        volume = build_gwc_volume(match_l, match_r, d4, 8)
-        volume = self.volume_att(self.volume_stem(volume), feats_l[0])
-        geo_volume = self.aggregation(volume, feats_l)
-        prob = F.softmax(self.classifier(geo_volume).squeeze(1), dim=1)
+        volume = build_gwc_volume(enc.match_ref, enc.match_other, d4, 8)
+        geo_volume, prob = self.aggregate(volume, enc.feats_ref)
         init_disp = disparity_regression(prob, d4)
         del prob, volume
 
-        ctx = self.context_transfer(mono_left, stem4_l, stem8_l, stem16_l)
-        net = [torch.tanh(c) for c in ctx]
-        context = [list(conv(F.relu(c)).chunk(3, dim=1)) for c, conv in zip(ctx, self.context_zqr)]
-        net_mono = list(net)
-
-        geo_fn = GeometryEncodingVolume(match_l.float(), match_r.float(), geo_volume.float(),
+        net, context = self.context(enc)
+        geo_fn = GeometryEncodingVolume(enc.match_ref.float(), enc.match_other.float(), geo_volume.float(),
                                         num_levels=self.config.corr_levels, radius=self.config.corr_radius[0])
         coords = torch.arange(w4, device=left.device, dtype=torch.float32).reshape(1, 1, w4, 1).expand(b, h4, w4, 1)
+        geometry = StereoGeometry(self, geo_fn, coords, enc.feats_ref[0], enc.feat_other, enc.stem2, image1, image2)
 
-        n_stereo, align_at = schedule(iters, self.config.mutual_iters)
-        disp = init_disp
-        disp_preds: List[torch.Tensor] = []
-        disp_up = disp_mono_up = None
-        for itr in range(iters):
-            disp = disp.detach()
-            if itr >= 1:
-                disp_mono = disp_mono.detach()
-            geo = geo_fn(disp, coords)
-            last = itr == iters - 1
-            if itr < n_stereo:
-                net, mask_feat, delta = self.gru_stereo(net, context, disp, geo)
-            else:
-                if itr == align_at:
-                    disp_mono = align_scale_shift(disp_mono, disp)
-                flaw_mono = disp_warp(feats_r[0], disp_mono) - feats_l[0]
-                flaw_stereo = disp_warp(feats_r[0], disp) - feats_l[0]
-                geo_mono = geo_fn(disp_mono, coords)
-                net, mask_feat, delta = self.gru_mgr(net, context, (disp, geo, flaw_stereo),
-                                                     (disp_mono, geo_mono, flaw_mono))
-                net_mono, mask_mono, delta_mono = self.gru_sga(net_mono, context, (disp_mono, geo_mono, flaw_mono),
-                                                               (disp, geo, flaw_stereo))
-                disp_mono = disp_mono + delta_mono
-                if not test_mode or last:
-                    disp_mono_up = self.upsampler(disp_mono, mask_mono, stem2_l)
-                    disp_preds.append(disp_mono_up)
-            disp = disp + delta
-            if test_mode and not last:
-                continue
-            disp_up = self.upsampler(disp, mask_feat, stem2_l)
-            if last:
-                # Official output: disp + leaky_relu(disp + residual) (see ResidualRefinement).
-                disp_up = disp_up + self.refinement(disp_mono_up, disp_up, image1, image2)
-            disp_preds.append(disp_up)
-
+        _, align_at = schedule(iters, self.config.mutual_iters)
+        disp_up, disp_preds, _ = self.iterate(geometry, init_disp, disp_mono, net, context, iters, test_mode, align_at)
         if test_mode:
             return disp_up
-        weights = self.init_upsampler.weights(self.init_mask(feats_l[0]), stem2_l)
-        init_up = context_upsample(init_disp * 4.0, weights.float())
-        return StereoOutput(disp=disp_up, init_disp=init_up, disp_preds=disp_preds, depth_mono=depth_mono)
+        init_up = context_upsample(init_disp * 4.0, self.init_weights(enc))
+        return StereoOutput(disp=disp_up, init_disp=init_up, disp_preds=disp_preds, depth_mono=enc.depth_mono)

@@ -106,6 +106,12 @@ class ResidualRefinement(nn.Module):
                 right: torch.Tensor) -> torch.Tensor:
         flaw_mono = disp_warp(right, disp_mono) - left
         flaw_stereo = disp_warp(right, disp_stereo) - left
+        return self.from_flaws(disp_mono, disp_stereo, left, flaw_mono, flaw_stereo)
+
+    def from_flaws(self, disp_mono: torch.Tensor, disp_stereo: torch.Tensor, left: torch.Tensor,
+                   flaw_mono: torch.Tensor, flaw_stereo: torch.Tensor) -> torch.Tensor:
+        """The refinement given the photometric residuals ``flaw_* (B, 3, H, W)`` of both estimates
+        (the MVS model warps its source views by depth instead of shifting a right view)."""
         x = torch.cat((
             self.conv1_mono(torch.cat((flaw_mono, left), 1)), self.conv2_mono(disp_mono),
             self.conv1_stereo(torch.cat((flaw_stereo, left), 1)), self.conv2_stereo(disp_stereo),

@@ -64,6 +64,7 @@ DEFAULTS: Dict[str, Any] = {
         "yjitter": False,           # official configs: noyjitter=True
         "saturation_range": [0.7, 1.3],
         "img_gamma": None,
+        "mvs_color": "none",        # MVS only: "none" | "jitter" (the above, same for all views) | "afnet"
     },
     "optim": {
         "lr": 2e-4,
@@ -83,6 +84,7 @@ DEFAULTS: Dict[str, Any] = {
         "adjusted_gamma": None,     # None: by variant (MonSter++ yes, RT no)
         "init_weight": 1.0,         # smooth-L1 term on the initial disparity
         "mono_weight": 0.0,         # scale-and-shift-invariant loss on the raw monocular output (0: off)
+        "depth_space": "log",       # MVS only: "log" (L1 on log depth, in hypothesis bins) | "depth" (L1 in metres)
     },
     "train": {
         "batch_size": 8,            # global batch (all processes); per process = batch_size / world size

@@ -21,7 +21,7 @@ from .config import ConfigError
 from .recipes import UNAVAILABLE_DATASETS
 
 __all__ = ["build_part", "build_train_dataset", "build_val_datasets", "TrainDataset", "ValDataset",
-           "ResumableSampler", "to_tensors", "seed_worker"]
+           "ResumableSampler", "to_tensors", "seed_worker", "is_mvs"]
 
 
 def build_part(spec: Mapping[str, Any], data_root: str) -> Any:
@@ -58,7 +58,12 @@ def _parts(specs: Sequence[Mapping[str, Any]], data_root: str, skip_unavailable:
 
 
 def to_tensors(s: Mapping[str, Any]) -> Dict[str, Any]:
-    """Numpy sample -> tensors: left/right (3, H, W) float32 in [0, 255], disp (1, H, W), valid (H, W)."""
+    """Numpy sample -> tensors: left/right (3, H, W) float32 in [0, 255], disp (1, H, W), valid (H, W).
+
+    MVS samples (with ``images``) -> images (N, 3, H, W) float32 in [0, 255], intrinsics (N, 3, 3),
+    poses (N, 4, 4), depth_range (2,), depth (1, H, W) and valid (H, W), all float32."""
+    if "images" in s:
+        return _mvs_to_tensors(s)
     out: Dict[str, Any] = {
         "left": torch.from_numpy(np.ascontiguousarray(np.asarray(s["left"]).transpose(2, 0, 1), dtype=np.float32)),
         "right": torch.from_numpy(np.ascontiguousarray(np.asarray(s["right"]).transpose(2, 0, 1), dtype=np.float32)),
@@ -69,6 +74,29 @@ def to_tensors(s: Mapping[str, Any]) -> Dict[str, Any]:
         valid = np.isfinite(s["disp"]) if valid is None else valid
         out["valid"] = torch.from_numpy(np.ascontiguousarray(valid, dtype=np.float32))
     return out
+
+
+def _mvs_to_tensors(s: Mapping[str, Any]) -> Dict[str, Any]:
+    f32 = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))  # noqa: E731
+    out: Dict[str, Any] = {"images": f32(np.asarray(s["images"]).transpose(0, 3, 1, 2)),
+                           "intrinsics": f32(s["intrinsics"]), "poses": f32(s["poses"]),
+                           "depth_range": f32(s["depth_range"])}
+    if "depth" in s:
+        depth = np.asarray(s["depth"], np.float32)
+        valid = s.get("valid")
+        valid = (np.isfinite(depth) & (depth > 0)) if valid is None else np.asarray(valid, bool) & (depth > 0)
+        out["depth"] = f32(np.where(valid, depth, 0.0))[None]
+        out["valid"] = f32(valid)
+    return out
+
+
+def is_mvs(cfg: Mapping[str, Any]) -> bool:
+    """Whether the run trains an MVS model (its samples and augmentation are multi-view)."""
+    from monsterpp.registry import model_config
+    try:
+        return model_config(str(cfg["model"]["name"])).variant == "mvs"
+    except ValueError:
+        return False
 
 
 class TrainDataset(Dataset):
@@ -168,7 +196,11 @@ def seed_worker(worker_id: int) -> None:
 
 
 def _augmentor(cfg: Mapping[str, Any], sparse: bool) -> Optional[Callable]:
+    if is_mvs(cfg):
+        from monsterpp.data.mvs_augment import build_mvs_augmentor
+        return build_mvs_augmentor(cfg["augment"])
     aug = dict(cfg["augment"])
+    aug.pop("mvs_color", None)
     if not aug.pop("enabled", True):
         return _CenterCrop(aug["crop_size"])
     from monsterpp.data.augment import build_augmentor

@@ -28,6 +28,9 @@ to the graph (so distributed training still gets a gradient for every parameter)
 
 Note that the paper's equation writes the weights as ``gamma ** (N1 + N2 - i)``; the released code,
 followed here, uses the exponent ``n - i - 1`` and (for MonSter++) the adjusted gamma.
+
+The MVS model (:func:`depth_sequence_loss`) has the same prediction sequence and takes the same
+weights (adjusted gamma) and init term; only the error is measured on depth (see there).
 """
 
 from __future__ import annotations
@@ -37,7 +40,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import torch
 import torch.nn.functional as F
 
-__all__ = ["sequence_loss", "sequence_weights", "valid_mask", "disparity_metrics", "mono_ssi_loss", "VARIANTS"]
+__all__ = ["sequence_loss", "sequence_weights", "valid_mask", "disparity_metrics", "mono_ssi_loss", "VARIANTS",
+           "depth_sequence_loss", "depth_train_metrics", "DEPTH_SPACES"]
 
 VARIANTS = ("monster", "rt")
 #: the exponent the MonSter++ "adjusted gamma" normalises to (official constant)
@@ -185,3 +189,96 @@ def mono_ssi_loss(depth_mono: torch.Tensor, disp_gt: torch.Tensor, valid: torch.
     enough = (mask.sum(1) >= 16).float()
     per = diff.sum(1) / mask.sum(1).clamp(min=1)
     return (per * enough).sum() / enough.sum().clamp(min=1)
+
+
+DEPTH_SPACES = ("log", "depth")
+
+
+@torch.no_grad()
+def depth_train_metrics(pred: torch.Tensor, depth_gt: torch.Tensor, mask: torch.Tensor,
+                        prefix: str = "train/") -> Dict[str, torch.Tensor]:
+    """AbsRel, RMSE and the share of pixels with ``max(p/g, g/p) < 1.25`` over ``mask`` (0-d tensors,
+    pooled over the batch's valid pixels). Without any valid pixel: 0, 0 and 1."""
+    p = pred.detach().float()[mask].clamp(min=1e-6)
+    g = depth_gt.float()[mask]
+    if g.numel() == 0:
+        z = torch.zeros((), device=pred.device)
+        return {f"{prefix}abs_rel": z, f"{prefix}rmse": z, f"{prefix}a1": z + 1.0}
+    ratio = torch.maximum(p / g, g / p)
+    return {f"{prefix}abs_rel": ((p - g).abs() / g).mean(), f"{prefix}rmse": ((p - g) ** 2).mean().sqrt(),
+            f"{prefix}a1": (ratio < 1.25).float().mean()}
+
+
+def depth_sequence_loss(
+    depth_preds: Sequence[torch.Tensor],
+    init_depth: Optional[torch.Tensor],
+    depth_gt: torch.Tensor,
+    valid: torch.Tensor,
+    depth_range: torch.Tensor,
+    num_depths: int,
+    *,
+    gamma: float = 0.9,
+    init_weight: float = 1.0,
+    adjusted: bool = True,
+    space: str = "log",
+) -> Tuple[torch.Tensor, Dict[str, torch.Tensor]]:
+    """The MVS model's training loss: the stereo sequence loss with depth errors; ``(loss, metrics)``.
+
+    ``depth_preds``: the model's ``(B, 1, H, W)`` metric depths (:class:`~monsterpp.models.mvs.MVSOutput`
+    order); ``init_depth`` ``(B, 1, H, W)`` or None; ``depth_gt (B, 1, H, W)``; ``valid (B, H, W)`` or
+    ``(B, 1, H, W)``; ``depth_range (B, 2)``; ``num_depths``: the model's hypotheses::
+
+        loss = init_weight * smooth_l1(e(init_depth))  +  sum_i w_i * mean(|e(depth_preds[i])|)
+        w_i  = sequence_weights(n, gamma, adjusted)         (the stereo model's weights)
+
+    ``space="log"`` (default): ``e(p) = (ln p - ln g) * (D - 1) / ln(d_max / d_min)``, the log-depth
+    error in hypothesis bins -- the units the model iterates in, as disparity pixels are for the
+    stereo loss (so the smooth-L1 threshold of 1 means one bin); relative, so near and far pixels
+    weigh alike (AbsRel and delta are relative too). ``space="depth"``: ``e(p) = p - g`` in the
+    poses' units (AFNet's L1 on depth). Valid pixels: ``valid >= 0.5`` and ``gt > 0`` (finite); GT
+    beyond the hypothesis range still counts (AFNet does not cap the loss either).
+    Metrics (last prediction): ``abs_rel``, ``rmse``, ``a1``, plus ``loss_init`` and ``loss_seq``.
+    """
+    if space not in DEPTH_SPACES:
+        raise ValueError(f"loss.depth_space must be one of {DEPTH_SPACES}, got {space!r}")
+    n = len(depth_preds)
+    if n < 1:
+        raise ValueError("depth_preds is empty")
+    gt = depth_gt.float()
+    if gt.dim() != 4 or gt.shape[1] != 1:
+        raise ValueError(f"depth_gt must be (B, 1, H, W), got {tuple(gt.shape)}")
+    if valid.dim() == 3:
+        valid = valid.unsqueeze(1)
+    mask = (valid.float() >= 0.5) & (gt > 0) & torch.isfinite(gt)
+    safe_gt = torch.where(mask, gt, torch.ones_like(gt))
+    rng = depth_range.float()
+    per_bin = ((num_depths - 1) / (rng[:, 1].log() - rng[:, 0].log())).view(-1, 1, 1, 1)
+
+    def error(pred: torch.Tensor) -> torch.Tensor:
+        if pred.shape != gt.shape:
+            raise ValueError(f"prediction {tuple(pred.shape)} does not match ground truth {tuple(gt.shape)}")
+        p = pred.float()
+        if space == "log":
+            return (p.clamp(min=1e-12).log() - safe_gt.log()) * per_bin
+        return p - safe_gt
+
+    weights = sequence_weights(n, gamma, adjusted)
+    loss_init = gt.new_zeros(())
+    if init_depth is not None and init_weight:
+        e = error(init_depth)
+        m = mask & ~torch.isnan(e)
+        if bool(m.any()):
+            loss_init = init_weight * F.smooth_l1_loss(e[m], torch.zeros_like(e[m]), reduction="mean")
+        else:
+            loss_init = (e.nan_to_num(0.0) * 0.0).sum()
+    loss = loss_init
+    loss_seq = gt.new_zeros(())
+    for w, pred in zip(weights, depth_preds):
+        err = error(pred).abs()
+        term = w * _masked_mean(err, mask & ~torch.isnan(err))
+        loss = loss + term
+        loss_seq = loss_seq + term.detach()
+    metrics = depth_train_metrics(depth_preds[-1], gt, mask)
+    metrics["train/loss_init"] = loss_init.detach()
+    metrics["train/loss_seq"] = loss_seq.detach()
+    return loss, metrics

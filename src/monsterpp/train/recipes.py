@@ -15,6 +15,14 @@ stop the run with a message naming them, unless ``data.skip_unavailable=true``.
 
 ``synthetic`` / ``synthetic_rt`` train on procedural scenes (:mod:`monsterpp.data.scenes`); they
 need no download and are sized for CPU smoke runs and the training benchmark.
+
+MVS recipes (``mvs_ddad``, ``mvs_kitti``) follow the protocol MonSter++ adopts from AFNet
+(``shared/reference/mvs.md`` section 5): AdamW at 1e-4, one-cycle over the whole run, 30 epochs on
+DDAD (random 448x768 crops, no colour augmentation) and 60 on KITTI Eigen (the 352x1216 KITTI-benchmark
+crop, AFNet's colour augmentation), 3 views (reference and the previous / next frames as the
+datasets provide them). Epochs are converted to steps from the split sizes (see each description).
+``mvs_synthetic`` trains ``monsterpp_mvs_tiny`` on procedural multi-view renders
+(:mod:`monsterpp.data.multiview`) on the CPU.
 """
 
 from __future__ import annotations
@@ -26,7 +34,8 @@ from .config import DEFAULTS, ConfigError, merge
 __all__ = ["RECIPES", "recipe", "recipe_names", "part", "UNAVAILABLE_DATASETS"]
 
 #: Datasets of the official mixtures that monsterpp.data.datasets has no loader for (yet).
-UNAVAILABLE_DATASETS = ("va", "dynamic_replica", "spring", "stereoblur", "unrealstereo4k", "simsin")
+UNAVAILABLE_DATASETS = ("va", "dynamic_replica", "spring", "stereoblur", "unrealstereo4k", "simsin",
+                        "ddad", "kitti_eigen")
 
 
 def part(dataset: str, root: Optional[str] = None, repeat: int = 1, sparse: Optional[bool] = None,
@@ -218,6 +227,51 @@ RECIPES["synthetic_rt"] = _synthetic(
 RECIPES["synthetic"] = _synthetic(
     {"name": "monsterpp_vits", "max_disp": 64}, 8, 8,
     "MonSter++ (ViT-S encoder) on procedural stereo scenes, CPU-sized")
+
+
+# ----------------------------------------------------------------------------- MonSter++ MVS
+_MVS = {"model": {"name": "monsterpp_mvs_vitl"}, "train": {"train_iters": 22}, "val": {"iters": 32},
+        "augment": {"min_scale": 0.0, "max_scale": 0.0}}
+RECIPES["mvs_ddad"] = _r(
+    _MVS,
+    description="MonSter++ MVS on DDAD (AFNet protocol: AdamW 1e-4, one-cycle, 30 epochs, random 448x768 crops, no "
+                "colour augmentation, 3 views). 30 epochs of the 75,900 train images (12,650 samples x 6 ring "
+                "cameras) at AFNet's global batch 12 (4 per GPU x 3) = 189,750 steps; validation on DDAD val every "
+                "epoch (6,325 steps). The frozen monocular branch needs Depth Anything V2 weights "
+                "(model.mono_weights=depth_anything_v2_vitl.pth)",
+    data={"train": [part("ddad", "ddad", split="train")]},
+    augment={"crop_size": [448, 768], "mvs_color": "none"},
+    optim={"lr": 1e-4}, train={"batch_size": 12, "max_steps": 189750, "seed": 666},
+    val={"every": 6325, "datasets": [_val("ddad", "ddad", "ddad", split="val")]}, ckpt={"every": 6325})
+RECIPES["mvs_kitti"] = _r(
+    _MVS,
+    description="MonSter++ MVS on the KITTI Eigen split (AFNet protocol: AdamW 1e-4, one-cycle, 60 epochs as "
+                "AFNet's train.sh, full 352x1216 KITTI-benchmark crop, AFNet's colour augmentation, frames t-2/t/t+2). "
+                "60 epochs of the 22,285 training entries at AFNet's global batch 9 (3 per GPU x 3) = 148,560 "
+                "steps; validation on the 652-image test list every epoch (2,476 steps), as AFNet does. Needs "
+                "model.mono_weights=depth_anything_v2_vitl.pth",
+    data={"train": [part("kitti_eigen", "kitti", split="train")]},
+    augment={"crop_size": [352, 1216], "mvs_color": "afnet"},
+    optim={"lr": 1e-4}, train={"batch_size": 9, "max_steps": 148560, "seed": 666},
+    val={"every": 2476, "datasets": [_val("kitti_eigen", "kitti_eigen", "kitti", split="test")]},
+    ckpt={"every": 2476})
+RECIPES["mvs_synthetic"] = {
+    "description": "MonSter++ MVS (tiny, ViT-T/8, from scratch: the monocular branch trains jointly with the "
+                   "scale-and-shift-invariant loss) on procedural 3-view renders (monsterpp.data.multiview), "
+                   "CPU-sized: smoke runs and benchmarks/bench_train_mvs.py",
+    "model": {"name": "monsterpp_mvs_tiny", "train_mono": True},
+    "data": {"root": ".", "num_workers": 0, "pin_memory": False,
+             "train": [part("synthetic_mvs", ".", 1, False, length=1000, height=96, width=128, seed=0)]},
+    "augment": {"crop_size": [64, 96], "mvs_color": "jitter", "saturation_range": [0.7, 1.3]},
+    "loss": {"mono_weight": 0.1},
+    "optim": {"lr": 2e-4},
+    "train": {"batch_size": 2, "max_steps": 2000, "train_iters": 6, "precision": "fp32", "seed": 0},
+    "val": {"every": 500, "iters": 6, "at_end": True,
+            "datasets": [dict(_val("synthetic_mvs", "synthetic_mvs", ".", length=8, height=96, width=128,
+                                   seed=12345))]},
+    "log": {"every": 10, "image_every": 100},
+    "ckpt": {"every": 500, "keep": 2},
+}
 
 
 def recipe_names() -> List[str]:

@@ -396,7 +396,11 @@ class Trainer:
     @torch.no_grad()
     def validate(self) -> Dict[str, float]:
         """Per-image EPE and bad-pixel rate (% of pixels with error > threshold), averaged over images
-        (the official validation's protocol); each rank scores a slice, sums are all-reduced."""
+        (the official validation's protocol); each rank scores a slice, sums are all-reduced.
+        MVS models: per-image depth metrics (:func:`monsterpp.train.mvs.validate`)."""
+        if self.variant == "mvs":
+            from . import mvs
+            return mvs.validate(self)
         from monsterpp.inference import InputPadder
         model = self.model
         model.eval()
@@ -455,12 +459,17 @@ class Trainer:
 
     def train_step(self, batch: Mapping[str, torch.Tensor]) -> Tuple[torch.Tensor, Dict[str, torch.Tensor], Any]:
         cfg = self.cfg
+        self.ddp.train()
+        freeze_batchnorm(self.model, str(cfg["train"]["freeze_bn"]))
+        if self.variant == "mvs":
+            from . import mvs
+            loss, metrics, out = mvs.forward_loss(self.ddp, batch, cfg, self.device, self.model.config.num_depths,
+                                                  self._autocast)
+            return self._optimize(loss, metrics, out)
         left = batch["left"].to(self.device, non_blocking=True)
         right = batch["right"].to(self.device, non_blocking=True)
         disp = batch["disp"].to(self.device, non_blocking=True)
         valid = batch["valid"].to(self.device, non_blocking=True)
-        self.ddp.train()
-        freeze_batchnorm(self.model, str(cfg["train"]["freeze_bn"]))
         with self._autocast():
             out = self.ddp(left, right, iters=int(cfg["train"]["train_iters"]), test_mode=False)
         lcfg = cfg["loss"]
@@ -471,6 +480,11 @@ class Trainer:
             mono = mono_ssi_loss(out.depth_mono, disp, valid, max_disp=float(cfg["model"]["max_disp"]))
             loss = loss + float(lcfg["mono_weight"]) * mono
             metrics["train/loss_mono"] = mono.detach()
+        return self._optimize(loss, metrics, out)
+
+    def _optimize(self, loss: torch.Tensor, metrics: Dict[str, torch.Tensor], out: Any
+                  ) -> Tuple[torch.Tensor, Dict[str, torch.Tensor], Any]:
+        cfg = self.cfg
         self.scaler.scale(loss).backward()
         self.scaler.unscale_(self.optimizer)
         gnorm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), float(cfg["optim"]["grad_clip"]))
@@ -541,7 +555,8 @@ class Trainer:
                 count += 1
                 if bar is not None:
                     bar.update(1)
-                    bar.set_postfix(loss=f"{values['train/loss']:.3f}", epe=f"{values['train/epe']:.3f}",
+                    key = "train/epe" if "train/epe" in values else "train/abs_rel"
+                    bar.set_postfix(loss=f"{values['train/loss']:.3f}", **{key[6:]: f"{values[key]:.3f}"},
                                     lr=f"{self.optimizer.param_groups[1]['lr']:.2e}")
                 if self.step % log_every == 0 or self.step == max_steps:
                     avg = {k: v / count for k, v in sums.items()}
@@ -599,6 +614,11 @@ class Trainer:
             f.write(line + "\n")
 
     def _images(self, batch: Mapping[str, torch.Tensor], out: Any) -> None:
+        if self.variant == "mvs":
+            from . import mvs
+            for k, v in mvs.image_summaries(batch, out).items():
+                self.writer.add_image(f"images/{k}", v, self.step, dataformats="HWC")
+            return
         from monsterpp.viz import colorize_disparity
         gt = batch["disp"][0, 0].numpy()
         valid = batch["valid"][0].numpy() >= 0.5

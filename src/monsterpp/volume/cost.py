@@ -31,6 +31,18 @@ def disparity_regression(prob: torch.Tensor, max_disp: int) -> torch.Tensor:
     return (prob * values).sum(1, keepdim=True)
 
 
+def hypothesis_mass(prob: torch.Tensor, index: torch.Tensor, radius: float = 2.0) -> torch.Tensor:
+    """Probability mass of ``prob (B, D, H, W)`` (a distribution over hypotheses ``0..D-1``) within
+    ``index +- radius`` (``index (B, 1, H, W)``, continuous; hypothesis ``k`` stands for the unit
+    interval around ``k`` and counts with the part of it inside the window). ``(B, 1, H, W)`` in
+    [0, 1]: high where the distribution is peaked at ``index``, low where it is flat or elsewhere."""
+    n = prob.shape[1]
+    k = torch.arange(n, dtype=prob.dtype, device=prob.device).view(1, n, 1, 1)
+    idx = index.to(prob.dtype)
+    overlap = (torch.minimum(k + 0.5, idx + radius) - torch.maximum(k - 0.5, idx - radius)).clamp(0.0, 1.0)
+    return (prob * overlap).sum(1, keepdim=True).clamp(0.0, 1.0)
+
+
 def local_disparity_samples(disp: torch.Tensor, num: int, interval: float) -> torch.Tensor:
     """Per-pixel disparity hypotheses around a previous estimate, clipped to the image.
 

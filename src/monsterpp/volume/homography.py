@@ -18,8 +18,11 @@ from typing import Sequence, Tuple
 import torch
 import torch.nn.functional as F
 
+from ..errors import InputError
+
 __all__ = ["log_depth_hypotheses", "depth_to_index", "index_to_depth", "relative_pose", "scale_intrinsics",
-           "homography_grid", "homography_warp", "variance_volume"]
+           "homography_grid", "homography_warp", "variance_volume", "plane_sweep_variance", "fill_unseen",
+           "warp_residual", "check_mvs_inputs"]
 
 
 def log_depth_hypotheses(depth_range: torch.Tensor, num: int) -> torch.Tensor:
@@ -168,3 +171,111 @@ def variance_volume(ref: torch.Tensor, warped: Sequence[torch.Tensor], valid: Se
     var = (total_sq / count - mean * mean).clamp(min=0.0)
     var = var.view(b, num_groups, c // num_groups, n_d, h, w).mean(dim=2)
     return var, count
+
+
+def plane_sweep_variance(ref: torch.Tensor, srcs: torch.Tensor, K_ref: torch.Tensor, K_srcs: torch.Tensor,
+                         pose_ref: torch.Tensor, pose_srcs: torch.Tensor, depths: torch.Tensor, num_groups: int,
+                         chunk: int = 0) -> Tuple[torch.Tensor, torch.Tensor]:
+    """The N-view group-wise variance volume over plane hypotheses (:func:`variance_volume` of every
+    source warped by :func:`homography_warp`).
+
+    ``ref (B, C, h, w)``, ``srcs (B, S, C, h, w)`` feature maps; ``K_ref (B, 3, 3)``, ``K_srcs (B, S, 3, 3)``
+    for the maps' resolution; ``pose_ref (B, 4, 4)``, ``pose_srcs (B, S, 4, 4)`` world-to-camera;
+    ``depths (B, D)``. Returns ``(variance (B, G, D, h, w), count (B, 1, D, h, w))``.
+
+    ``chunk`` > 0 sweeps that many planes at a time: the warped ``(B, C, chunk, h, w)`` source volumes
+    then never exist for all D planes at once (forward peak memory; results are identical).
+    """
+    n_src, n_d = srcs.shape[1], depths.shape[1]
+    step = chunk if chunk > 0 else n_d
+    variances, counts = [], []
+    for start in range(0, n_d, step):
+        planes = depths[:, start:start + step]
+        warped, valid = [], []
+        for j in range(n_src):
+            w, v = homography_warp(srcs[:, j], K_ref, K_srcs[:, j], pose_ref, pose_srcs[:, j], planes)
+            warped.append(w)
+            valid.append(v)
+        var, cnt = variance_volume(ref, warped, valid, num_groups)
+        variances.append(var)
+        counts.append(cnt)
+    if len(variances) == 1:
+        return variances[0], counts[0]
+    return torch.cat(variances, 2), torch.cat(counts, 2)
+
+
+def fill_unseen(volume: torch.Tensor, count: torch.Tensor) -> torch.Tensor:
+    """Replace the voxels no source view sees (``count == 1``: the variance of the reference alone is
+    0, which would read as a perfect match) by a neutral value: the mean over the hypotheses of the
+    same pixel that some source sees, or, for a pixel no source sees at any depth, the mean over all
+    seen voxels of the sample. ``volume (B, G, D, h, w)``, ``count (B, 1, D, h, w)`` -> same shape.
+    """
+    seen = count > 1.5
+    w = seen.to(volume.dtype)
+    n_pix = w.sum(2, keepdim=True)                                                    # (B, 1, 1, h, w)
+    pix_mean = (volume * w).sum(2, keepdim=True) / n_pix.clamp(min=1.0)               # (B, G, 1, h, w)
+    all_mean = (volume * w).sum((2, 3, 4), keepdim=True) / w.sum((2, 3, 4), keepdim=True).clamp(min=1.0)
+    fill = torch.where(n_pix > 0, pix_mean, all_mean)
+    return torch.where(seen, volume, fill)
+
+
+def warp_residual(ref: torch.Tensor, srcs: torch.Tensor, K_ref: torch.Tensor, K_srcs: torch.Tensor,
+                  pose_ref: torch.Tensor, pose_srcs: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+    """Mean over the source views of ``warp(src, depth) - ref``, where the source sees the point.
+
+    The multi-view form of the stereo "flaw" (feature-warping residual): ``ref (B, C, H, W)``,
+    ``srcs (B, S, C, h, w)``, intrinsics of those maps ``K_ref (B, 3, 3)``, ``K_srcs (B, S, 3, 3)``,
+    poses ``(B, 4, 4)`` / ``(B, S, 4, 4)``, per-pixel reference ``depth (B, 1, H, W)`` (positive).
+    Returns ``(B, C, H, W)``; zero where no source sees the pixel at that depth.
+    """
+    total = torch.zeros_like(ref)
+    count = torch.zeros_like(ref[:, :1])
+    size = tuple(ref.shape[-2:])
+    for j in range(srcs.shape[1]):
+        w, v = homography_warp(srcs[:, j], K_ref, K_srcs[:, j], pose_ref, pose_srcs[:, j], depth, ref_size=size)
+        m = v.to(ref.dtype)                                                           # (B, 1, H, W)
+        total = total + (w[:, :, 0] - ref) * m
+        count = count + m
+    return total / count.clamp(min=1.0)
+
+
+def _values_checkable(t: torch.Tensor) -> bool:
+    """Value checks read tensors on the host: only where that costs no device sync and no graph break."""
+    return t.device.type == "cpu" and not (torch.compiler.is_compiling() or torch.compiler.is_exporting())
+
+
+def check_mvs_inputs(images: torch.Tensor, intrinsics: torch.Tensor, poses: torch.Tensor,
+                     depth_range: torch.Tensor, multiple: int = 32, min_size: int = 64) -> None:
+    """Raise :class:`~monsterpp.errors.InputError` naming what is wrong with an MVS call
+    (``images (B, N, 3, H, W)``, ``intrinsics (B, N, 3, 3)``, ``poses (B, N, 4, 4)``,
+    ``depth_range (B, 2)``; N >= 2; H and W multiples of ``multiple`` and at least ``min_size``).
+
+    Shapes are always checked. The depth range's values (positive, finite, ``d_min < d_max``) are
+    checked when ``depth_range`` is a CPU tensor outside graph capture; on an accelerator that would
+    be a host synchronisation, so there the caller is trusted (the CLI and datasets check it).
+    """
+    if not isinstance(images, torch.Tensor) or images.dim() != 5 or images.shape[2] != 3:
+        got = tuple(images.shape) if isinstance(images, torch.Tensor) else type(images).__name__
+        raise InputError(f"expected images of shape (B, N, 3, H, W) (view 0 = reference), got {got}")
+    b, n, _, h, w = images.shape
+    if n < 2:
+        raise InputError(f"multi-view stereo needs the reference and at least one source view (N >= 2), got N={n}")
+    if multiple > 1 and (h % multiple or w % multiple):
+        raise InputError(f"H and W must be multiples of {multiple} (pad or crop the views, adjusting K), "
+                         f"got {h}x{w}")
+    if h < min_size or w < min_size:
+        raise InputError(f"images must be at least {min_size}x{min_size} pixels here, got {h}x{w}")
+    for name, t, tail in (("intrinsics", intrinsics, (3, 3)), ("poses", poses, (4, 4))):
+        if not isinstance(t, torch.Tensor) or tuple(t.shape) != (b, n) + tail:
+            got = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__
+            raise InputError(f"{name} must be (B, N, {tail[0]}, {tail[1]}) = {(b, n) + tail} for images "
+                             f"{tuple(images.shape)}, got {got}")
+    if not isinstance(depth_range, torch.Tensor) or tuple(depth_range.shape) != (b, 2):
+        got = tuple(depth_range.shape) if isinstance(depth_range, torch.Tensor) else type(depth_range).__name__
+        raise InputError(f"depth_range must be (B, 2) = ({b}, 2) of (d_min, d_max), got {got}")
+    if _values_checkable(depth_range):
+        lo, hi = depth_range[:, 0], depth_range[:, 1]
+        if not bool(torch.isfinite(depth_range).all()) or bool((lo <= 0).any()):
+            raise InputError(f"depth_range must be positive and finite, got {depth_range.tolist()}")
+        if bool((hi <= lo).any()):
+            raise InputError(f"depth_range needs d_min < d_max, got {depth_range.tolist()}")

@@ -27,6 +27,10 @@ DATASETS: Dict[str, Type[StereoDataset]] = {
 from ..scenes import SyntheticStereo, SyntheticStereoDataset  # noqa: E402
 
 DATASETS[SyntheticStereoDataset.name] = SyntheticStereoDataset  # type: ignore[assignment]
+# procedural multi-view samples (monsterpp.data.multiview): build_dataset("synthetic_mvs", root_ignored, ...)
+from ..multiview import SyntheticMVSDataset  # noqa: E402
+
+DATASETS[SyntheticMVSDataset.name] = SyntheticMVSDataset  # type: ignore[assignment]
 
 
 def build_dataset(name: str, root: str, **kwargs: Any) -> StereoDataset:

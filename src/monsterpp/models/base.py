@@ -1,0 +1,244 @@
+"""The accuracy model's parts and its refinement loop, shared by stereo and multi-view stereo.
+
+MonSter++ stereo (:class:`~monsterpp.models.MonSter`) and MonSter++ MVS
+(:class:`~monsterpp.models.MonSterMVS`) are the same network (the paper: "the network
+architecture remains identical, with the only difference in the cost volume construction").
+:class:`AccuracyParts` builds that network once; the two models differ in their ``forward``: which
+cost volume feeds the 3-D aggregation, and a small *geometry* object (:class:`IterationGeometry`)
+that says, for the quantity being iterated (disparity for stereo, the depth-hypothesis index for
+MVS), how to read the geometry encoding volume, how to align the monocular map to it, how to warp
+the other views' features by it, how to upsample it and how the final refinement sees it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import List, Optional, Protocol, Sequence, Tuple
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from ..config import MonsterConfig
+from ..layers import ConvNormAct, FeatureAttention, freeze_batchnorm
+from ..mono import MonoBranch
+from ..refine import DualMotionEncoder, MotionEncoder, MultiLevelUpdateBlock, ResidualRefinement
+from ..volume import Hourglass
+from .common import ContextTransfer, ConvexUpsampler, FeatureTransfer, stem
+
+# Number of final iterations that run the mutual (SGA + MGR) refinement; the global alignment
+# happens at the first of them. Official schedule: the first ``iters - 7`` iterations are
+# stereo-only (``MonsterConfig.mutual_iters`` changes the 7 for the small models).
+N_MUTUAL_ITERS = 7
+
+
+def schedule(iters: int, mutual: int = N_MUTUAL_ITERS, always_align: bool = False) -> Tuple[int, Optional[int]]:
+    """``(number of stereo-only iterations, iteration index of the global alignment or None)``.
+
+    Follows the official loop exactly: with fewer than ``mutual`` iterations every iteration is
+    mutual and the alignment never runs (the monocular map enters the refinement unaligned).
+    ``always_align`` (the MVS model, whose iterate lives in hypothesis-index units where an
+    unaligned monocular map means nothing) aligns at the first iteration in that case.
+    """
+    n_stereo = max(iters - mutual, 0)
+    if iters >= mutual or always_align:
+        return n_stereo, n_stereo
+    return n_stereo, None
+
+
+class IterationGeometry(Protocol):
+    """What the refinement loop needs to know about the quantity it iterates (``state`` and the
+    monocular ``mono`` are ``(B, 1, h, w)`` maps at 1/4 resolution in that quantity's units)."""
+
+    def lookup(self, state: torch.Tensor) -> torch.Tensor:
+        """Geometry-encoding features around ``state``: ``(B, geo_dim, h, w)``."""
+
+    def align(self, mono: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """The monocular map globally aligned to ``state``, in ``state``'s units."""
+
+    def flaw(self, state: torch.Tensor) -> torch.Tensor:
+        """Feature-warping residual of the other view(s) at ``state``: ``(B, flaw_dim, h, w)``."""
+
+    def upsample(self, state: torch.Tensor, mask_feat: torch.Tensor) -> torch.Tensor:
+        """Convex upsampling to full resolution: ``(B, 1, H, W)``."""
+
+    def finish(self, mono_up: torch.Tensor, state_up: torch.Tensor) -> torch.Tensor:
+        """The final full-resolution refinement of the last estimate."""
+
+
+@dataclass
+class Encoded:
+    """Per-view encodings of one forward call (``b`` = batch, ``m`` = the other views' count).
+
+    * ``depth_mono``: reference relative inverse depth ``(b, 1, H, W)``.
+    * ``mono_ref``: reference DPT feature pyramid (1/4 .. 1/32).
+    * ``stem2``, ``stem4``, ``stem8``, ``stem16``: reference CNN stems.
+    * ``feats_ref``: reference transferred features ``[1/4 (+ stem), 1/8, 1/16, 1/32]``.
+    * ``feat_other``: the other views' 1/4 features (+ stem) ``(b * m, C, h, w)``.
+    * ``match_ref`` ``(b, C, h, w)``, ``match_other`` ``(b * m, C, h, w)``: matching descriptors.
+    """
+
+    depth_mono: torch.Tensor
+    mono_ref: List[torch.Tensor]
+    stem2: torch.Tensor
+    stem4: torch.Tensor
+    stem8: torch.Tensor
+    stem16: torch.Tensor
+    feats_ref: List[torch.Tensor]
+    feat_other: torch.Tensor
+    match_ref: torch.Tensor
+    match_other: torch.Tensor
+
+
+class AccuracyParts(nn.Module):
+    """The modules of MonSter++ (accuracy model) and the steps every composition of them runs.
+
+    Subclasses set ``variant`` and write ``forward``. Module names follow the package's stereo
+    layout, so the MVS model has exactly the stereo model's parameters (a stereo checkpoint can
+    initialise it).
+    """
+
+    variant = "monster"
+
+    def __init__(self, config: MonsterConfig) -> None:
+        super().__init__()
+        if config.variant != self.variant:
+            raise ValueError(f"{type(self).__name__} needs a config with variant={self.variant!r}, "
+                             f"got {config.variant!r}")
+        self.config = config
+        hd = config.hidden_dims
+        self.mono = MonoBranch(config.encoder)
+        feat = self.mono.features
+        # The frozen Depth Anything V2 encoder and depth head keep their pretrained behaviour;
+        # the feature head is trained with the stereo network.
+        self.mono.encoder.requires_grad_(False)
+        self.mono.depth_head.requires_grad_(False)
+
+        sd, fd = config.stem_dims, config.feat_dims
+        match_dim = fd[0] + sd[1]  # the 1/4 matching descriptor: transferred features + stem
+        self.stem2 = stem(3, sd[0])
+        self.stem4 = stem(sd[0], sd[1])
+        self.stem8 = stem(sd[1], sd[2])
+        self.stem16 = stem(sd[2], sd[3])
+        self.feature_transfer = FeatureTransfer(feat, levels=4, dims=fd)
+        self.context_transfer = ContextTransfer(feat, (hd[0],) * 3, stem_dims=sd[1:])
+        self.context_zqr = nn.ModuleList(nn.Conv2d(hd[0], hd[i] * 3, 3, padding=1) for i in range(config.n_gru_layers))
+
+        self.match = nn.Sequential(ConvNormAct(match_dim, match_dim, kernel_size=3, padding=1, norm="instance"),
+                                   nn.Conv2d(match_dim, match_dim, 1))
+        self.volume_stem = ConvNormAct(8, 8, kernel_size=3, padding=1, is_3d=True)
+        self.volume_att = FeatureAttention(8, match_dim)
+        self.aggregation = Hourglass(8, feat_channels=fd[1:])
+        self.classifier = nn.Conv3d(8, 1, 3, 1, 1, bias=False)
+
+        self.init_mask = nn.Sequential(
+            ConvNormAct(match_dim, 24, kernel_size=3, padding=1, norm="instance"),
+            nn.Conv2d(24, 24, 3, 1, 1, bias=False), nn.InstanceNorm2d(24), nn.ReLU(),
+        )
+        self.init_upsampler = ConvexUpsampler(24, norm="instance", skip_channels=sd[0])
+        self.upsampler = ConvexUpsampler(32, norm="batch", skip_channels=sd[0])
+
+        radius = config.corr_radius[0]
+        geo_dim = config.corr_levels * (2 * radius + 1) * (8 + 1)
+        md, mw, head = config.motion_dim, config.motion_dim // 2, config.head_dim
+        self.gru_stereo = MultiLevelUpdateBlock(MotionEncoder(geo_dim, md, width=mw), hd, config.n_gru_layers, head)
+        # MGR refines the stereo disparity, SGA the monocular one; same design, own weights.
+        self.gru_mgr = MultiLevelUpdateBlock(DualMotionEncoder(geo_dim, match_dim, md, width=mw), hd,
+                                             config.n_gru_layers, head)
+        self.gru_sga = MultiLevelUpdateBlock(DualMotionEncoder(geo_dim, match_dim, md, width=mw), hd,
+                                             config.n_gru_layers, head)
+        self.refinement = ResidualRefinement(config.refine_dim)
+
+    def freeze_bn(self, mode: str = "official") -> None:
+        """BatchNorm in eval mode as the official fine-tuning recipes do (2-D only; see
+        :func:`monsterpp.layers.freeze_batchnorm`)."""
+        freeze_batchnorm(self, mode)
+
+    # ------------------------------------------------------------------------------- steps
+    def encode(self, image_ref: torch.Tensor, image_other: torch.Tensor) -> Encoded:
+        """Monocular branch, stems, feature transfer and matching descriptors.
+
+        ``image_ref (b, 3, H, W)``, ``image_other (b * m, 3, H, W)`` normalised to [-1, 1] (stereo:
+        the right view, ``m = 1``; MVS: the source views, sample-major). All views go through the
+        frozen encoder, the shared stems and the feature transfer in one batch (identical
+        per-sample results, fewer launches); the 1/8 and 1/16 stems only run on the reference.
+        """
+        depth_mono, mono_ref, mono_other = self.mono(image_ref, image_other)
+        depth_mono = F.interpolate(depth_mono, size=image_ref.shape[-2:], mode="bilinear", align_corners=False)
+        b = image_ref.shape[0]
+        s2 = self.stem2(torch.cat((image_ref, image_other), 0))
+        s4 = self.stem4(s2)
+        stem2, stem4, stem4_other = s2[:b], s4[:b], s4[b:]
+        stem8 = self.stem8(stem4)
+        stem16 = self.stem16(stem8)
+        feats = self.feature_transfer([torch.cat((r, o), 0) for r, o in zip(mono_ref, mono_other)])
+        feats_ref = [f[:b] for f in feats]
+        feats_ref[0] = torch.cat((feats_ref[0], stem4), 1)
+        feat_other = torch.cat((feats[0][b:], stem4_other), 1)
+        match = self.match(torch.cat((feats_ref[0], feat_other), 0))
+        return Encoded(depth_mono, mono_ref, stem2, stem4, stem8, stem16, feats_ref, feat_other,
+                       match[:b], match[b:])
+
+    def aggregate(self, volume: torch.Tensor, feats_ref: Sequence[torch.Tensor]) -> Tuple[torch.Tensor, torch.Tensor]:
+        """Cost volume ``(B, 8, D, h, w)`` -> geometry encoding volume ``(B, 8, D, h, w)`` and the
+        classifier's distribution over the D hypotheses ``(B, D, h, w)``."""
+        volume = self.volume_att(self.volume_stem(volume), feats_ref[0])
+        geo_volume = self.aggregation(volume, feats_ref)
+        prob = F.softmax(self.classifier(geo_volume).squeeze(1), dim=1)
+        return geo_volume, prob
+
+    def context(self, enc: Encoded) -> Tuple[List[torch.Tensor], List[List[torch.Tensor]]]:
+        """GRU hidden states ``[h_4, h_8, h_16]`` and their ``(cz, cr, cq)`` context per level."""
+        ctx = self.context_transfer(enc.mono_ref, enc.stem4, enc.stem8, enc.stem16)
+        net = [torch.tanh(c) for c in ctx]
+        context = [list(conv(F.relu(c)).chunk(3, dim=1)) for c, conv in zip(ctx, self.context_zqr)]
+        return net, context
+
+    def init_weights(self, enc: Encoded) -> torch.Tensor:
+        """Convex-upsampling weights ``(B, 9, H, W)`` of the initial (volume regression) estimate."""
+        return self.init_upsampler.weights(self.init_mask(enc.feats_ref[0]), enc.stem2).float()
+
+    def iterate(self, geometry: IterationGeometry, state: torch.Tensor, mono: torch.Tensor,
+                net: List[torch.Tensor], context: List[List[torch.Tensor]], iters: int, test_mode: bool,
+                align_at: Optional[int]) -> Tuple[torch.Tensor, List[torch.Tensor], torch.Tensor]:
+        """The refinement loop: ``iters - mutual_iters`` stereo-only GRU updates, the global alignment
+        at ``align_at``, then mutual SGA (monocular branch) + MGR (matching branch) updates.
+
+        ``state``, ``mono``: ``(B, 1, h, w)``. Returns the final full-resolution estimate
+        ``(B, 1, H, W)``, every prediction in the official order (test mode: only the last), and
+        the final 1/4-resolution state.
+        """
+        n_stereo = max(iters - self.config.mutual_iters, 0)
+        net_mono = list(net)
+        preds: List[torch.Tensor] = []
+        state_up = mono_up = None
+        for itr in range(iters):
+            state = state.detach()
+            if itr >= 1:
+                mono = mono.detach()
+            geo = geometry.lookup(state)
+            last = itr == iters - 1
+            if itr < n_stereo:
+                net, mask_feat, delta = self.gru_stereo(net, context, state, geo)
+            else:
+                if itr == align_at:
+                    mono = geometry.align(mono, state)
+                flaw_mono = geometry.flaw(mono)
+                flaw_state = geometry.flaw(state)
+                geo_mono = geometry.lookup(mono)
+                net, mask_feat, delta = self.gru_mgr(net, context, (state, geo, flaw_state),
+                                                     (mono, geo_mono, flaw_mono))
+                net_mono, mask_mono, delta_mono = self.gru_sga(net_mono, context, (mono, geo_mono, flaw_mono),
+                                                               (state, geo, flaw_state))
+                mono = mono + delta_mono
+                if not test_mode or last:
+                    mono_up = geometry.upsample(mono, mask_mono)
+                    preds.append(mono_up)
+            state = state + delta
+            if test_mode and not last:
+                continue
+            state_up = geometry.upsample(state, mask_feat)
+            if last:
+                state_up = geometry.finish(mono_up, state_up)
+            preds.append(state_up)
+        return state_up, preds, state

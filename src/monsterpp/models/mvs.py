@@ -1,0 +1,207 @@
+"""MonSter++ for multi-view stereo: the accuracy model's parts over a plane-sweep variance volume.
+
+The paper's third model (Sec. "Multi-view stereo"): posed, unrectified views; the source views'
+features are warped into the reference view by the homography of fronto-parallel planes spaced
+uniformly in log depth, and MVSNet's variance over the views replaces the stereo model's
+group-wise correlation. Everything else is the stereo model's network (:class:`AccuracyParts`):
+the same Depth Anything V2 branch, stems, feature transfer, context, 3-D hourglass, geometry
+lookup, GRUs, SGA/MGR mutual refinement, convex upsampling and final refinement.
+
+Parameterisation (why the iterate is the *hypothesis index*): the geometry lookup reads the
+volume along its hypothesis axis, so the natural iterate is the continuous index
+``k = (D - 1) * ln(d / d_min) / ln(d_max / d_min)`` -- exactly the role disparity plays in stereo
+(stereo disparity at 1/4 resolution *is* the index of the stereo volume). It is log depth in
+units of one hypothesis bin, so the GRU steps are relative depth changes and near and far
+surfaces get the same resolution. The monocular branch predicts relative *inverse* depth, which is
+affine in inverse depth, not in ``k``: the global alignment therefore fits scale and shift against
+the normalised inverse depth ``d_min / d`` of the current estimate and converts the aligned map back
+to index units. See docs/fidelity.md ("Multi-view stereo") for every choice.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List, Optional, Tuple, Union
+
+import torch
+import torch.nn.functional as F
+
+from ..errors import InputError
+from ..mono import align_scale_shift
+from ..volume import (GeometryEncodingVolume, disparity_regression, fill_unseen, hypothesis_mass,
+                      log_depth_hypotheses, plane_sweep_variance, relative_pose, scale_intrinsics, warp_residual)
+from ..volume.homography import check_mvs_inputs
+from .base import AccuracyParts, schedule
+from .common import context_upsample, normalize_image
+
+__all__ = ["MonSterMVS", "MVSOutput", "MVSGeometry", "check_mvs_inputs", "CONFIDENCE_RADIUS"]
+
+#: Half-width (in hypothesis bins) of the window whose initial-volume probability mass is the confidence.
+CONFIDENCE_RADIUS = 2.0
+#: Planes swept at a time when building the variance volume (bounds the forward's peak memory).
+SWEEP_CHUNK = 16
+
+
+@dataclass
+class MVSOutput:
+    """Training-mode outputs; depths are ``(B, 1, H, W)`` metric depth of the reference view.
+
+    * ``depth``: final prediction (same as the last entry of ``depth_preds``).
+    * ``init_depth``: the aggregated volume's regression (soft-argmax over the hypotheses), upsampled.
+    * ``depth_preds``: every intermediate prediction, in the stereo model's order: the stereo-only
+      iterations, then a (monocular, matching) pair per mutual iteration.
+    * ``depth_mono``: the monocular branch's relative inverse depth before alignment (not metric).
+    """
+
+    depth: torch.Tensor
+    init_depth: torch.Tensor
+    depth_preds: List[torch.Tensor] = field(default_factory=list)
+    depth_mono: Optional[torch.Tensor] = None
+
+
+class MVSGeometry:
+    """The refinement loop's view of posed views: the iterate is the continuous depth-hypothesis
+    index ``k`` at 1/4 resolution (0 at ``d_min``, ``D - 1`` at ``d_max``, linear in log depth).
+    See :class:`~monsterpp.models.base.IterationGeometry`.
+
+    ``feat_ref (B, C, h, w)``, ``feat_src (B, S, C, h, w)``: the 1/4 features warped for the
+    "flaw" residuals; ``K4``: ``(B, N, 3, 3)`` intrinsics of the 1/4 maps, ``K``: of the images;
+    ``rel``: ``(B, S, 4, 4)`` reference-to-source transforms; ``depth_range (B, 2)``.
+    """
+
+    def __init__(self, model: "MonSterMVS", geo_fn: GeometryEncodingVolume, feat_ref: torch.Tensor,
+                 feat_src: torch.Tensor, K4: torch.Tensor, K: torch.Tensor, rel: torch.Tensor,
+                 depth_range: torch.Tensor, num_depths: int, stem2: torch.Tensor, image_ref: torch.Tensor,
+                 image_src: torch.Tensor) -> None:
+        self.model, self.geo_fn = model, geo_fn
+        self.feat_ref, self.feat_src, self.K4, self.K = feat_ref, feat_src, K4, K
+        self.eye = torch.eye(4, device=rel.device, dtype=rel.dtype).expand(rel.shape[0], 4, 4)
+        self.rel, self.stem2, self.image_ref, self.image_src = rel, stem2, image_ref, image_src
+        self.num_depths = num_depths
+        lo, hi = depth_range[:, 0].view(-1, 1, 1, 1), depth_range[:, 1].view(-1, 1, 1, 1)
+        self.log_lo = lo.log()
+        self.bin = (hi.log() - self.log_lo) / (num_depths - 1)       # ln-depth per hypothesis, (B, 1, 1, 1)
+        self.q_min = 0.5 * lo / hi                                     # normalised inverse depth of 2 d_max
+
+    def depth(self, index: torch.Tensor) -> torch.Tensor:
+        """Metric depth of an index map. Indices are clamped to ``[-2(D-1), 3(D-1)]`` (depths within
+        a factor ``(d_max/d_min)^2`` beyond the range) so that a wild estimate cannot overflow."""
+        n = float(self.num_depths - 1)
+        return torch.exp(self.log_lo + index.clamp(-2.0 * n, 3.0 * n) * self.bin)
+
+    def lookup(self, index: torch.Tensor) -> torch.Tensor:
+        return self.geo_fn(index)
+
+    def align(self, mono: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+        # The monocular map is affine in inverse depth: fit it to the current estimate's normalised
+        # inverse depth d_min / d = exp(-k * bin) (in (0, 1] inside the range, scale-free), then map
+        # the fit back to index units, clamped to depths in [d_min / 2, 2 d_max].
+        inv = torch.exp(-index * self.bin)
+        q = align_scale_shift(mono, inv)
+        q = torch.minimum(torch.maximum(q, self.q_min), torch.full_like(q, 2.0))
+        return -q.log() / self.bin
+
+    def flaw(self, index: torch.Tensor) -> torch.Tensor:
+        k4 = self.K4
+        return warp_residual(self.feat_ref, self.feat_src, k4[:, 0], k4[:, 1:], self.eye, self.rel, self.depth(index))
+
+    def upsample(self, index: torch.Tensor, mask_feat: torch.Tensor) -> torch.Tensor:
+        # An index does not change with resolution (no x4 as for disparities).
+        return context_upsample(index, self.model.upsampler.weights(mask_feat, self.stem2))
+
+    def finish(self, mono_up: torch.Tensor, index_up: torch.Tensor) -> torch.Tensor:
+        k = self.K
+        flaw_mono = warp_residual(self.image_ref, self.image_src, k[:, 0], k[:, 1:], self.eye, self.rel,
+                                  self.depth(mono_up))
+        flaw = warp_residual(self.image_ref, self.image_src, k[:, 0], k[:, 1:], self.eye, self.rel,
+                             self.depth(index_up))
+        # leaky_relu(index + residual): a residual correction (without the stereo model's second
+        # addition of the input, an official quirk that only released stereo weights need).
+        return self.model.refinement.from_flaws(mono_up, index_up, self.image_ref, flaw_mono, flaw)
+
+
+class MonSterMVS(AccuracyParts):
+    """MonSter++ multi-view stereo model (config variant ``"mvs"``).
+
+    ``forward(images, intrinsics, poses, depth_range, iters=None, test_mode=True, return_confidence=False)``:
+
+    * ``images (B, N, 3, H, W)``: float RGB in [0, 255]; view 0 is the reference; N >= 2; H and W
+      multiples of 32 (at least 64).
+    * ``intrinsics (B, N, 3, 3)``: pinhole K of each view at this H x W (integer pixel centres).
+    * ``poses (B, N, 4, 4)``: world-to-camera ``[R | t]`` (OpenCV axes).
+    * ``depth_range (B, 2)``: positive ``(d_min, d_max)`` in the poses' units; the
+      ``config.num_depths`` hypotheses span it uniformly in log depth.
+
+    Test mode returns the reference view's metric depth ``(B, 1, H, W)`` (with
+    ``return_confidence=True`` a tuple ``(depth, confidence)``, confidence ``(B, 1, H, W)`` in [0, 1]:
+    the probability mass the aggregated initial volume puts within +-2 hypotheses of the final
+    estimate). Train mode returns an :class:`MVSOutput` with every intermediate prediction.
+    Bad inputs raise :class:`~monsterpp.errors.InputError` (see :func:`check_mvs_inputs`).
+    """
+
+    variant = "mvs"
+
+    def forward(
+        self,
+        images: torch.Tensor,
+        intrinsics: torch.Tensor,
+        poses: torch.Tensor,
+        depth_range: torch.Tensor,
+        iters: Optional[int] = None,
+        test_mode: bool = True,
+        return_confidence: bool = False,
+    ) -> Union[torch.Tensor, Tuple[torch.Tensor, torch.Tensor], MVSOutput]:
+        check_mvs_inputs(images, intrinsics, poses, depth_range)
+        iters = self.config.iters if iters is None else int(iters)
+        if iters < 1:
+            raise InputError(f"iters must be >= 1, got {iters}")
+        b, n, _, h, w = images.shape
+        n_d = self.config.num_depths
+        # Relative poses in the caller's precision (float64 poses with large world coordinates
+        # stay exact), then float32 for the warps.
+        rel = torch.stack([relative_pose(poses[:, 0], poses[:, j]) for j in range(1, n)], 1).float()  # (B, S, 4, 4)
+        eye = torch.eye(4, device=images.device, dtype=torch.float32).expand(b, 4, 4)
+        K = intrinsics.float()
+        K4 = scale_intrinsics(K, 0.25)
+        depth_range = depth_range.float()
+
+        imgs = normalize_image(images.reshape(b * n, 3, h, w)).view(b, n, 3, h, w)
+        image_ref = imgs[:, 0].contiguous()
+        image_src = imgs[:, 1:]
+        enc = self.encode(image_ref, image_src.reshape(b * (n - 1), 3, h, w))
+        h4, w4 = enc.match_ref.shape[-2:]
+        mono = F.interpolate(enc.depth_mono, size=(h4, w4), mode="bilinear", align_corners=False)
+
+        hyp = log_depth_hypotheses(depth_range, n_d)                                    # (B, D)
+        match_src = enc.match_other.view(b, n - 1, -1, h4, w4)
+        var, count = plane_sweep_variance(enc.match_ref, match_src, K4[:, 0], K4[:, 1:], eye, rel, hyp, 8,
+                                          chunk=SWEEP_CHUNK)
+        # Variance is low where the views agree; its negation reads like the stereo correlation
+        # (high = match), so both volumes have the same sign convention for the shared parts.
+        volume = -fill_unseen(var, count)                                               # (B, 8, D, h, w)
+        geo_volume, prob = self.aggregate(volume, enc.feats_ref)
+        init_index = disparity_regression(prob, n_d)
+        if not return_confidence:
+            del prob
+
+        net, context = self.context(enc)
+        # The stereo lookup's "all-pairs correlation" part becomes the raw volume itself, read along
+        # the hypothesis axis at the same index as the aggregated one.
+        geo_fn = GeometryEncodingVolume.along_hypotheses(geo_volume.float(), volume.mean(1, keepdim=True).float(),
+                                                         num_levels=self.config.corr_levels,
+                                                         radius=self.config.corr_radius[0])
+        feat_src = enc.feat_other.view(b, n - 1, -1, h4, w4)
+        geometry = MVSGeometry(self, geo_fn, enc.feats_ref[0], feat_src, K4, K, rel, depth_range, n_d,
+                               enc.stem2, image_ref, image_src)
+        _, align_at = schedule(iters, self.config.mutual_iters, always_align=True)
+        index_up, preds, index = self.iterate(geometry, init_index, mono, net, context, iters, test_mode, align_at)
+        depth = geometry.depth(index_up)
+        if test_mode:
+            if not return_confidence:
+                return depth
+            conf = hypothesis_mass(prob.float(), index, CONFIDENCE_RADIUS)
+            conf = F.interpolate(conf, size=(h, w), mode="bilinear", align_corners=False).clamp(0.0, 1.0)
+            return depth, conf
+        init_up = context_upsample(init_index, self.init_weights(enc))
+        return MVSOutput(depth=depth, init_depth=geometry.depth(init_up),
+                         depth_preds=[geometry.depth(p) for p in preds], depth_mono=enc.depth_mono)
