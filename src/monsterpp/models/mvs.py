@@ -135,7 +135,8 @@ class MonSterMVS(AccuracyParts):
     Test mode returns the reference view's metric depth ``(B, 1, H, W)`` (with
     ``return_confidence=True`` a tuple ``(depth, confidence)``, confidence ``(B, 1, H, W)`` in [0, 1]:
     the probability mass the aggregated initial volume puts within +-2 hypotheses of the final
-    estimate). Train mode returns an :class:`MVSOutput` with every intermediate prediction.
+    estimate). Train mode returns an :class:`MVSOutput` with every intermediate prediction
+    (``return_confidence`` only applies to test mode).
     Bad inputs raise :class:`~monsterpp.errors.InputError` (see :func:`check_mvs_inputs`).
     """
 
@@ -174,8 +175,9 @@ class MonSterMVS(AccuracyParts):
 
         hyp = log_depth_hypotheses(depth_range, n_d)                                    # (B, D)
         match_src = enc.match_other.view(b, n - 1, -1, h4, w4)
-        var, count = plane_sweep_variance(enc.match_ref, match_src, K4[:, 0], K4[:, 1:], eye, rel, hyp, 8,
-                                          chunk=SWEEP_CHUNK)
+        # float32: the variance E[f^2] - E[f]^2 cancels, which half precision (autocast) cannot afford.
+        var, count = plane_sweep_variance(enc.match_ref.float(), match_src.float(), K4[:, 0], K4[:, 1:], eye, rel,
+                                          hyp, 8, chunk=SWEEP_CHUNK)
         # Variance is low where the views agree; its negation reads like the stereo correlation
         # (high = match), so both volumes have the same sign convention for the shared parts.
         volume = -fill_unseen(var, count)                                               # (B, 8, D, h, w)

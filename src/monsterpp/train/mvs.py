@@ -9,7 +9,7 @@ and ``valid (B, H, W)`` (see :func:`monsterpp.train.data.to_tensors`).
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Dict, Mapping, Tuple
+from typing import Any, Callable, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 import torch
@@ -18,7 +18,7 @@ import torch.nn.functional as F
 
 from .losses import depth_sequence_loss, mono_ssi_loss
 
-__all__ = ["MVS_KEYS", "forward_loss", "validate", "predict_depth", "image_summaries"]
+__all__ = ["MVS_KEYS", "forward_loss", "validate", "predict_depth", "score_depth", "image_summaries"]
 
 MVS_KEYS = ("images", "intrinsics", "poses", "depth_range", "depth", "valid")
 #: Validation metrics reported per set (from :func:`monsterpp.eval.metrics.depth_metrics`).
@@ -71,12 +71,22 @@ def predict_depth(model: torch.nn.Module, sample: Mapping[str, torch.Tensor], de
     return depth.float()[0, 0, :h, :w].cpu()
 
 
+def score_depth(pred: np.ndarray, sample: Mapping[str, torch.Tensor]) -> Optional[Dict[str, float]]:
+    """:func:`monsterpp.eval.metrics.depth_metrics` of one ``(H, W)`` prediction against a sample's GT
+    within its ``(d_min, d_max)`` (AFNet's mask); None when at most 5 pixels are valid (AFNet skips those)."""
+    from monsterpp.eval.metrics import depth_metrics
+    gt, lo, hi = sample["depth"][0].numpy(), float(sample["depth_range"][0]), float(sample["depth_range"][1])
+    mask = (sample["valid"].numpy() >= 0.5) & (gt > lo) & (gt < hi)
+    if mask.sum() <= 5:
+        return None
+    return depth_metrics(pred, gt, mask)
+
+
 @torch.no_grad()
 def validate(trainer: Any) -> Dict[str, float]:
     """Per-image depth metrics averaged over images (AFNet's protocol: GT within the sample's
     ``(d_min, d_max)``), each rank scoring a slice, sums all-reduced. Keys
     ``val/<set>/{abs_rel,sq_rel,rmse,a1,images}``."""
-    from monsterpp.eval.metrics import depth_metrics
     model, rank, world, device = trainer.model, trainer.rank, trainer.world, trainer.device
     model.eval()
     out: Dict[str, float] = {}
@@ -85,12 +95,9 @@ def validate(trainer: Any) -> Dict[str, float]:
         acc = torch.zeros(len(VAL_METRICS) + 1, dtype=torch.float64, device=device)
         for i in range(rank, len(vs), world):
             s = vs[i]
-            pred = predict_depth(model, s, device, iters, trainer._autocast).numpy()
-            gt, lo, hi = s["depth"][0].numpy(), float(s["depth_range"][0]), float(s["depth_range"][1])
-            mask = (s["valid"].numpy() >= 0.5) & (gt > lo) & (gt < hi)
-            if mask.sum() <= 5:  # AFNet skips images with at most 5 valid pixels
+            m = score_depth(predict_depth(model, s, device, iters, trainer._autocast).numpy(), s)
+            if m is None:
                 continue
-            m = depth_metrics(pred, gt, mask)
             acc += torch.tensor([m[k] for k in VAL_METRICS] + [1.0], dtype=torch.float64, device=device)
         if world > 1:
             dist.all_reduce(acc)

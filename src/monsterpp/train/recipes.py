@@ -261,7 +261,7 @@ RECIPES["mvs_synthetic"] = {
                    "CPU-sized: smoke runs and benchmarks/bench_train_mvs.py",
     "model": {"name": "monsterpp_mvs_tiny", "train_mono": True},
     "data": {"root": ".", "num_workers": 0, "pin_memory": False,
-             "train": [part("synthetic_mvs", ".", 1, False, length=1000, height=96, width=128, seed=0)]},
+             "train": [part("synthetic_mvs", ".", 1, False, length=600, height=96, width=128, seed=0)]},
     "augment": {"crop_size": [64, 96], "mvs_color": "jitter", "saturation_range": [0.7, 1.3]},
     "loss": {"mono_weight": 0.1},
     "optim": {"lr": 2e-4},

@@ -99,7 +99,8 @@ def plane_sweep_depth(images: torch.Tensor, intrinsics: torch.Tensor, poses: tor
 
     * ``cost``: ``"zncc"`` or ``"census"`` over ``window x window`` pixels (odd) of the luma.
     * ``num_depths`` planes, log-uniform in the range; the score of a plane is the mean over the
-      source views that see the point there (a plane no source sees scores -1).
+      source views that see the point there (a plane no source sees scores -1 for the
+      winner-take-all and 0, no evidence, for the confidence).
     * Winner-take-all, then a parabola through the best plane and its neighbours (sub-plane
       index), then a ``median x median`` median filter of the index (``1`` disables it).
     * ``confidence`` in [0, 1]: the mass of ``softmax(score / temperature)`` within +-2 planes of
@@ -126,8 +127,7 @@ def plane_sweep_depth(images: torch.Tensor, intrinsics: torch.Tensor, poses: tor
     rng = depth_range.float()
     planes = log_depth_hypotheses(rng, num_depths)                               # (B, D)
 
-    scores = []
-    seen_any = torch.zeros(b, 1, h, w, dtype=torch.bool, device=images.device)
+    scores, seen = [], []
     step = chunk if chunk > 0 else num_depths
     for start in range(0, num_depths, step):
         dch = planes[:, start:start + step]
@@ -146,15 +146,18 @@ def plane_sweep_depth(images: torch.Tensor, intrinsics: torch.Tensor, poses: tor
             okf = ok.to(s.dtype)
             total = total + s * okf
             count = count + okf
-        score = torch.where(count > 0, total / count.clamp(min=1.0), torch.full_like(total, -1.0))
-        scores.append(score.view(b, m, h, w))
-        seen_any = seen_any | (count.view(b, m, h, w) > 0).any(1, keepdim=True)
-    score = torch.cat(scores, 1)                                                 # (B, D, H, W)
+        # A plane no source sees has no evidence: score 0 (uncorrelated) for the confidence, and -1
+        # for the winner-take-all so that it only wins where no plane is seen at all.
+        scores.append((total / count.clamp(min=1.0)).view(b, m, h, w))
+        seen.append((count > 0).view(b, m, h, w))
+    score, seen_plane = torch.cat(scores, 1), torch.cat(seen, 1)                 # (B, D, H, W)
+    seen_any = seen_plane.any(1, keepdim=True)
 
-    best = score.argmax(1, keepdim=True)                                         # (B, 1, H, W)
+    wta = torch.where(seen_plane, score, torch.full_like(score, -1.0))
+    best = wta.argmax(1, keepdim=True)                                           # (B, 1, H, W)
     lo = (best - 1).clamp(min=0)
     hi = (best + 1).clamp(max=num_depths - 1)
-    s0, sl, sh = score.gather(1, best), score.gather(1, lo), score.gather(1, hi)
+    s0, sl, sh = wta.gather(1, best), wta.gather(1, lo), wta.gather(1, hi)
     curv = sl - 2.0 * s0 + sh
     inner = (best > 0) & (best < num_depths - 1) & (curv < 0)
     offset = torch.where(inner, 0.5 * (sl - sh) / torch.where(inner, curv, torch.ones_like(curv)),
