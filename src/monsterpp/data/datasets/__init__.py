@@ -31,6 +31,10 @@ from ..scenes import RichSyntheticStereoDataset, SyntheticStereo, SyntheticStere
 
 DATASETS[SyntheticStereoDataset.name] = SyntheticStereoDataset  # type: ignore[assignment]
 DATASETS[RichSyntheticStereoDataset.name] = RichSyntheticStereoDataset  # type: ignore[assignment]
+# procedural multi-view samples (monsterpp.data.multiview): build_dataset("synthetic_mvs", root_ignored, ...)
+from ..multiview import SyntheticMVSDataset  # noqa: E402
+
+DATASETS[SyntheticMVSDataset.name] = SyntheticMVSDataset  # type: ignore[assignment]
 
 
 def build_dataset(name: str, root: str, **kwargs: Any) -> StereoDataset:
