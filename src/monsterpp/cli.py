@@ -135,11 +135,15 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     from monsterpp.inference import predict
     from monsterpp.viz import colorize_disparity
 
+    from monsterpp.camera.outputs import PredictExtras
+
+    # Confidence, depth, point clouds, rectification: None unless one of their options is given.
+    extras = PredictExtras.from_args(args)
     device = _resolve_device(args.device)
     pairs = pair_inputs(args.left, args.right)
     inputs = {os.path.abspath(p) for _, lp, rp in pairs for p in (lp, rp)}
     for name, _, _ in pairs:
-        for suffix in (".pfm", ".png", "_color.png", ".npy"):
+        for suffix in (".pfm", ".png", "_color.png", ".npy") + (extras.suffixes if extras else ()):
             target = os.path.abspath(os.path.join(args.out, name + suffix))
             if target in inputs:
                 raise InputError(f"writing {target} would overwrite an input image; choose another --out")
@@ -158,16 +162,21 @@ def _cmd_predict(args: argparse.Namespace) -> int:
         if weights in str(e):
             raise
         raise CheckpointError(f"checkpoint {weights} does not fit: {e}") from e
+    if extras is not None:
+        extras.bind(model, args.max_disp)
 
     bar = tqdm(pairs, unit="pair", file=sys.stderr, disable=True if len(pairs) == 1 else None)
     for name, left, right in bar:
+        stem = os.path.join(args.out, name)
         try:
-            disp = predict(model, left, right, iters=args.iters, max_disp=args.max_disp, device=device)
+            if extras is None:
+                disp = predict(model, left, right, iters=args.iters, max_disp=args.max_disp, device=device)
+            else:
+                disp = extras.run(name, left, right, stem, iters=args.iters, max_disp=args.max_disp, device=device)
         except InputError as e:
             if left in str(e) or right in str(e):
                 raise
             raise InputError(f"{left} and {right}: {e}") from e
-        stem = os.path.join(args.out, name)
         os.makedirs(os.path.dirname(stem) or ".", exist_ok=True)
         write_pfm(stem + ".pfm", disp)
         write_kitti_disparity(stem + ".png", disp)
@@ -206,6 +215,9 @@ def _add_predict(subparsers: Any) -> None:
     p.add_argument("--device", default="auto", help="auto (default: cuda if available), cpu, cuda, cuda:N")
     p.add_argument("--no-color", action="store_true", help="do not write NAME_color.png")
     p.add_argument("--save-npy", action="store_true", help="also write NAME.npy (float32 disparity)")
+    from monsterpp.camera.outputs import add_arguments
+
+    add_arguments(p)
     p.set_defaults(func=_cmd_predict)
 
 

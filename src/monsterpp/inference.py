@@ -9,7 +9,7 @@ otherwise redo per script (reading files, dtype and layout checks, padding, devi
 from __future__ import annotations
 
 import os
-from typing import List, Optional, Sequence, Tuple, Union
+from typing import Any, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch
@@ -115,7 +115,9 @@ def predict(
     iters: Optional[int] = None,
     max_disp: Optional[int] = None,
     device: Optional[Union[str, torch.device]] = None,
-) -> np.ndarray:
+    confidence: bool = False,
+    lr_check: bool = False,
+) -> Union[np.ndarray, Tuple[np.ndarray, np.ndarray]]:
     """Estimate left-view disparity for a rectified stereo pair.
 
     Args:
@@ -124,10 +126,27 @@ def predict(
             ``(B, 3, H, W)`` (uint8, or float in ``[0, 255]``). Both views must have the same size.
         iters, max_disp: passed to the model; ``None`` keeps ``model.config``'s defaults.
         device: where to run; the model is moved there (``Module.to``). ``None`` uses the model's device.
+        confidence: also return the model's per-pixel confidence (``forward(..., return_confidence=True)``,
+            defined in :mod:`monsterpp.models.confidence`).
+        lr_check: multiply the confidence by a left-right consistency factor from a second forward pass
+            on the mirrored, swapped pair (twice the time; :func:`~monsterpp.models.confidence.left_right_consistency`).
+            Implies ``confidence``.
 
     Returns:
-        float32 disparity in pixels: ``(H, W)`` for unbatched inputs, ``(B, H, W)`` for ``(B, 3, H, W)`` tensors.
+        float32 disparity in pixels: ``(H, W)`` for unbatched inputs, ``(B, H, W)`` for ``(B, 3, H, W)`` tensors;
+        with ``confidence`` (or ``lr_check``) a pair ``(disparity, confidence)`` of that shape, confidence in [0, 1].
     """
+    confidence = confidence or lr_check
+    if confidence:
+        import inspect
+
+        try:
+            params = inspect.signature(model.forward).parameters
+        except (TypeError, ValueError):
+            params = {}
+        if "return_confidence" not in params:
+            raise InputError(f"{type(model).__name__} does not compute a confidence (its forward has no "
+                             "return_confidence keyword); use a MonSter++ or RT-MonSter++ model")
     if iters is not None and int(iters) < 1:
         raise InputError(f"iters must be at least 1, got {iters}")
     if max_disp is not None and int(max_disp) < 1:
@@ -151,17 +170,37 @@ def predict(
 
     was_training = model.training
     model.eval()  # BatchNorm/dropout in training mode would make results depend on the batch
+    conf = None
     try:
         with torch.inference_mode():
-            out = model(lt, rt, iters=iters, test_mode=True, max_disp=max_disp)
+            if confidence:
+                out, conf = model(lt, rt, iters=iters, test_mode=True, max_disp=max_disp, return_confidence=True)
+                if lr_check:
+                    conf = conf * _lr_factor(model, lt, rt, out, iters=iters, max_disp=max_disp)
+            else:
+                out = model(lt, rt, iters=iters, test_mode=True, max_disp=max_disp)
     finally:
         model.train(was_training)
     expected = (lt.shape[0], 1) + padder.padded_shape
-    if not isinstance(out, torch.Tensor) or tuple(out.shape) != expected:
-        got = tuple(out.shape) if isinstance(out, torch.Tensor) else type(out).__name__
-        raise InputError(f"the model returned {got}, expected disparity of shape {expected} (B, 1, H, W)")
+    for what, t in (("disparity", out), ("confidence", conf)):
+        if (t is not None or what == "disparity") and (not isinstance(t, torch.Tensor) or tuple(t.shape) != expected):
+            got = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__
+            raise InputError(f"the model returned {got}, expected {what} of shape {expected} (B, 1, H, W)")
     disp = padder.unpad(out)[:, 0].float().cpu().numpy()
-    return disp if batched else disp[0]
+    if conf is None:
+        return disp if batched else disp[0]
+    c = padder.unpad(conf)[:, 0].float().cpu().numpy()
+    return (disp, c) if batched else (disp[0], c[0])
+
+
+def _lr_factor(model: torch.nn.Module, left: torch.Tensor, right: torch.Tensor, disp_left: torch.Tensor,
+               **kw: Any) -> torch.Tensor:
+    """Left-right consistency of ``disp_left`` against the right-view disparity, which the model gives
+    for the mirrored pair with the views swapped (the mirrored right view is then a left view)."""
+    from monsterpp.models.confidence import left_right_consistency
+
+    flipped = model(right.flip(-1), left.flip(-1), test_mode=True, **kw)
+    return left_right_consistency(disp_left, flipped.flip(-1))
 
 
 def _describe(t: torch.Tensor) -> str:
@@ -196,6 +235,8 @@ def disparity_to_pointcloud(
     image: Optional[np.ndarray] = None,
     *,
     max_depth: Optional[float] = None,
+    doffs: float = 0.0,
+    valid: Optional[np.ndarray] = None,
 ) -> Tuple[np.ndarray, Optional[np.ndarray]]:
     """Back-project a left-view disparity map ``(H, W)`` into camera-frame 3-D points.
 
@@ -204,6 +245,8 @@ def disparity_to_pointcloud(
         baseline: distance between the camera centres; the points come out in the same unit.
         image: optional uint8 ``(H, W, 3)`` left image to colour the points.
         max_depth: drop points farther than this (far points from tiny disparities are mostly noise).
+        doffs: ``cx_right - cx_left`` in pixels (Middlebury ``calib.txt``): depth is ``fx B / (d + doffs)``.
+        valid: optional boolean ``(H, W)`` mask; pixels where it is False are dropped (e.g. low confidence).
 
     Returns:
         ``(points (N, 3) float32, colors (N, 3) uint8 or None)`` for the N valid pixels in row-major order;
@@ -216,10 +259,15 @@ def disparity_to_pointcloud(
     if K.shape != (3, 3):
         raise InputError(f"K must be a 3x3 intrinsics matrix, got shape {tuple(K.shape)}")
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    depth = disparity_to_depth(d, float(fx), float(baseline))
+    depth = disparity_to_depth(d + np.float32(doffs) if doffs else d, float(fx), float(baseline))
     ok = np.isfinite(depth) & (depth > 0)
     if max_depth is not None:
         ok &= depth <= max_depth
+    if valid is not None:
+        valid = np.asarray(valid, dtype=bool)
+        if valid.shape != d.shape:
+            raise InputError(f"valid mask must have the disparity's shape {d.shape}, got {tuple(valid.shape)}")
+        ok &= valid
     v, u = np.nonzero(ok)
     z = depth[v, u].astype(np.float64)
     points = np.stack([(u - cx) * z / fx, (v - cy) * z / fy, z], axis=1).astype(np.float32)

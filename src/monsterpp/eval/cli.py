@@ -9,6 +9,15 @@ from typing import Any
 __all__ = ["add_parser", "run"]
 
 
+def _benchmark(name: str) -> str:
+    from monsterpp.eval.evaluate import resolve_benchmark
+
+    try:
+        return resolve_benchmark(name)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def add_parser(subparsers: Any) -> None:
     """Register the ``evaluate`` subcommand (``func=run``) on an argparse subparsers object."""
     from monsterpp.eval.evaluate import BENCHMARKS
@@ -17,7 +26,9 @@ def add_parser(subparsers: Any) -> None:
         "evaluate", help="score a model (or SGBM) on a benchmark split",
         description="Run a method over a benchmark split with the benchmark's protocol, print a table and "
                     "optionally write JSON. --method sgbm needs no weights (OpenCV StereoSGBM).")
-    p.add_argument("--dataset", required=True, choices=sorted(BENCHMARKS), help="benchmark")
+    p.add_argument("--dataset", required=True, type=_benchmark, metavar="NAME",
+                   help=f"benchmark: {', '.join(sorted(BENCHMARKS))}; short names such as kitti15, kitti12, "
+                        "mb (MiddEval3), mb2014, eth3d, sf work too")
     p.add_argument("--root", required=True, metavar="DIR", help="dataset root in its original layout")
     p.add_argument("--weights", metavar="W", help="checkpoint (for --method model)")
     p.add_argument("--method", default="model", help="model (default), sgbm, or package.module:callable")
@@ -26,7 +37,8 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--protocol", default="official", choices=("official", "monster"),
                    help="official devkit rules (default) or the MonSter++ repo validators")
     p.add_argument("--iters", type=int, metavar="N", help="refinement iterations (model default if omitted)")
-    p.add_argument("--max-disp", type=int, metavar="D", help="model max disparity / SGBM search range")
+    p.add_argument("--max-disp", type=int, metavar="D",
+                   help="model max disparity / SGBM search range (SGBM default: the calibration ndisp, else 192)")
     p.add_argument("--max-samples", type=int, metavar="K", help="only the first K pairs")
     p.add_argument("--out", metavar="JSON", help="write results here (atomically)")
     p.add_argument("--submission", metavar="DIR", help="also write benchmark submission files here")

@@ -38,7 +38,7 @@ from monsterpp.data.formats import atomic_write
 from monsterpp.eval import metrics as M
 
 __all__ = ["Predictor", "ModelPredictor", "SGBMPredictor", "METHODS", "register_method", "load_method",
-           "BENCHMARKS", "evaluate", "format_table", "write_json"]
+           "BENCHMARKS", "BENCHMARK_ALIASES", "resolve_benchmark", "evaluate", "format_table", "write_json"]
 
 Predictor = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -65,28 +65,55 @@ class ModelPredictor:
 class SGBMPredictor:
     """OpenCV semi-global block matching (``cv2.StereoSGBM``, 3-way mode) as a baseline.
 
-    ``num_disparities`` is rounded up to a multiple of 16 (an OpenCV requirement);
-    pixels SGBM rejects (uniqueness, left-right check, speckles, the left band it
-    cannot search) come back as ``inf`` = no estimate.
+    Search range: ``num_disparities`` when given (``--max-disp``), else the sample's calibration
+    ``ndisp`` (Middlebury / ETH3D ``calib.txt``, passed by :func:`evaluate` as ``ndisp=``), else 192;
+    rounded up to a multiple of 16 (an OpenCV requirement).
+
+    ``pad_left`` (default): both views are padded on the left by the search range (replicated edge)
+    before matching and the result cropped back, as classical pipelines do. OpenCV cannot search the
+    first ``numDisparities`` columns and marks them invalid; without the padding a 192-px range
+    leaves a 192-px band of a 741-px Middlebury image without any estimate. Pixels SGBM rejects
+    (uniqueness, left-right check, speckles) come back as ``inf`` = no estimate.
     """
 
-    def __init__(self, num_disparities: int = 192, block_size: int = 5) -> None:
+    #: :func:`evaluate` passes the sample's calibration ``ndisp`` to predictors that declare this.
+    uses_ndisp = True
+    DEFAULT_RANGE = 192
+
+    def __init__(self, num_disparities: Optional[int] = None, block_size: int = 5, pad_left: bool = True) -> None:
         try:
             import cv2
         except ImportError:
             raise ImportError("--method sgbm needs OpenCV: pip install 'monsterpp[eval]' "
                               "(opencv-python-headless)") from None
         self._cv2 = cv2
-        self.num_disparities = int(math.ceil(max(num_disparities, 16) / 16.0) * 16)
-        bs = block_size
-        self.matcher = cv2.StereoSGBM_create(
-            minDisparity=0, numDisparities=self.num_disparities, blockSize=bs,
-            P1=8 * 3 * bs * bs, P2=32 * 3 * bs * bs, disp12MaxDiff=1, uniquenessRatio=10,
-            speckleWindowSize=100, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+        self.num_disparities = None if num_disparities is None else self._round16(num_disparities)
+        self.block_size, self.pad_left = block_size, pad_left
+        self._matchers: Dict[int, Any] = {}
 
-    def __call__(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def _round16(n: int) -> int:
+        return int(math.ceil(max(int(n), 16) / 16.0) * 16)
+
+    def matcher(self, n: int) -> Any:
+        """The ``cv2.StereoSGBM`` for a search range of ``n`` (a multiple of 16), built once."""
+        if n not in self._matchers:
+            bs = self.block_size
+            self._matchers[n] = self._cv2.StereoSGBM_create(
+                minDisparity=0, numDisparities=n, blockSize=bs,
+                P1=8 * 3 * bs * bs, P2=32 * 3 * bs * bs, disp12MaxDiff=1, uniquenessRatio=10,
+                speckleWindowSize=100, speckleRange=2, mode=self._cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+        return self._matchers[n]
+
+    def __call__(self, left: np.ndarray, right: np.ndarray, ndisp: Optional[int] = None) -> np.ndarray:
         cv2 = self._cv2
-        raw = self.matcher.compute(cv2.cvtColor(left, cv2.COLOR_RGB2BGR), cv2.cvtColor(right, cv2.COLOR_RGB2BGR))
+        n = self.num_disparities or (self._round16(ndisp) if ndisp else self.DEFAULT_RANGE)
+        views = [cv2.cvtColor(left, cv2.COLOR_RGB2BGR), cv2.cvtColor(right, cv2.COLOR_RGB2BGR)]
+        if self.pad_left:
+            views = [cv2.copyMakeBorder(v, 0, 0, n, 0, cv2.BORDER_REPLICATE) for v in views]
+        raw = self.matcher(n).compute(views[0], views[1])
+        if self.pad_left:
+            raw = raw[:, n:]
         disp = raw.astype(np.float32) / 16.0  # fixed point with 4 fractional bits
         disp[raw < 0] = np.inf  # (minDisparity - 1) * 16 marks rejected pixels
         return disp
@@ -95,7 +122,7 @@ class SGBMPredictor:
 # name -> factory(options) -> predictor; options: weights, device, iters, max_disp
 METHODS: Dict[str, Callable[[Dict[str, Any]], Predictor]] = {
     "model": lambda o: ModelPredictor(o["weights"], o.get("device", "cpu"), o.get("iters"), o.get("max_disp")),
-    "sgbm": lambda o: SGBMPredictor(o.get("max_disp") or 192),
+    "sgbm": lambda o: SGBMPredictor(o.get("max_disp")),
 }
 
 
@@ -220,6 +247,32 @@ BENCHMARKS: Dict[str, Benchmark] = {
 }
 
 
+#: Short names people type for the benchmarks (matched ignoring case, '-', '_' and spaces).
+BENCHMARK_ALIASES: Dict[str, str] = {
+    "kitti15": "kitti2015", "kitti2015": "kitti2015",
+    "kitti12": "kitti2012", "kitti2012": "kitti2012",
+    "mb": "middlebury", "midd": "middlebury", "middlebury": "middlebury", "middeval3": "middlebury",
+    "mbv3": "middlebury", "middleburyv3": "middlebury", "mb3": "middlebury",
+    "mb2014": "middlebury2014", "mb14": "middlebury2014", "middlebury2014": "middlebury2014",
+    "midd2014": "middlebury2014",
+    "eth3d": "eth3d", "eth": "eth3d",
+    "sf": "sceneflow", "sceneflow": "sceneflow", "things": "sceneflow", "flyingthings": "sceneflow",
+    "flyingthings3d": "sceneflow",
+}
+
+
+def resolve_benchmark(name: str) -> str:
+    """The benchmark key of ``BENCHMARKS`` for a name or short alias (``kitti15``, ``mb2014``, ``sf``, ...)."""
+    if name in BENCHMARKS:
+        return name
+    key = "".join(c for c in name.lower() if c not in "-_ ")
+    if key in BENCHMARK_ALIASES:
+        return BENCHMARK_ALIASES[key]
+    short = sorted(k for k in BENCHMARK_ALIASES if k not in BENCHMARKS)
+    raise ValueError(f"unknown benchmark {name!r}; known: {', '.join(sorted(BENCHMARKS))} "
+                     f"(short names: {', '.join(short)})")
+
+
 # ----------------------------------------------------------------------------- harness
 def evaluate(predictor: Predictor, benchmark: str, root: str, split: Optional[str] = None,
              protocol: str = "official", max_samples: Optional[int] = None, progress: bool = True,
@@ -230,8 +283,7 @@ def evaluate(predictor: Predictor, benchmark: str, root: str, split: Optional[st
     "per_image": [{"name", "runtime_s"}...]}``. Splits without GT (test sets) are only
     predicted; give ``submission_dir`` to write the benchmark's submission files.
     """
-    if benchmark not in BENCHMARKS:
-        raise ValueError(f"unknown benchmark {benchmark!r}; known: {', '.join(sorted(BENCHMARKS))}")
+    benchmark = resolve_benchmark(benchmark)
     bm = BENCHMARKS[benchmark]
     if protocol not in bm.scorers:
         raise ValueError(f"{benchmark} has protocols {', '.join(bm.scorers)}, not {protocol!r}")
@@ -254,7 +306,11 @@ def evaluate(predictor: Predictor, benchmark: str, root: str, split: Optional[st
     for i in tqdm(range(n), desc=f"{benchmark}/{protocol}", unit="pair", disable=not progress):
         s = ds[i]
         t0 = time.perf_counter()
-        pred = np.asarray(predictor(s["left"], s["right"]), dtype=np.float32)
+        if getattr(predictor, "uses_ndisp", False):
+            ndisp = getattr(s["meta"].get("calib"), "ndisp", None)
+            pred = np.asarray(predictor(s["left"], s["right"], ndisp=ndisp), dtype=np.float32)
+        else:
+            pred = np.asarray(predictor(s["left"], s["right"]), dtype=np.float32)
         dt = time.perf_counter() - t0
         if pred.shape != s["left"].shape[:2]:
             raise ValueError(f"predictor returned {pred.shape} for {s['meta']['left']}, "

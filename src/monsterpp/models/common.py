@@ -53,6 +53,12 @@ def resolve_call(config, left: torch.Tensor, right: torch.Tensor, iters: Optiona
     return iters, max_disp
 
 
+def check_confidence_call(return_confidence: bool, test_mode: bool) -> None:
+    """Confidence is a test-mode output; training-mode forwards return a :class:`StereoOutput`."""
+    if return_confidence and not test_mode:
+        raise InputError("return_confidence=True needs test_mode=True (training-mode forwards return StereoOutput)")
+
+
 def normalize_image(img: torch.Tensor) -> torch.Tensor:
     """RGB in [0, 255] -> [-1, 1]. The official model feeds this (not ImageNet statistics) to
     both the CNN stems and the DINOv2 encoder, and the released weights expect it."""

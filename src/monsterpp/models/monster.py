@@ -13,8 +13,9 @@ from ..layers import ConvNormAct, freeze_batchnorm, FeatureAttention
 from ..mono import MonoBranch, align_scale_shift
 from ..refine import DualMotionEncoder, MotionEncoder, MultiLevelUpdateBlock, ResidualRefinement, disp_warp
 from ..volume import GeometryEncodingVolume, Hourglass, build_gwc_volume, disparity_regression
-from .common import (ContextTransfer, ConvexUpsampler, FeatureTransfer, StereoOutput, context_upsample,
-                     normalize_image, resolve_call, stem)
+from .common import (ContextTransfer, ConvexUpsampler, FeatureTransfer, StereoOutput, check_confidence_call,
+                     context_upsample, normalize_image, resolve_call, stem)
+from .confidence import stereo_confidence
 
 # Number of final iterations that run the mutual (SGA + MGR) refinement; the global alignment
 # happens at the first of them. Official schedule: the first ``iters - 7`` iterations are
@@ -35,10 +36,17 @@ def schedule(iters: int, mutual: int = N_MUTUAL_ITERS) -> Tuple[int, Optional[in
 class MonSter(nn.Module):
     """MonSter++ stereo model.
 
-    ``forward(left, right, iters=None, test_mode=True, max_disp=None)``: ``left``/``right``
-    are ``(B, 3, H, W)`` float RGB in [0, 255] with H and W multiples of 32. In test mode it
-    returns the disparity ``(B, 1, H, W)``; otherwise a :class:`StereoOutput` with every
-    intermediate prediction for the loss.
+    ``forward(left, right, iters=None, test_mode=True, max_disp=None, return_confidence=False)``:
+    ``left``/``right`` are ``(B, 3, H, W)`` float RGB in [0, 255] with H and W multiples of 32.
+    In test mode it returns the disparity ``(B, 1, H, W)``; otherwise a :class:`StereoOutput`
+    with every intermediate prediction for the loss.
+
+    ``return_confidence=True`` (test mode only) returns ``(disp, confidence)``, both
+    ``(B, 1, H, W)``, confidence in [0, 1], higher = more reliable: the mass of the initial
+    (1/4-resolution) volume distribution within one hypothesis (+-4 px) of the final disparity,
+    times ``exp(-|disp - disp_mono| / 2 px)`` with ``disp_mono`` the aligned, mutually refined
+    monocular disparity of the last iteration (:mod:`monsterpp.models.confidence`). The
+    disparity is the same as without it.
     """
 
     def __init__(self, config: MonsterConfig) -> None:
@@ -101,7 +109,9 @@ class MonSter(nn.Module):
         iters: Optional[int] = None,
         test_mode: bool = True,
         max_disp: Optional[int] = None,
-    ) -> Union[torch.Tensor, StereoOutput]:
+        return_confidence: bool = False,
+    ) -> Union[torch.Tensor, Tuple[torch.Tensor, torch.Tensor], StereoOutput]:
+        check_confidence_call(return_confidence, test_mode)
         # The 1/32 feature level needs at least 2x2 pixels (instance norm over one pixel is undefined).
         iters, max_disp = resolve_call(self.config, left, right, iters, max_disp, min_size=64)
         d4 = max_disp // 4
@@ -134,6 +144,7 @@ class MonSter(nn.Module):
         geo_volume = self.aggregation(volume, feats_l)
         prob = F.softmax(self.classifier(geo_volume).squeeze(1), dim=1)
         init_disp = disparity_regression(prob, d4)
+        vol_prob = prob if return_confidence else None  # only kept when asked for (D x H/4 x W/4 floats)
         del prob, volume
 
         ctx = self.context_transfer(mono_left, stem4_l, stem8_l, stem16_l)
@@ -181,6 +192,8 @@ class MonSter(nn.Module):
             disp_preds.append(disp_up)
 
         if test_mode:
+            if return_confidence:
+                return disp_up, stereo_confidence(vol_prob, disp_up, disp_mono_up, scale=4)
             return disp_up
         weights = self.init_upsampler.weights(self.init_mask(feats_l[0]), stem2_l)
         init_up = context_upsample(init_disp * 4.0, weights.float())

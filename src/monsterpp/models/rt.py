@@ -23,8 +23,9 @@ from ..mono import MonoBranch, align_scale_shift
 from ..refine import CoarseToFineUpdateBlock, DualMotionEncoder, MultiLevelUpdateBlock, disp_warp
 from ..volume import (GeometryEncodingVolume, build_gwc_volume, build_local_gwc_volume, disparity_regression,
                       local_disparity_samples)
-from .common import (ContextTransfer, ConvexUpsampler, FeatureTransfer, StereoOutput, context_upsample,
-                     normalize_image, resolve_call, stem)
+from .common import (ContextTransfer, ConvexUpsampler, FeatureTransfer, StereoOutput, check_confidence_call,
+                     context_upsample, normalize_image, resolve_call, stem)
+from .confidence import stereo_confidence
 
 # Local volumes at 1/8 and 1/4: number of hypotheses and their spacing (pixels of that level).
 LOCAL_SAMPLES = (15, 13)
@@ -51,7 +52,12 @@ def rt_schedule(iters: int, test_mode: bool = False) -> Tuple[int, int, int]:
 
 
 class RTMonSter(nn.Module):
-    """RT-MonSter++. Same call contract as :class:`~monsterpp.models.MonSter`."""
+    """RT-MonSter++. Same call contract as :class:`~monsterpp.models.MonSter`.
+
+    With ``return_confidence=True`` the volume term reads the full 1/16-resolution volume (the
+    only one with a distribution over all disparities; +-1 hypothesis is +-16 px) and the
+    agreement term compares with the monocular disparity after the final mutual step.
+    """
 
     def __init__(self, config: MonsterConfig) -> None:
         super().__init__()
@@ -135,7 +141,9 @@ class RTMonSter(nn.Module):
         iters: Optional[int] = None,
         test_mode: bool = True,
         max_disp: Optional[int] = None,
-    ) -> Union[torch.Tensor, StereoOutput]:
+        return_confidence: bool = False,
+    ) -> Union[torch.Tensor, Tuple[torch.Tensor, torch.Tensor], StereoOutput]:
+        check_confidence_call(return_confidence, test_mode)
         iters, max_disp = resolve_call(self.config, left, right, iters, max_disp)
         n_iters = rt_schedule(iters, test_mode)
         hgt, wid = left.shape[-2:]
@@ -168,7 +176,7 @@ class RTMonSter(nn.Module):
         net_mono = list(net)
 
         disp_preds: List[torch.Tensor] = []
-        disp_next = init_disp = disp_up = None
+        disp_next = init_disp = disp_up = mono_up = vol_prob = None
         for i in range(3):
             feat = torch.cat((feats[2 - i], stems[i]), 1)
             feat_l, feat_r = feat[:b], feat[b:]
@@ -186,6 +194,8 @@ class RTMonSter(nn.Module):
                 prob = F.softmax(self.classifier(geo_volume).squeeze(1), dim=1)
                 init_disp = disparity_regression(prob, d16)
                 disp = init_disp
+                if return_confidence:
+                    vol_prob = prob
             else:
                 disp = disp_next
             geo_fn = GeometryEncodingVolume(
@@ -212,7 +222,8 @@ class RTMonSter(nn.Module):
                     net_mono, mask_mono, delta_mono = self.gru_sga(net_mono, context, (monos[i], geo_mono, flaw_mono),
                                                                    (disp, geo, flaw_stereo), update_coarse=False)
                     monos[i] = monos[i] + delta_mono
-                    disp_preds.append(self.upsampler(monos[i], mask_mono, stem2_l))
+                    mono_up = self.upsampler(monos[i], mask_mono, stem2_l)
+                    disp_preds.append(mono_up)
                 disp = disp + delta
                 if test_mode and not last:
                     continue
@@ -225,6 +236,8 @@ class RTMonSter(nn.Module):
                 disp_next = self._upsample2(i, disp, mask_feat, stems[i + 1][:b])
 
         if test_mode:
+            if return_confidence:
+                return disp_up, stereo_confidence(vol_prob, disp_up, mono_up, scale=16)
             return disp_up
         init_up = F.interpolate(init_disp * 16, size=size, mode="bilinear", align_corners=True)
         return StereoOutput(disp=disp_up, init_disp=init_up, disp_preds=disp_preds, depth_mono=depth_mono)

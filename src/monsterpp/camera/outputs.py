@@ -1,0 +1,271 @@
+"""The confidence, depth, point-cloud and raw-camera options of ``monsterpp predict``.
+
+:func:`add_arguments` adds the options to the ``predict`` parser; :meth:`PredictExtras.from_args`
+returns ``None`` when none of them is given, so ``predict`` then runs exactly as before. Otherwise
+:meth:`PredictExtras.run` handles one pair: (rectify) -> (preflight) -> model -> extra files, and
+returns the disparity that ``predict`` writes as usual (``NAME.pfm``, ``NAME.png``, ``NAME_color.png``).
+
+Extra files, beside the disparity (``NAME`` = the output name of the pair):
+
+==========================  ====================================================================
+``NAME_conf.png`` / ``.pfm``  confidence, 16-bit ``round(c * 65535)`` / float32 in [0, 1] (``--confidence``)
+``NAME_depth.pfm``           depth in metres, float32, 0 = invalid (with a calibration)
+``NAME_depth.png``           depth in millimetres, 16-bit, 0 = invalid or beyond 65.535 m
+``NAME.ply``                 binary little-endian PLY, x y z (m, OpenCV camera frame) + RGB (``--no-ply`` skips)
+``NAME_rect_left/right.png`` the rectified views (``--rectify``)
+``NAME_orig.pfm`` / ``.png`` disparity mapped onto the original left image (inf / 0 = invalid; ``--rectify``)
+``NAME_depth_orig.*``, ``NAME_conf_orig.*``  depth (original camera's z) and confidence there
+==========================  ====================================================================
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from typing import Any, Dict, Optional, Tuple
+
+import numpy as np
+
+from monsterpp.errors import InputError
+
+__all__ = ["add_arguments", "PredictExtras", "write_confidence", "write_depth", "depth_valid_mask"]
+
+MAX_DEPTH_PNG_MM = 65535
+
+
+def _unit_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {v}")
+    return v
+
+
+def _finite_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {v}")
+    return v
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add the confidence / depth / raw-camera options to the ``predict`` parser."""
+    g = p.add_argument_group("confidence, metric depth and point clouds")
+    g.add_argument("--confidence", action="store_true",
+                   help="also write NAME_conf.png (16-bit, 0..65535) and NAME_conf.pfm (float, 0..1)")
+    g.add_argument("--lr-check", action="store_true",
+                   help="multiply the confidence by a left-right consistency check (a second forward pass)")
+    g.add_argument("--calib", metavar="FILE",
+                   help="calibration of the rectified pair: Middlebury calib.txt, KITTI calib_cam_to_cam.txt "
+                        "(P_rect_02/03) or calib.txt (P2/P3), OpenCV stereo YAML/XML/JSON (P1 P2 or Q); "
+                        "writes NAME_depth.pfm (m), NAME_depth.png (mm) and NAME.ply")
+    g.add_argument("--calib-unit", choices=("m", "cm", "mm"),
+                   help="length unit of the calibration file's baseline/T (default: mm for Middlebury, else m)")
+    g.add_argument("--focal", type=_positive_float, metavar="PX", help="focal length in pixels (instead of --calib)")
+    g.add_argument("--baseline", type=_positive_float, metavar="M", help="baseline in metres (with --focal)")
+    g.add_argument("--doffs", type=_finite_float, metavar="PX", default=None,
+                   help="cx_right - cx_left in pixels (with --focal; default 0): depth = f B / (d + doffs)")
+    g.add_argument("--max-depth", type=_positive_float, metavar="M", help="drop depth and points beyond M metres")
+    g.add_argument("--min-confidence", type=_unit_float, metavar="C",
+                   help="drop depth and points whose confidence is below C (computes the confidence)")
+    g.add_argument("--no-ply", action="store_true", help="do not write the point cloud NAME.ply")
+    r = p.add_argument_group("raw (unrectified) cameras")
+    r.add_argument("--rectify", metavar="CALIB",
+                   help="OpenCV stereo calibration of the raw cameras (K1 D1 K2 D2 R T, YAML/XML/JSON): rectify "
+                        "each pair first, write results in the rectified frame and mapped onto the original "
+                        "left image (NAME_orig.*); implies --preflight and the depth outputs")
+    r.add_argument("--rectify-alpha", type=_unit_float, default=0.0, metavar="A",
+                   help="cv2.stereoRectify free scaling: 0 (default) crops to valid pixels, 1 keeps all")
+    r.add_argument("--preflight", action="store_true",
+                   help="check each pair before the forward pass (swapped views, vertical misalignment, "
+                        "disparity range, exposure) and stop with the problems found")
+    r.add_argument("--no-preflight", action="store_true", help="skip the check that --rectify turns on")
+
+
+_NEW_FLAGS = ("confidence", "lr_check", "calib", "focal", "baseline", "doffs", "max_depth", "min_confidence",
+              "rectify", "preflight", "calib_unit", "no_ply", "no_preflight")
+
+
+class PredictExtras:
+    """One ``predict`` run's extra work (module docstring). Build with :meth:`from_args`."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        from monsterpp.data.calib import calibration_from_focal_baseline, read_stereo_calibration
+
+        self.args = args
+        if args.preflight and args.no_preflight:
+            raise InputError("--preflight and --no-preflight contradict each other; give one")
+        manual = args.focal is not None or args.baseline is not None or args.doffs is not None
+        if manual and (args.focal is None or args.baseline is None):
+            raise InputError("--focal and --baseline go together (and --doffs needs them): give both, or --calib FILE")
+        given = [f for f, on in (("--calib", args.calib), ("--focal/--baseline", manual), ("--rectify", args.rectify))
+                 if on]
+        if len(given) > 1:
+            raise InputError(f"{' and '.join(given)} both give the geometry; give one (--rectify's calibration "
+                             "already holds the rectified one)")
+        self.calib = None
+        self.raw = None
+        if args.calib:
+            self.calib = read_stereo_calibration(args.calib, unit=args.calib_unit)
+            if not self.calib.has_rectified:
+                raise InputError(f"{args.calib} holds raw camera parameters (K1, D1, K2, D2, R, T) but no rectified "
+                                 "projections (P1/P2 or Q): pass it as --rectify to rectify the pair first")
+        elif manual:
+            self.calib = calibration_from_focal_baseline(args.focal, args.baseline, args.doffs or 0.0)
+        elif args.rectify:
+            self.raw = read_stereo_calibration(args.rectify, unit=args.calib_unit)
+            if not self.raw.has_raw:
+                raise InputError(f"{args.rectify} has no raw cameras (K1, D1, K2, D2, R, T); for an already "
+                                 "rectified pair pass it as --calib")
+        elif args.calib_unit:
+            raise InputError("--calib-unit applies to --calib or --rectify files")
+        self.geometry = self.calib is not None or self.raw is not None
+        for flag, value in (("--max-depth", args.max_depth), ("--min-confidence", args.min_confidence),
+                            ("--no-ply", args.no_ply or None)):
+            if value is not None and not self.geometry:
+                raise InputError(f"{flag} applies to depth and point clouds: it needs --calib FILE, "
+                                 "--focal/--baseline or --rectify CALIB")
+        self.need_conf = bool(args.confidence or args.lr_check or args.min_confidence is not None)
+        self.preflight = bool(args.preflight or (args.rectify and not args.no_preflight))
+        self._rectifiers: Dict[Tuple[int, int], Any] = {}
+        self.max_disp: Optional[int] = None
+        self.model: Any = None
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> Optional["PredictExtras"]:
+        """``None`` when none of this module's options is set (``predict`` then behaves as before)."""
+        if not any(getattr(args, f, None) not in (None, False) for f in _NEW_FLAGS):
+            return None
+        return cls(args)
+
+    @property
+    def suffixes(self) -> Tuple[str, ...]:
+        """File-name suffixes this run may write (for the check that no input gets overwritten)."""
+        out = ["_conf.png", "_conf.pfm"] if self.need_conf else []
+        if self.geometry:
+            out += ["_depth.pfm", "_depth.png", ".ply"]
+        if self.raw is not None:
+            out += ["_rect_left.png", "_rect_right.png", "_orig.pfm", "_orig.png", "_depth_orig.pfm",
+                    "_depth_orig.png", "_conf_orig.png", "_conf_orig.pfm"]
+        return tuple(out)
+
+    def bind(self, model: Any, max_disp: Optional[int]) -> None:
+        """The model to run, and the maximum disparity the preflight range check compares with."""
+        self.model = model
+        cfg = getattr(model, "config", None)
+        self.max_disp = max_disp if max_disp is not None else getattr(cfg, "max_disp", None)
+
+    def _rectifier(self, width: int, height: int) -> Any:
+        from monsterpp.camera.rectify import StereoRectifier
+
+        key = (width, height)
+        if key not in self._rectifiers:
+            self._rectifiers[key] = StereoRectifier(self.raw, width, height, alpha=self.args.rectify_alpha)
+        return self._rectifiers[key]
+
+    def run(self, name: str, left_path: str, right_path: str, stem: str, **predict_kw: Any) -> np.ndarray:
+        """Process one pair; writes the extra files under ``stem`` and returns the (rectified-frame) disparity."""
+        from monsterpp.data.formats import read_image, write_image
+        from monsterpp.inference import predict
+
+        left, right = read_image(left_path), read_image(right_path)
+        if left.shape != right.shape:
+            raise InputError(f"left and right images differ in size: {left.shape[1]}x{left.shape[0]} vs "
+                             f"{right.shape[1]}x{right.shape[0]} (WxH); a stereo pair has two views of the same size")
+        os.makedirs(os.path.dirname(stem) or ".", exist_ok=True)
+        rect = None
+        if self.raw is not None:
+            rect = self._rectifier(left.shape[1], left.shape[0])
+            left, right = rect.rectify(left, right)
+            write_image(stem + "_rect_left.png", left)
+            write_image(stem + "_rect_right.png", right)
+        if self.preflight:
+            from monsterpp.camera.preflight import check_pair
+
+            report = check_pair(left, right, max_disp=self.max_disp)
+            for issue in report.warnings:
+                print(f"monsterpp: preflight warning: {name}: {issue}", file=sys.stderr)
+            report.raise_if_unusable(name)
+        out = predict(self.model, left, right, confidence=self.need_conf, lr_check=self.args.lr_check, **predict_kw)
+        disp, conf = out if self.need_conf else (out, None)
+        if self.args.confidence or self.args.lr_check:
+            write_confidence(stem + "_conf", conf)
+        calib = self.calib if rect is None else rect.rectified
+        if calib is not None:
+            calib = calib.for_size(disp.shape[1], disp.shape[0])
+            depth = calib.depth(disp)
+            keep = depth_valid_mask(depth, conf, self.args.max_depth, self.args.min_confidence)
+            write_depth(stem + "_depth", np.where(keep, depth, 0.0))
+            if not self.args.no_ply:
+                self._write_ply(stem + ".ply", disp, calib, left, keep, rect)
+        if rect is not None:
+            from monsterpp.data.formats import write_kitti_disparity, write_pfm
+
+            disp_o = rect.to_original(disp)
+            write_pfm(stem + "_orig.pfm", disp_o)
+            write_kitti_disparity(stem + "_orig.png", np.where(np.isfinite(disp_o), disp_o, 0.0), np.isfinite(disp_o))
+            write_depth(stem + "_depth_orig", rect.depth_to_original(np.where(keep, depth, 0.0)))
+            if conf is not None and (self.args.confidence or self.args.lr_check):
+                write_confidence(stem + "_conf_orig", np.nan_to_num(rect.to_original(conf, invalid=0.0)))
+        return disp
+
+    def _write_ply(self, path: str, disp: np.ndarray, calib: Any, image: np.ndarray, keep: np.ndarray,
+                   rect: Any) -> None:
+        from monsterpp.inference import disparity_to_pointcloud, write_ply
+
+        pts, colors = disparity_to_pointcloud(disp, calib.K, float(calib.baseline), image, doffs=calib.doffs,
+                                              valid=keep)
+        if rect is not None:  # rectified camera frame -> the original left camera's frame: X_o = R1^T X_r
+            pts = (pts.astype(np.float64) @ rect.R1).astype(np.float32)
+        write_ply(path, pts, colors)
+
+
+def depth_valid_mask(depth: np.ndarray, conf: Optional[np.ndarray], max_depth: Optional[float],
+                     min_confidence: Optional[float]) -> np.ndarray:
+    """Pixels kept for depth and points: finite positive depth, within ``max_depth``, confidence >= ``min_confidence``."""
+    keep = np.isfinite(depth) & (depth > 0)
+    if max_depth is not None:
+        keep &= depth <= max_depth
+    if min_confidence is not None and conf is not None:
+        keep &= conf >= min_confidence
+    return keep
+
+
+def write_confidence(stem: str, conf: np.ndarray) -> None:
+    """``stem.png`` (16-bit, ``round(c * 65535)``) and ``stem.pfm`` (float32) of a confidence map in [0, 1]."""
+    from monsterpp.data.encodings import write_png_uint16
+    from monsterpp.data.formats import write_pfm
+
+    c = np.clip(np.asarray(conf, dtype=np.float32), 0.0, 1.0)
+    write_png_uint16(stem + ".png", np.rint(c.astype(np.float64) * 65535.0).astype(np.uint16))
+    write_pfm(stem + ".pfm", c)
+
+
+def write_depth(stem: str, depth_m: np.ndarray) -> None:
+    """``stem.pfm`` (float32 metres) and ``stem.png`` (16-bit millimetres); 0 = invalid in both, and in
+    the PNG also beyond 65.535 m (which 16 bits of millimetres cannot hold)."""
+    from monsterpp.data.encodings import write_png_uint16
+    from monsterpp.data.formats import write_pfm
+
+    z = np.asarray(depth_m, dtype=np.float64)
+    z = np.where(np.isfinite(z) & (z > 0), z, 0.0)
+    write_pfm(stem + ".pfm", z.astype(np.float32))
+    mm = np.rint(z * 1000.0)
+    write_png_uint16(stem + ".png", np.where(mm <= MAX_DEPTH_PNG_MM, mm, 0).astype(np.uint16))

@@ -1,0 +1,400 @@
+"""Stereo calibration files: Middlebury, KITTI and OpenCV layouts into one :class:`StereoCalibration`.
+
+Accepted files (:func:`read_stereo_calibration` recognises them by content):
+
+* Middlebury / ETH3D ``calib.txt`` (``cam0=[...]``, ``baseline=`` in **mm**, ``doffs=``; parsed by
+  :func:`monsterpp.data.encodings.read_middlebury_calib`).
+* KITTI raw ``calib_cam_to_cam.txt``: ``P_rect_02`` / ``P_rect_03`` (the colour cameras; ``P_rect_00`` /
+  ``P_rect_01`` when those are missing), ``S_rect_02`` for the size. Metres.
+* KITTI odometry / object ``calib.txt`` and ``calib/*.txt``: ``P2:`` / ``P3:`` lines. Metres.
+* OpenCV stereo calibration as written by ``cv2.FileStorage`` (YAML or XML; JSON too, and plain JSON
+  with nested lists): ``K1 D1 K2 D2 R T`` (the raw cameras; ``M1``/``M2`` accepted for ``K1``/``K2``)
+  and/or the rectified ``P1 P2`` (and ``R1 R2 Q``), ``image_width``/``image_height`` (or ``size`` /
+  ``image_size`` = ``[w, h]``). OpenCV conventions: ``R``, ``T`` map points from the first (left)
+  camera's frame into the second's, ``X2 = R X1 + T``. The unit of ``T`` is whatever the
+  calibration target was measured in: metres unless ``unit=`` says otherwise.
+
+Rectified geometry from a projection pair (``P = K [I | t]``): focal ``fx = P1[0,0]``, baseline
+``B = tx1 - tx2`` with ``tx = (P[0,3] - cx P[2,3]) / fx`` (KITTI's ``P`` carry a small ``tz``), and
+``doffs = cx2 - cx1``, so that depth is ``Z = fx B / (d + doffs)`` (Middlebury's convention).
+From ``Q`` alone (``cv2.stereoRectify``): ``fx = Q[2,3]``, ``B = 1 / Q[3,2]``, ``doffs = Q[3,3] B``.
+
+Every problem raises :class:`~monsterpp.data.formats.FormatError` naming the file and the entry.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import warnings
+from dataclasses import dataclass, replace
+from typing import Any, Dict, Optional, Tuple, Union
+
+import numpy as np
+
+from monsterpp.data.formats import FormatError
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+__all__ = ["StereoCalibration", "read_stereo_calibration", "calibration_from_focal_baseline", "UNITS"]
+
+#: metres per unit
+UNITS: Dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+
+
+@dataclass(frozen=True)
+class StereoCalibration:
+    """Stereo geometry; lengths in metres.
+
+    Rectified part (what depth and point clouds need), ``None`` when the file has only raw cameras:
+    ``K`` (3, 3) left rectified intrinsics, ``baseline`` (m), ``doffs`` (px, ``cx_right - cx_left``).
+    Raw part (what rectification needs), ``None`` when absent: ``K1, D1, K2, D2`` intrinsics and
+    distortion, ``R`` (3, 3), ``T`` (3,) in metres (``X2 = R X1 + T``). ``width``/``height``: the
+    image size the calibration is for, when the file says; ``ndisp``: Middlebury's disparity bound.
+    """
+
+    K: Optional[np.ndarray] = None
+    baseline: Optional[float] = None
+    doffs: float = 0.0
+    width: Optional[int] = None
+    height: Optional[int] = None
+    ndisp: Optional[int] = None
+    K1: Optional[np.ndarray] = None
+    D1: Optional[np.ndarray] = None
+    K2: Optional[np.ndarray] = None
+    D2: Optional[np.ndarray] = None
+    R: Optional[np.ndarray] = None
+    T: Optional[np.ndarray] = None
+    kind: str = "manual"
+    source: str = ""
+
+    @property
+    def has_rectified(self) -> bool:
+        return self.K is not None and self.baseline is not None
+
+    @property
+    def has_raw(self) -> bool:
+        return all(x is not None for x in (self.K1, self.K2, self.R, self.T))
+
+    @property
+    def focal(self) -> float:
+        if self.K is None:
+            raise FormatError(f"{self.source or 'calibration'}: no rectified intrinsics")
+        return float(self.K[0, 0])
+
+    def depth(self, disparity: np.ndarray) -> np.ndarray:
+        """Depth in metres ``fx B / (d + doffs)`` for (H, W) disparity; ``inf`` where ``d + doffs <= 0``."""
+        from monsterpp.data.encodings import disparity_to_depth
+
+        if not self.has_rectified:
+            raise FormatError(f"{self.source or 'calibration'}: no rectified geometry (focal, baseline) for depth")
+        return disparity_to_depth(disparity, self.focal, float(self.baseline), self.doffs)
+
+    def for_size(self, width: int, height: int) -> "StereoCalibration":
+        """Check that the images fit this calibration; fill in the principal point when it is unknown."""
+        if self.width is not None and self.height is not None and (self.width, self.height) != (width, height):
+            raise FormatError(f"{self.source or 'calibration'} is for {self.width}x{self.height} images, "
+                              f"got {width}x{height}; scale the calibration or use the original images")
+        if self.K is not None and np.isnan(self.K[:2, 2]).any():
+            k = self.K.copy()
+            k[0, 2], k[1, 2] = (width - 1) / 2.0, (height - 1) / 2.0
+            return replace(self, K=k, width=width, height=height)
+        return self
+
+
+def calibration_from_focal_baseline(focal: float, baseline: float, doffs: float = 0.0,
+                                    cx: Optional[float] = None, cy: Optional[float] = None) -> StereoCalibration:
+    """A rectified calibration from ``--focal`` (px) and ``--baseline`` (m); the principal point defaults
+    to the image centre (filled in by :meth:`StereoCalibration.for_size`)."""
+    if not (np.isfinite(focal) and focal > 0):
+        raise FormatError(f"focal length must be a positive number of pixels, got {focal}")
+    if not (np.isfinite(baseline) and baseline > 0):
+        raise FormatError(f"baseline must be a positive number of metres, got {baseline}")
+    nan = float("nan")
+    k = np.array([[focal, 0, nan if cx is None else cx], [0, focal, nan if cy is None else cy], [0, 0, 1.0]])
+    return StereoCalibration(K=k, baseline=float(baseline), doffs=float(doffs), kind="manual",
+                             source="--focal/--baseline")
+
+
+# ----------------------------------------------------------------------------- dispatch
+def read_stereo_calibration(path: PathLike, unit: Optional[str] = None) -> StereoCalibration:
+    """Read any accepted calibration file (module docstring) into a :class:`StereoCalibration`.
+
+    ``unit``: the length unit of the file's baseline/translation (``m``, ``cm``, ``mm``); default by
+    format: mm for Middlebury, m for KITTI and OpenCV files.
+    """
+    p = os.fspath(path)
+    if not os.path.isfile(p):
+        raise FileNotFoundError(f"calibration file not found: {p}")
+    if unit is not None and unit not in UNITS:
+        raise FormatError(f"unknown length unit {unit!r}; use one of {', '.join(UNITS)}")
+    with open(p, "rb") as f:
+        head = f.read(4096)
+    try:
+        text_head = head.decode("utf-8")
+    except UnicodeDecodeError:
+        raise FormatError(f"cannot read calibration {p}: not a text file") from None
+    stripped = text_head.lstrip()
+    ext = os.path.splitext(p)[1].lower()
+    if stripped.startswith("{"):
+        return _read_opencv_json(p, unit)
+    if stripped.startswith("%YAML") or stripped.startswith("<?xml") or ext in (".yml", ".yaml", ".xml"):
+        return _read_opencv_filestorage(p, unit)
+    if re.search(r"^\s*cam0\s*=", text_head, re.M):
+        return _read_middlebury(p, unit)
+    if re.search(r"^\s*P_rect_0[0-3]\s*:", text_head, re.M) or re.search(r"^\s*calib_time\s*:", text_head, re.M):
+        return _read_kitti(p, unit, raw=True)
+    if re.search(r"^\s*P[0-3]\s*:", text_head, re.M):
+        return _read_kitti(p, unit, raw=False)
+    raise FormatError(
+        f"{p}: not a calibration file this package knows; accepted: a Middlebury calib.txt (cam0=..., "
+        "baseline=...), a KITTI calib_cam_to_cam.txt (P_rect_02/P_rect_03) or calib.txt (P2:/P3:), or an "
+        "OpenCV stereo YAML/XML/JSON (K1 D1 K2 D2 R T and/or P1 P2 Q)")
+
+
+def _metres(unit: Optional[str], default: str) -> float:
+    return UNITS[unit or default]
+
+
+# ----------------------------------------------------------------------------- Middlebury
+def _read_middlebury(p: str, unit: Optional[str]) -> StereoCalibration:
+    from monsterpp.data.encodings import read_middlebury_calib
+
+    c = read_middlebury_calib(p)
+    if c.baseline is None or not c.baseline > 0:
+        raise FormatError(f"{p}: baseline must be positive, got {c.baseline}")
+    if not c.cam0[0, 0] > 0:
+        raise FormatError(f"{p}: cam0 focal length must be positive, got {c.cam0[0, 0]}")
+    return StereoCalibration(K=c.cam0.copy(), baseline=c.baseline * _metres(unit, "mm"), doffs=float(c.doffs),
+                             width=c.width, height=c.height, ndisp=c.ndisp, kind="middlebury", source=p)
+
+
+# ----------------------------------------------------------------------------- KITTI
+def _kitti_entries(p: str) -> Dict[str, str]:
+    out: Dict[str, str] = {}
+    with open(p, "r", encoding="utf-8", errors="replace") as f:
+        for n, line in enumerate(f, 1):
+            line = line.strip()
+            if not line:
+                continue
+            if ":" not in line:
+                raise FormatError(f"{p}:{n}: expected 'key: values', got {line!r}")
+            k, v = line.split(":", 1)
+            out[k.strip()] = v.strip()
+    return out
+
+
+def _kitti_numbers(p: str, entries: Dict[str, str], key: str, count: int) -> np.ndarray:
+    try:
+        vals = np.array([float(x) for x in entries[key].split()], dtype=np.float64)
+    except ValueError:
+        raise FormatError(f"{p}: {key} holds non-numeric entries") from None
+    if vals.size != count:
+        raise FormatError(f"{p}: {key} must hold {count} numbers, got {vals.size}")
+    return vals
+
+
+def _read_kitti(p: str, unit: Optional[str], raw: bool) -> StereoCalibration:
+    e = _kitti_entries(p)
+    if raw:
+        pairs = [("P_rect_02", "P_rect_03", "S_rect_02"), ("P_rect_00", "P_rect_01", "S_rect_00")]
+    else:
+        pairs = [("P2", "P3", None), ("P0", "P1", None)]
+    for kl, kr, ks in pairs:
+        if kl in e and kr in e:
+            break
+    else:
+        want = "P_rect_02 and P_rect_03" if raw else "P2 and P3"
+        raise FormatError(f"{p}: KITTI calibration lacks {want} (the rectified projections of the stereo pair)")
+    p_l = _kitti_numbers(p, e, kl, 12).reshape(3, 4)
+    p_r = _kitti_numbers(p, e, kr, 12).reshape(3, 4)
+    width = height = None
+    if ks is not None and ks in e:
+        w, h = _kitti_numbers(p, e, ks, 2)
+        width, height = int(round(w)), int(round(h))
+    k, baseline, doffs = _from_projections(p_l, p_r, f"{p} ({kl}, {kr})")
+    return StereoCalibration(K=k, baseline=baseline * _metres(unit, "m"), doffs=doffs, width=width, height=height,
+                             kind="kitti", source=p)
+
+
+def _from_projections(p1: np.ndarray, p2: np.ndarray, where: str) -> Tuple[np.ndarray, float, float]:
+    """Rectified ``(K, baseline, doffs)`` from two 3x4 projections ``K [I | t]`` (module docstring)."""
+    fx, fx2 = p1[0, 0], p2[0, 0]
+    if not (fx > 0 and fx2 > 0):
+        raise FormatError(f"{where}: focal lengths must be positive, got {fx} and {fx2}")
+    if abs(fx - fx2) > 1e-6 * fx or abs(p1[1, 1] - p2[1, 1]) > 1e-6 * fx or abs(p1[1, 2] - p2[1, 2]) > 1e-3:
+        raise FormatError(f"{where}: the two projections differ in focal length or cy, so the pair is not "
+                          "rectified with them")
+    tx1 = (p1[0, 3] - p1[0, 2] * p1[2, 3]) / fx
+    tx2 = (p2[0, 3] - p2[0, 2] * p2[2, 3]) / fx
+    ty2 = (p2[1, 3] - p2[1, 2] * p2[2, 3]) / fx
+    baseline = tx1 - tx2
+    if abs(ty2) > abs(baseline):
+        raise FormatError(f"{where}: a vertical stereo rig (the second camera is above or below the first); "
+                          "rotate the images by 90 degrees and calibrate them as a horizontal pair")
+    if not baseline > 0:
+        raise FormatError(f"{where}: the second camera is not to the right of the first (baseline {baseline:.6g}); "
+                          "are the two views swapped?")
+    return p1[:3, :3].copy(), float(baseline), float(p2[0, 2] - p1[0, 2])
+
+
+# ----------------------------------------------------------------------------- OpenCV
+_KEYS = ("K1", "D1", "K2", "D2", "R", "T", "P1", "P2", "Q", "R1", "R2")
+_ALIASES = {"M1": "K1", "M2": "K2", "cameraMatrix1": "K1", "cameraMatrix2": "K2",
+            "distCoeffs1": "D1", "distCoeffs2": "D2"}
+
+
+def _read_opencv_filestorage(p: str, unit: Optional[str]) -> StereoCalibration:
+    try:
+        import cv2
+    except ImportError:
+        raise ImportError(f"reading the OpenCV calibration {p} needs OpenCV: pip install 'monsterpp[eval]' "
+                          "(opencv-python-headless); or write it as JSON") from None
+    try:
+        fs = cv2.FileStorage(p, cv2.FILE_STORAGE_READ)
+    except cv2.error as e:
+        raise FormatError(f"cannot parse OpenCV calibration {p}: {str(e).strip().splitlines()[-1]}") from None
+    if not fs.isOpened():
+        raise FormatError(f"cannot parse OpenCV calibration {p}")
+    values: Dict[str, Any] = {}
+    try:
+        for key in _KEYS + tuple(_ALIASES) + ("image_width", "image_height", "size", "image_size", "imageSize"):
+            node = fs.getNode(key)
+            if node.empty():
+                continue
+            if node.isInt() or node.isReal():
+                values[key] = node.real()
+            elif node.isSeq():
+                values[key] = [node.at(i).real() for i in range(node.size())]
+            else:
+                mat = node.mat()
+                if mat is None:
+                    raise FormatError(f"{p}: {key} is not a matrix (expected !!opencv-matrix with rows, cols, data)")
+                values[key] = np.asarray(mat, dtype=np.float64)
+    finally:
+        fs.release()
+    return _opencv_calibration(p, values, unit)
+
+
+def _json_matrix(p: str, key: str, v: Any) -> Any:
+    if isinstance(v, dict):  # cv2.FileStorage JSON: {"type_id": "opencv-matrix", "rows", "cols", "data"}
+        try:
+            data = np.asarray(v["data"], dtype=np.float64)
+            return data.reshape(int(v["rows"]), int(v["cols"]))
+        except (KeyError, TypeError, ValueError):
+            raise FormatError(f"{p}: {key} must be an opencv-matrix object with rows, cols and data "
+                              "(rows x cols numbers), or a list of rows") from None
+    if isinstance(v, (int, float)):
+        return float(v)
+    try:
+        return np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise FormatError(f"{p}: {key} must be a number, a list of numbers or a list of rows") from None
+
+
+def _read_opencv_json(p: str, unit: Optional[str]) -> StereoCalibration:
+    try:
+        with open(p, "r", encoding="utf-8") as f:
+            data = json.load(f)
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise FormatError(f"cannot parse JSON calibration {p}: {e}") from None
+    if not isinstance(data, dict):
+        raise FormatError(f"{p}: a JSON calibration must be an object with keys such as K1, D1, K2, D2, R, T, P1, P2")
+    return _opencv_calibration(p, {k: _json_matrix(p, k, v) for k, v in data.items()}, unit)
+
+
+def _shaped(p: str, values: Dict[str, Any], key: str, shapes: Tuple[Tuple[int, ...], ...]) -> Optional[np.ndarray]:
+    if key not in values:
+        return None
+    a = np.asarray(values[key], dtype=np.float64)
+    for shape in shapes:
+        if a.size == int(np.prod(shape)):
+            a = a.reshape(shape)
+            if not np.isfinite(a).all():
+                raise FormatError(f"{p}: {key} holds non-finite values")
+            return a
+    want = " or ".join("x".join(map(str, s)) for s in shapes)
+    raise FormatError(f"{p}: {key} must be {want}, got {a.size} values")
+
+
+def _opencv_calibration(p: str, values: Dict[str, Any], unit: Optional[str]) -> StereoCalibration:
+    for alias, key in _ALIASES.items():
+        if alias in values and key not in values:
+            values[key] = values.pop(alias)
+    scale = _metres(unit, "m")
+    k1 = _shaped(p, values, "K1", ((3, 3),))
+    k2 = _shaped(p, values, "K2", ((3, 3),))
+    d1, d2 = (values.get(k) for k in ("D1", "D2"))
+    d1 = None if d1 is None else np.asarray(d1, dtype=np.float64).reshape(-1)
+    d2 = None if d2 is None else np.asarray(d2, dtype=np.float64).reshape(-1)
+    for key, d in (("D1", d1), ("D2", d2)):
+        if d is not None and d.size not in (0, 4, 5, 8, 12, 14):
+            raise FormatError(f"{p}: {key} must hold 4, 5, 8, 12 or 14 distortion coefficients, got {d.size}")
+    r = _shaped(p, values, "R", ((3, 3), (3,)))
+    if r is not None and r.shape == (3,):  # a rotation vector (Rodrigues)
+        r = _rodrigues(r)
+    t = _shaped(p, values, "T", ((3,),))
+    p1 = _shaped(p, values, "P1", ((3, 4),))
+    p2 = _shaped(p, values, "P2", ((3, 4),))
+    q = _shaped(p, values, "Q", ((4, 4),))
+
+    width = height = None
+    if "image_width" in values and "image_height" in values:
+        width, height = int(values["image_width"]), int(values["image_height"])
+    else:
+        for key in ("size", "image_size", "imageSize"):
+            if key in values:
+                wh = np.asarray(values[key], dtype=np.float64).reshape(-1)
+                if wh.size != 2:
+                    raise FormatError(f"{p}: {key} must be [width, height]")
+                width, height = int(wh[0]), int(wh[1])
+                break
+
+    k = baseline = None
+    doffs = 0.0
+    if p1 is not None and p2 is not None:
+        k, baseline, doffs = _from_projections(p1, p2, f"{p} (P1, P2)")
+    elif q is not None:
+        if not (q[3, 2] > 0 and q[2, 3] > 0):
+            raise FormatError(f"{p}: Q does not describe a horizontal rig with the second camera on the right "
+                              "(expected Q[2,3] = f > 0 and Q[3,2] = 1/baseline > 0)")
+        baseline = 1.0 / q[3, 2]
+        k = np.array([[q[2, 3], 0, -q[0, 3]], [0, q[2, 3], -q[1, 3]], [0, 0, 1.0]])
+        doffs = float(q[3, 3] * baseline)
+    elif p1 is not None or p2 is not None:
+        raise FormatError(f"{p}: has only one of P1 and P2; both rectified projections are needed")
+    raw_given = [x is not None for x in (k1, k2, r, t)]
+    if any(raw_given) and not all(raw_given):
+        missing = [n for n, g in zip(("K1", "K2", "R", "T"), raw_given) if not g]
+        raise FormatError(f"{p}: raw stereo calibration lacks {', '.join(missing)} (needs K1, D1, K2, D2, R, T)")
+    if k is None and not all(raw_given):
+        raise FormatError(f"{p}: no stereo calibration found: needs K1, D1, K2, D2, R, T (raw cameras) "
+                          "and/or P1, P2 or Q (rectified)")
+    if t is not None:
+        if not np.linalg.norm(t) > 0:
+            raise FormatError(f"{p}: T is zero: the two cameras are at the same place")
+        _check_units(p, float(np.linalg.norm(t)) * scale, unit)
+    if baseline is not None:
+        _check_units(p, baseline * scale, unit)
+    return StereoCalibration(
+        K=k, baseline=None if baseline is None else baseline * scale, doffs=doffs, width=width, height=height,
+        K1=k1, D1=d1 if d1 is not None else (np.zeros(5) if k1 is not None else None),
+        K2=k2, D2=d2 if d2 is not None else (np.zeros(5) if k2 is not None else None),
+        R=r, T=None if t is None else t * scale, kind="opencv", source=p)
+
+
+def _check_units(p: str, baseline_m: float, unit: Optional[str]) -> None:
+    # Calibration targets are often measured in millimetres; a "5 m" stereo rig almost never is one.
+    if unit is None and baseline_m > 5.0:
+        warnings.warn(f"{p}: a baseline of {baseline_m:g} m; if the file's lengths are in millimetres, "
+                      "pass --calib-unit mm (Python: unit='mm')", stacklevel=4)
+
+
+def _rodrigues(v: np.ndarray) -> np.ndarray:
+    theta = float(np.linalg.norm(v))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = v / theta
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(theta) * kx + (1 - np.cos(theta)) * kx @ kx
