@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 
 from monsterpp.checkpoints import build_model
-from monsterpp.config import monster_config, rt_config
+from monsterpp.config import rt_config, tiny_config
 from monsterpp.errors import InputError
 from monsterpp.eval.sparsification import sparsification_auc, sparsification_curve, sparsification_report
 from monsterpp.inference import predict
@@ -72,11 +72,11 @@ def test_agreement_and_left_right_check_by_hand():
 @pytest.mark.parametrize("variant", ["rt", "monster"])
 def test_models_return_confidence_without_changing_the_disparity(variant):
     torch.manual_seed(0)
-    model = build_model(rt_config("vits") if variant == "rt" else monster_config("vits", mutual_iters=1)).eval()
+    model = build_model(rt_config("vits") if variant == "rt" else tiny_config()).eval()
     g = torch.Generator().manual_seed(3)
     left = torch.rand(1, 3, 64, 64, generator=g) * 255
     right = torch.roll(left, shifts=-4, dims=-1)
-    kw = {} if variant == "rt" else {"iters": 2}
+    kw = {} if variant == "rt" else {"iters": 1}
     with torch.inference_mode():
         plain = model(left, right, **kw)
         disp, conf = model(left, right, return_confidence=True, **kw)

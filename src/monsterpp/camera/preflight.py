@@ -1,8 +1,8 @@
 """Preflight: what makes a stereo pair unusable, found before the (expensive) forward pass.
 
-:func:`check_pair` matches ORB features between the views (OpenCV, brute-force Hamming with a
-cross check; images above ``max_side`` pixels are downscaled for the search and the positions scaled
-back) and measures, over the matches:
+:func:`check_pair` matches SIFT features between the views (:func:`match_features`: ratio test and
+the inliers of a RANSAC fundamental matrix; images above 1280 pixels are downscaled for the search
+and the positions scaled back) and measures, over the matches:
 
 * **swapped views**: a rectified pair's matches lie to the *left* in the right view (disparity
   ``x_left - x_right > 0``). If most matches have negative disparity, the views are swapped.
@@ -87,10 +87,15 @@ def _gray(img: np.ndarray, what: str) -> np.ndarray:
     return (a[..., 0] * 0.299 + a[..., 1] * 0.587 + a[..., 2] * 0.114).astype(np.float32)
 
 
-def match_features(left: np.ndarray, right: np.ndarray, *, n_features: int = 3000, max_side: int = 1280
-                   ) -> np.ndarray:
-    """ORB matches between two uint8 RGB views: ``(N, 4)`` float ``[x_left, y_left, x_right, y_right]``
-    in full-resolution pixels (cross-checked brute-force Hamming matching)."""
+def match_features(left: np.ndarray, right: np.ndarray, *, n_features: int = 4000, max_side: int = 1280,
+                   ratio: float = 0.8) -> np.ndarray:
+    """Feature matches between two uint8 RGB views: ``(N, 4)`` float ``[x_left, y_left, x_right, y_right]``
+    in full-resolution pixels.
+
+    SIFT (ORB where OpenCV lacks it), Lowe's ratio test, then only the inliers of a RANSAC fundamental
+    matrix: that keeps every consistent two-view geometry (a swapped or vertically shifted pair
+    included) while dropping the chance matches that would blur the medians.
+    """
     try:
         import cv2
     except ImportError:
@@ -101,18 +106,29 @@ def match_features(left: np.ndarray, right: np.ndarray, *, n_features: int = 300
     if scale < 1.0:
         size = (max(int(round(gl.shape[1] * scale)), 1), max(int(round(gl.shape[0] * scale)), 1))
         gl, gr = (cv2.resize(g, size, interpolation=cv2.INTER_AREA) for g in (gl, gr))
-    gl8, gr8 = (np.clip(g, 0, 255).astype(np.uint8) for g in (gl, gr))
-    orb = cv2.ORB_create(nfeatures=n_features, fastThreshold=5, edgeThreshold=15, patchSize=15)
-    kl, dl = orb.detectAndCompute(gl8, None)
-    kr, dr = orb.detectAndCompute(gr8, None)
-    if dl is None or dr is None or len(kl) == 0 or len(kr) == 0:
+    # Each view normalised to the same mean and contrast: detectors threshold on contrast, so a dark
+    # view would otherwise yield few features, and the exposure check reports brightness itself.
+    gl8, gr8 = (np.clip(np.rint((g - g.mean()) * (48.0 / max(float(g.std()), 1e-3)) + 128.0), 0, 255).astype(np.uint8)
+                for g in (gl, gr))
+    if hasattr(cv2, "SIFT_create"):
+        detector, norm = cv2.SIFT_create(nfeatures=n_features), cv2.NORM_L2
+    else:
+        detector, norm = cv2.ORB_create(nfeatures=n_features, fastThreshold=5), cv2.NORM_HAMMING
+    kl, dl = detector.detectAndCompute(gl8, None)
+    kr, dr = detector.detectAndCompute(gr8, None)
+    if dl is None or dr is None or len(kl) < 2 or len(kr) < 2:
         return np.zeros((0, 4))
-    matches = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(dl, dr)
-    out = np.array([[*kl[m.queryIdx].pt, *kr[m.trainIdx].pt] for m in matches], dtype=np.float64).reshape(-1, 4)
-    return out / scale
+    pairs = cv2.BFMatcher(norm).knnMatch(dl, dr, k=2)
+    good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < ratio * p[1].distance]
+    m = np.array([[*kl[g.queryIdx].pt, *kr[g.trainIdx].pt] for g in good], dtype=np.float64).reshape(-1, 4)
+    if len(m) >= 15:
+        _, inl = cv2.findFundamentalMat(m[:, :2], m[:, 2:], cv2.FM_RANSAC, 1.0, 0.999)
+        if inl is not None and inl.sum() >= 8:
+            m = m[inl.ravel().astype(bool)]
+    return m / scale
 
 
-def check_pair(left: np.ndarray, right: np.ndarray, *, max_disp: Optional[int] = None, min_matches: int = 30,
+def check_pair(left: np.ndarray, right: np.ndarray, *, max_disp: Optional[int] = None, min_matches: int = 12,
                vertical_warn: float = 1.0, vertical_error: float = 2.5, swapped_fraction: float = 0.6,
                row_tolerance: float = 3.0, brightness_warn: float = 1.6, brightness_error: float = 3.0) -> PreflightReport:
     """Check a stereo pair (uint8 RGB ``(H, W, 3)`` each) before running a model on it (module docstring).

@@ -137,7 +137,7 @@ def read_stereo_calibration(path: PathLike, unit: Optional[str] = None) -> Stere
         raise FormatError(f"cannot read calibration {p}: not a text file") from None
     stripped = text_head.lstrip()
     ext = os.path.splitext(p)[1].lower()
-    if stripped.startswith("{"):
+    if stripped.startswith(("{", "[")) or ext == ".json":
         return _read_opencv_json(p, unit)
     if stripped.startswith("%YAML") or stripped.startswith("<?xml") or ext in (".yml", ".yaml", ".xml"):
         return _read_opencv_filestorage(p, unit)
@@ -253,8 +253,9 @@ def _read_opencv_filestorage(p: str, unit: Optional[str]) -> StereoCalibration:
                           "(opencv-python-headless); or write it as JSON") from None
     try:
         fs = cv2.FileStorage(p, cv2.FILE_STORAGE_READ)
-    except cv2.error as e:
-        raise FormatError(f"cannot parse OpenCV calibration {p}: {str(e).strip().splitlines()[-1]}") from None
+    except (cv2.error, SystemError) as e:  # the bindings raise SystemError for some syntax errors
+        detail = str(getattr(e, "__cause__", None) or e).strip().splitlines()
+        raise FormatError(f"cannot parse OpenCV calibration {p}: {detail[-1] if detail else 'syntax error'}") from None
     if not fs.isOpened():
         raise FormatError(f"cannot parse OpenCV calibration {p}")
     values: Dict[str, Any] = {}
