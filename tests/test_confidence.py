@@ -85,6 +85,12 @@ def test_models_return_confidence_without_changing_the_disparity(variant):
     assert bool(((conf >= 0) & (conf <= 1)).all()) and bool(torch.isfinite(conf).all())
     with pytest.raises(InputError, match="return_confidence=True needs test_mode=True"):
         model(left, right, test_mode=False, return_confidence=True, **kw)
+    if variant == "rt":  # through predict: padding (50x60 -> 64x64) and cropping apply to both maps
+        lnp = left[0, :, :50, :60].permute(1, 2, 0).to(torch.uint8).numpy()
+        rnp = right[0, :, :50, :60].permute(1, 2, 0).to(torch.uint8).numpy()
+        d, c = predict(model, lnp, rnp, confidence=True)
+        assert d.shape == c.shape == (50, 60) and d.dtype == c.dtype == np.float32
+        np.testing.assert_array_equal(d, predict(model, lnp, rnp))
 
 
 # ----------------------------------------------------------------------------- confidence ranks errors

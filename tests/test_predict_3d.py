@@ -130,6 +130,8 @@ def test_focal_baseline_and_min_confidence(capsys, fake, pair, tmp_path):
     (["--rectify", "CALIB"], "has no raw cameras"),
     (["--calib", "BAD"], "not a calibration file this package knows"),
     (["--preflight", "--no-preflight"], "contradict each other"),
+    (["--rectify-alpha", "0.5"], "--rectify-alpha applies to --rectify CALIB"),
+    (["--calib-unit", "mm"], "--calib-unit applies to --calib or --rectify files"),
 ])
 def test_option_errors_are_one_line(capsys, fake, pair, tmp_path, extra, message):
     (tmp_path / "calib.txt").write_text(MIDDLEBURY)

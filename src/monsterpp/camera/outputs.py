@@ -91,7 +91,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="OpenCV stereo calibration of the raw cameras (K1 D1 K2 D2 R T, YAML/XML/JSON): rectify "
                         "each pair first, write results in the rectified frame and mapped onto the original "
                         "left image (NAME_orig.*); implies --preflight and the depth outputs")
-    r.add_argument("--rectify-alpha", type=_unit_float, default=0.0, metavar="A",
+    r.add_argument("--rectify-alpha", type=_unit_float, default=None, metavar="A",
                    help="cv2.stereoRectify free scaling: 0 (default) crops to valid pixels, 1 keeps all")
     r.add_argument("--preflight", action="store_true",
                    help="check each pair before the forward pass (swapped views, vertical misalignment, "
@@ -100,7 +100,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 _NEW_FLAGS = ("confidence", "lr_check", "calib", "focal", "baseline", "doffs", "max_depth", "min_confidence",
-              "rectify", "preflight", "calib_unit", "no_ply", "no_preflight")
+              "rectify", "preflight", "calib_unit", "no_ply", "no_preflight", "rectify_alpha")
 
 
 class PredictExtras:
@@ -136,6 +136,8 @@ class PredictExtras:
                                  "rectified pair pass it as --calib")
         elif args.calib_unit:
             raise InputError("--calib-unit applies to --calib or --rectify files")
+        if args.rectify_alpha is not None and not args.rectify:
+            raise InputError("--rectify-alpha applies to --rectify CALIB")
         self.geometry = self.calib is not None or self.raw is not None
         for flag, value in (("--max-depth", args.max_depth), ("--min-confidence", args.min_confidence),
                             ("--no-ply", args.no_ply or None)):
@@ -177,7 +179,8 @@ class PredictExtras:
 
         key = (width, height)
         if key not in self._rectifiers:
-            self._rectifiers[key] = StereoRectifier(self.raw, width, height, alpha=self.args.rectify_alpha)
+            self._rectifiers[key] = StereoRectifier(self.raw, width, height,
+                                                     alpha=self.args.rectify_alpha or 0.0)
         return self._rectifiers[key]
 
     def run(self, name: str, left_path: str, right_path: str, stem: str, **predict_kw: Any) -> np.ndarray:
