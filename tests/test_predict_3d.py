@@ -176,11 +176,12 @@ def test_rectify_writes_both_frames(capsys, fake, tmp_path):
     disp = read_pfm(out / "left.pfm")
     np.testing.assert_array_equal(disp, expected_fake_disparity(left_r))   # the model saw the rectified pair
     disp_o = read_pfm(out / "left_orig.pfm")
-    np.testing.assert_array_equal(disp_o, rect.to_original(disp))
+    np.testing.assert_array_equal(disp_o, rect.to_original(np.where(rect.valid_left, disp, np.inf)))
     assert disp_o.shape == (192, 320) and 0.6 < np.isfinite(disp_o).mean() < 1.0
     depth = read_pfm(out / "left_depth.pfm")
     c = rect.rectified
-    np.testing.assert_allclose(depth, c.focal * c.baseline / disp, rtol=1e-5)
+    np.testing.assert_allclose(depth, np.where(rect.valid_left, c.focal * c.baseline / disp, 0), rtol=1e-5)
+    assert rect.valid_left.mean() > 0.95                       # alpha=0 crops to (nearly) valid pixels
     np.testing.assert_allclose(read_pfm(out / "left_depth_orig.pfm"), rect.depth_to_original(depth), rtol=1e-6)
     for name in ("left_conf_orig.png", "left_conf_orig.pfm", "left_orig.png", "left_depth_orig.png", "left.ply"):
         assert os.path.isfile(out / name), name

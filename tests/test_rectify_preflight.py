@@ -36,6 +36,12 @@ def test_rectified_geometry(rig):
     # the rectified views share rows: the right camera centre lies on the rectified x axis
     centre = rect.R1 @ np.array([1.0, 0.03, -0.02])
     assert abs(centre[1]) < 1e-9 and abs(centre[2]) < 1e-9 and centre[0] > 0
+    # alpha=1 keeps every raw pixel, so the rectified view gets a black border outside valid_left
+    wide = StereoRectifier(StereoCalibration(K1=rig["K1"], D1=rig["D1"], K2=rig["K2"], D2=rig["D2"], R=rig["R"],
+                                             T=rig["T"]), 320, 192, alpha=1.0)
+    assert rect.valid_left.mean() > 0.95 and wide.valid_left.mean() < 0.95
+    border = wide.rectify(rig["left"], rig["right"])[0][~wide.valid_left]
+    assert np.mean(np.all(border == 0, axis=-1)) > 0.9           # black, but for the blended edge
 
 
 def test_rectification_recovers_the_rectified_disparity(rig):

@@ -215,13 +215,15 @@ class PredictExtras:
             calib = calib.for_size(disp.shape[1], disp.shape[0])
             depth = calib.depth(disp)
             keep = depth_valid_mask(depth, conf, self.args.max_depth, self.args.min_confidence)
+            if rect is not None:
+                keep &= rect.valid_left  # no depth for the black border of the rectified view
             write_depth(stem + "_depth", np.where(keep, depth, 0.0))
             if not self.args.no_ply:
                 self._write_ply(stem + ".ply", disp, calib, left, keep, rect)
         if rect is not None:
             from monsterpp.data.formats import write_kitti_disparity, write_pfm
 
-            disp_o = rect.to_original(disp)
+            disp_o = rect.to_original(np.where(rect.valid_left, disp, np.inf))
             write_pfm(stem + "_orig.pfm", disp_o)
             write_kitti_disparity(stem + "_orig.png", np.where(np.isfinite(disp_o), disp_o, 0.0), np.isfinite(disp_o))
             write_depth(stem + "_depth_orig", rect.depth_to_original(np.where(keep, depth, 0.0)))

@@ -57,8 +57,9 @@ class StereoRectifier:
         alpha: ``cv2.stereoRectify``'s free scaling: 0 (default) keeps only valid pixels (zoomed in),
             1 keeps every source pixel (black borders).
 
-    Attributes: ``R1, R2, P1, P2, Q`` as ``cv2.stereoRectify`` returns them, and ``rectified``: the
-    :class:`StereoCalibration` of the rectified pair (for depth and point clouds).
+    Attributes: ``R1, R2, P1, P2, Q`` as ``cv2.stereoRectify`` returns them, ``rectified``: the
+    :class:`StereoCalibration` of the rectified pair (for depth and point clouds), ``valid_left``:
+    ``(H, W)`` bool, the rectified left pixels that come from inside the raw left image.
     """
 
     def __init__(self, calib: StereoCalibration, width: int, height: int, alpha: float = 0.0) -> None:
@@ -90,6 +91,9 @@ class StereoRectifier:
         self._maps = [cv2.initUndistortRectifyMap(k, d, r, p, size, cv2.CV_32FC1)
                       for k, d, r, p in ((self.K1, self.D1, self.R1, self.P1), (self.K2, self.D2, self.R2, self.P2))]
         self._inverse: Optional[np.ndarray] = None
+        mx, my = self._maps[0]
+        # Rectified left pixels that sample inside the raw left image (the rest is black border).
+        self.valid_left = (mx >= 0) & (mx <= self.width - 1) & (my >= 0) & (my <= self.height - 1)
 
     def rectify(self, left: np.ndarray, right: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Rectified ``(left, right)`` uint8 ``(H, W, 3)`` (bilinear; black where no source pixel)."""
