@@ -85,6 +85,8 @@ def main() -> int:
         if args.lr_check:
             _, conf_lr = predict(model, s["left"], s["right"], iters=args.iters, lr_check=True)
             pooled["+lr"].append(conf_lr[valid])
+        print(f"pair {i + 1}/{len(data)}: EPE {pooled['err'][-1].mean():.2f} px ({time.perf_counter() - t0:.0f} s)",
+              file=sys.stderr, flush=True)
     wall = time.perf_counter() - t0
     err = np.concatenate(pooled["err"])
     bad = (err > 3.0).astype(np.float64) * 100.0

@@ -2,8 +2,10 @@
 
 The model contract (see ``monsterpp.checkpoints.load_model``): ``model(left, right, iters=None,
 test_mode=True, max_disp=None)`` takes float32 RGB tensors ``(B, 3, H, W)`` in ``[0, 255]`` with H and W
-multiples of 32 and returns left-view disparity ``(B, 1, H, W)`` in pixels. Everything a user would
-otherwise redo per script (reading files, dtype and layout checks, padding, devices, no-grad) is here.
+multiples of 32 and returns left-view disparity ``(B, 1, H, W)`` in pixels; with ``return_confidence=True``
+it returns ``(disparity, confidence)``, both ``(B, 1, H, W)`` (:mod:`monsterpp.models.confidence`).
+Everything a user would otherwise redo per script (reading files, dtype and layout checks, padding,
+devices, no-grad) is here.
 """
 
 from __future__ import annotations
