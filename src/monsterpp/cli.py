@@ -163,25 +163,34 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     from monsterpp.inference import predict
     from monsterpp.viz import colorize_disparity
 
+    from monsterpp.camera.outputs import PredictExtras
+
+    # Confidence, depth, point clouds, rectification: None unless one of their options is given.
+    extras = PredictExtras.from_args(args)
     device = _resolve_device(args.device)
     pairs = pair_inputs(args.left, args.right)
     inputs = {os.path.abspath(p) for _, lp, rp in pairs for p in (lp, rp)}
     for name, _, _ in pairs:
-        for suffix in (".pfm", ".png", "_color.png", ".npy"):
+        for suffix in (".pfm", ".png", "_color.png", ".npy") + (extras.suffixes if extras else ()):
             target = os.path.abspath(os.path.join(args.out, name + suffix))
             if target in inputs:
                 raise InputError(f"writing {target} would overwrite an input image; choose another --out")
 
     model = _load_weights(args, device)
+    if extras is not None:
+        extras.bind(model, args.max_disp)
     bar = tqdm(pairs, unit="pair", file=sys.stderr, disable=True if len(pairs) == 1 else None)
     for name, left, right in bar:
+        stem = os.path.join(args.out, name)
         try:
-            disp = predict(model, left, right, iters=args.iters, max_disp=args.max_disp, device=device)
+            if extras is None:
+                disp = predict(model, left, right, iters=args.iters, max_disp=args.max_disp, device=device)
+            else:
+                disp = extras.run(name, left, right, stem, iters=args.iters, max_disp=args.max_disp, device=device)
         except InputError as e:
             if left in str(e) or right in str(e):
                 raise
             raise InputError(f"{left} and {right}: {e}") from e
-        stem = os.path.join(args.out, name)
         os.makedirs(os.path.dirname(stem) or ".", exist_ok=True)
         write_pfm(stem + ".pfm", disp)
         write_kitti_disparity(stem + ".png", disp)
@@ -282,6 +291,9 @@ def _add_predict(subparsers: Any) -> None:
                    help="colour scale in pixels, the same for every frame (default: from the first frame)")
     v.add_argument("--save-frames", action="store_true", help="also write every frame's disparity as PFM")
     v.add_argument("--fps", type=_positive_float, help="output frame rate (default: the input's; 10 for images)")
+    from monsterpp.camera.outputs import add_arguments
+
+    add_arguments(p)
     p.set_defaults(func=_cmd_predict)
 
 

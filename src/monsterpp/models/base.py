@@ -205,13 +205,15 @@ class AccuracyParts(nn.Module):
 
     def iterate(self, geometry: IterationGeometry, state: torch.Tensor, mono: torch.Tensor,
                 net: List[torch.Tensor], context: List[List[torch.Tensor]], iters: int, test_mode: bool,
-                align_at: Optional[int]) -> Tuple[torch.Tensor, List[torch.Tensor], torch.Tensor]:
+                align_at: Optional[int]
+                ) -> Tuple[torch.Tensor, List[torch.Tensor], torch.Tensor, Optional[torch.Tensor]]:
         """The refinement loop: ``iters - mutual_iters`` stereo-only GRU updates, the global alignment
         at ``align_at``, then mutual SGA (monocular branch) + MGR (matching branch) updates.
 
         ``state``, ``mono``: ``(B, 1, h, w)``. Returns the final full-resolution estimate
-        ``(B, 1, H, W)``, every prediction in the official order (test mode: only the last), and
-        the final 1/4-resolution state.
+        ``(B, 1, H, W)``, every prediction in the official order (test mode: only the last), the
+        final 1/4-resolution state, and the last upsampled monocular estimate ``(B, 1, H, W)``
+        (``None`` when no mutual iteration ran).
         """
         n_stereo = max(iters - self.config.mutual_iters, 0)
         net_mono = list(net)
@@ -246,4 +248,4 @@ class AccuracyParts(nn.Module):
             if last:
                 state_up = geometry.finish(mono_up, state_up)
             preds.append(state_up)
-        return state_up, preds, state
+        return state_up, preds, state, mono_up

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Optional, Union
+from typing import Optional, Tuple, Union
 
 import torch
 import torch.nn.functional as F
@@ -11,8 +11,9 @@ from ..mono import align_scale_shift
 from ..refine import disp_warp
 from ..volume import GeometryEncodingVolume, build_gwc_volume, disparity_regression
 from .base import N_MUTUAL_ITERS, AccuracyParts, schedule
-from .common import (StereoOutput, check_init_disp, context_upsample, downsample_disparity, normalize_image,
-                     resolve_call)
+from .common import (StereoOutput, check_confidence_call, check_init_disp, context_upsample, downsample_disparity,
+                     normalize_image, resolve_call)
+from .confidence import stereo_confidence
 
 __all__ = ["MonSter", "StereoGeometry", "schedule", "N_MUTUAL_ITERS"]
 
@@ -49,16 +50,23 @@ class StereoGeometry:
 class MonSter(AccuracyParts):
     """MonSter++ stereo model.
 
-    ``forward(left, right, iters=None, test_mode=True, max_disp=None, init_disp=None)``:
-    ``left``/``right`` are ``(B, 3, H, W)`` float RGB in [0, 255] with H and W multiples of 32. In
-    test mode it returns the disparity ``(B, 1, H, W)``; otherwise a :class:`StereoOutput` with every
-    intermediate prediction for the loss.
+    ``forward(left, right, iters=None, test_mode=True, max_disp=None, init_disp=None,
+    return_confidence=False)``: ``left``/``right`` are ``(B, 3, H, W)`` float RGB in [0, 255] with H
+    and W multiples of 32. In test mode it returns the disparity ``(B, 1, H, W)``; otherwise a
+    :class:`StereoOutput` with every intermediate prediction for the loss.
 
     ``init_disp`` (optional, ``(B, 1, H, W)`` in full-resolution pixels) is a warm start: it replaces
     the cost-volume regression as the iterations' starting estimate (area-averaged to 1/4, divided
     by 4). The volume is still built, because the geometry lookup of every iteration samples it; in
     test mode its regression head is skipped. ``StereoOutput.init_disp`` stays the regression, so a
     training loss keeps supervising the volume.
+
+    ``return_confidence=True`` (test mode only) returns ``(disp, confidence)``, both
+    ``(B, 1, H, W)``, confidence in [0, 1], higher = more reliable: the mass of the initial
+    (1/4-resolution) volume distribution within one hypothesis (+-4 px) of the final disparity,
+    times ``exp(-|disp - disp_mono| / 2 px)`` with ``disp_mono`` the aligned, mutually refined
+    monocular disparity of the last iteration (:mod:`monsterpp.models.confidence`). The
+    disparity is the same as without it.
     """
 
     variant = "monster"
@@ -71,7 +79,9 @@ class MonSter(AccuracyParts):
         test_mode: bool = True,
         max_disp: Optional[int] = None,
         init_disp: Optional[torch.Tensor] = None,
-    ) -> Union[torch.Tensor, StereoOutput]:
+        return_confidence: bool = False,
+    ) -> Union[torch.Tensor, Tuple[torch.Tensor, torch.Tensor], StereoOutput]:
+        check_confidence_call(return_confidence, test_mode)
         # The 1/32 feature level needs at least 2x2 pixels (instance norm over one pixel is undefined).
         iters, max_disp = resolve_call(self.config, left, right, iters, max_disp, min_size=64)
         check_init_disp(init_disp, left)
@@ -84,9 +94,12 @@ class MonSter(AccuracyParts):
         disp_mono = F.interpolate(enc.depth_mono, size=(h4, w4), mode="bilinear", align_corners=False)
 
         volume = build_gwc_volume(enc.match_ref, enc.match_other, d4, 8)
-        # With a warm start in test mode the regression head is skipped (its result would be unused).
-        geo_volume, prob = self.aggregate(volume, enc.feats_ref, classify=init_disp is None or not test_mode)
+        # With a warm start in test mode the regression head is skipped (its result would be unused),
+        # unless the confidence needs the volume's distribution.
+        classify = init_disp is None or not test_mode or return_confidence
+        geo_volume, prob = self.aggregate(volume, enc.feats_ref, classify=classify)
         regressed = None if prob is None else disparity_regression(prob, d4)
+        vol_prob = prob if return_confidence else None  # only kept when asked for (D x H/4 x W/4 floats)
         del prob, volume
 
         net, context = self.context(enc)
@@ -97,8 +110,11 @@ class MonSter(AccuracyParts):
 
         _, align_at = schedule(iters, self.config.mutual_iters)
         start = regressed if init_disp is None else downsample_disparity(init_disp, 4)
-        disp_up, disp_preds, _ = self.iterate(geometry, start, disp_mono, net, context, iters, test_mode, align_at)
+        disp_up, disp_preds, _, disp_mono_up = self.iterate(geometry, start, disp_mono, net, context, iters,
+                                                            test_mode, align_at)
         if test_mode:
+            if return_confidence:
+                return disp_up, stereo_confidence(vol_prob, disp_up, disp_mono_up, scale=4)
             return disp_up
         init_up = context_upsample(regressed * 4.0, self.init_weights(enc))
         return StereoOutput(disp=disp_up, init_disp=init_up, disp_preds=disp_preds, depth_mono=enc.depth_mono)

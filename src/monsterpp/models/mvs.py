@@ -196,7 +196,7 @@ class MonSterMVS(AccuracyParts):
         geometry = MVSGeometry(self, geo_fn, enc.feats_ref[0], feat_src, K4, K, rel, depth_range, n_d,
                                enc.stem2, image_ref, image_src)
         _, align_at = schedule(iters, self.config.mutual_iters, always_align=True)
-        index_up, preds, index = self.iterate(geometry, init_index, mono, net, context, iters, test_mode, align_at)
+        index_up, preds, index, _ = self.iterate(geometry, init_index, mono, net, context, iters, test_mode, align_at)
         depth = geometry.depth(index_up)
         if test_mode:
             if not return_confidence:
