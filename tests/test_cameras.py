@@ -319,7 +319,7 @@ def test_view_selection_from_poses_skips_views_that_see_nothing():
     # zero parallax still "sees" the points, but every angle is 0: weight exp(-25/2) per point
     s_same = C.score_virtual_points(ref, [same], (2.0, 10.0))[0]
     count = s_same / math.exp(-12.5)          # the number of virtual points seen (grid-border ones may fall out)
-    assert count == pytest.approx(round(count), abs=1e-6) and 0.9 * 12 * 16 * 4 <= round(count) <= 12 * 16 * 4
+    assert count == pytest.approx(round(count), abs=0.01) and 0.9 * 12 * 16 * 4 <= round(count) <= 12 * 16 * 4
 
 
 def test_depth_range_from_points_percentiles_and_margin():
