@@ -26,6 +26,7 @@ __all__ = ["main", "build_parser", "SUBCOMMAND_MODULES", "WEIGHTS_ENV"]
 SUBCOMMAND_MODULES: Dict[str, str] = {
     "evaluate": "monsterpp.eval.cli",
     "export": "monsterpp.export.cli",
+    "mvs": "monsterpp.mvs.cli",
     "train": "monsterpp.train.cli",
 }
 WEIGHTS_ENV = "MONSTERPP_WEIGHTS"
