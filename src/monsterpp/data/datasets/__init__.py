@@ -1,4 +1,6 @@
-"""Stereo datasets over their real on-disk layouts (see each module for the layout and decoding).
+"""Stereo and multi-view depth datasets over their real on-disk layouts (see each module for the
+layout and decoding). Stereo samples are described in :mod:`.base`, multi-view ones (``ddad``,
+``kitti_eigen``) in :mod:`.mvs_base`.
 
 ``build_dataset(name, root, **kwargs)`` creates one by its registry name.
 """
@@ -8,10 +10,13 @@ from __future__ import annotations
 from typing import Any, Dict, Type
 
 from .base import DatasetLayoutError, MixtureDataset, PairRecord, StereoDataset, dense_valid
+from .ddad import DDAD, ddad_train_crop
 from .eth3d import ETH3D
 from .extra import IRS, Booster, CARLAHighRes, KenBurns3D, VirtualKITTI2
 from .kitti import KITTI2012, KITTI2015
+from .kitti_eigen import KITTIEigen
 from .middlebury import MiddEval3, Middlebury2014, Middlebury2021, MiddleburyLegacy
+from .mvs_base import MVSDataset, MVSRecord
 from .sceneflow import Driving, FlyingThings3D, Monkaa, SceneFlow, raft_things_subset
 from .synthetic import FSD, CREStereo, FallingThings, InStereo2K, SintelStereo, TartanAir
 from .torch_adapter import TorchStereoDataset
@@ -23,13 +28,17 @@ DATASETS: Dict[str, Type[StereoDataset]] = {
                 InStereo2K, KenBurns3D, IRS, Booster, CARLAHighRes, VirtualKITTI2)
 }
 
+#: multi-view (posed, unrectified) depth datasets; samples as monsterpp.data.datasets.mvs_base says
+MVS_DATASETS: Dict[str, Type[MVSDataset]] = {cls.name: cls for cls in (DDAD, KITTIEigen)}
+DATASETS.update(MVS_DATASETS)  # type: ignore[arg-type]
+
 # procedural pairs (monsterpp.data.scenes): build_dataset("synthetic", root_ignored, length=..., ...)
 from ..scenes import SyntheticStereo, SyntheticStereoDataset  # noqa: E402
 
 DATASETS[SyntheticStereoDataset.name] = SyntheticStereoDataset  # type: ignore[assignment]
 
 
-def build_dataset(name: str, root: str, **kwargs: Any) -> StereoDataset:
+def build_dataset(name: str, root: str, **kwargs: Any) -> Any:
     """Instantiate the dataset registered as ``name`` (see ``DATASETS``) over ``root``."""
     try:
         cls = DATASETS[name.lower()]
@@ -44,5 +53,5 @@ __all__ = [
     "SceneFlow", "FlyingThings3D", "Monkaa", "Driving", "KITTI2012", "KITTI2015", "MiddEval3",
     "Middlebury2014", "Middlebury2021", "MiddleburyLegacy", "ETH3D", "FSD", "CREStereo", "TartanAir",
     "SintelStereo", "FallingThings", "InStereo2K", "KenBurns3D", "IRS", "Booster", "CARLAHighRes", "VirtualKITTI2",
-    "SyntheticStereo",
+    "SyntheticStereo", "MVS_DATASETS", "MVSDataset", "MVSRecord", "DDAD", "KITTIEigen", "ddad_train_crop",
 ]
