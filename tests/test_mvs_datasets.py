@@ -207,3 +207,13 @@ def test_kitti_eigen_bad_inputs(tmp_path, kitti_root):
     bad.write_text(f"{F.DATE} {F.DRIVE} train 5\n")
     with pytest.raises(DatasetLayoutError, match="ground-truth depth map .*train"):
         KITTIEigen(kitti_root, split_file=str(bad))[0]
+
+
+def test_dgp_converter_command_line(tmp_path, capsys):
+    from monsterpp.data.datasets.ddad_dgp import main as dgp_main
+
+    js = _dgp_scene(str(tmp_path / "dgp"))
+    assert dgp_main([js, str(tmp_path / "npz"), "--splits", "val", "--cameras", "CAMERA_01"]) == 0
+    assert os.path.isfile(tmp_path / "npz" / "DDAD_video.json") and "wrote" in capsys.readouterr().out
+    assert dgp_main([js, str(tmp_path / "npz"), "--splits", "train"]) == 2
+    assert "has no 'train' split" in capsys.readouterr().err

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List
 
 __all__ = ["add_parser", "run", "DEFAULT_NUM_VIEWS"]
 
