@@ -144,21 +144,28 @@ def test_model_path_through_the_contract(scene, tmp_path, capsys, monkeypatch):
 
 
 def test_planesweep_method(scene, tmp_path, capsys):
+    """The CLI's --method planesweep is plane_sweep_depth on the harness's inputs (its accuracy is the
+    baseline's own test); without the baseline installed, the error says so."""
     out = str(tmp_path / "out")
     argv = ["--colmap", scene["colmap"], "--images", scene["images"], "--method", "planesweep", "--ref", "001",
-            "--num-views", "3", "--out", out]
+            "--num-views", "3", "--num-depths", "24", "--max-dim", "60", "--out", out]
     if importlib.util.find_spec("monsterpp.volume.planesweep") is None:
         rc, _, err = _run(capsys, argv)
         assert rc == 2 and "needs monsterpp.volume.planesweep" in err
         return
-    rc, _, err = _run(capsys, argv + ["--num-depths", "96"])
+    rc, _, err = _run(capsys, argv)
     assert rc == 0, err
     depth = read_pfm(os.path.join(out, "001.pfm"))
-    cam = C.read_cam_txt(os.path.join(out, "cams", "001_cam.txt"))
-    truth = _truth(scene["oracle"], cam.K, cam.pose, 64, 96)
-    ok = truth > 0
-    assert depth.shape == (64, 96) and np.isfinite(depth).all()
-    assert np.median(np.abs(depth[ok] - truth[ok]) / truth[ok]) < 0.05      # a textured scene: WTA finds it
+    assert depth.shape == (42, 60)                  # any size for the baseline: 100x70 scaled to 60 wide, no rounding
+    from monsterpp.mvs.pipeline import predict_depth, prepare_input
+    from monsterpp.mvs.scene import load_colmap_scene
+    import re
+    sc = load_colmap_scene(scene["colmap"], scene["images"])
+    line = next(ln for ln in err.splitlines() if ln.startswith("monsterpp: 001.png"))
+    srcs = [sc.index(n) for n in re.findall(r"(\d{3}\.png) \(", line)]
+    inp = prepare_input(sc.image_paths, sc.views, sc.index("001"), srcs, sc.depth_range(sc.index("001")), 1, 60)
+    want, _ = predict_depth(P.PlaneSweepPredictor("cpu", 24), inp)
+    np.testing.assert_allclose(depth, want, rtol=1e-6)
 
 
 def _toy_colmap(root, src_poses, size=(64, 48)):
@@ -250,3 +257,14 @@ def test_bad_input_is_named(tmp_path, capsys, const_method, monkeypatch, case, m
     assert err.startswith("monsterpp: error: ") and len(err.strip().splitlines()) == 1
     import re
     assert re.search(match, err), err
+
+
+def test_a_method_returning_the_wrong_shape_is_named(tmp_path, capsys):
+    P.register_method("small", lambda o: (lambda im, K, Pz, r: (torch.ones(1, 1, 8, 8), torch.ones(1, 1, 8, 8))))
+    try:
+        sparse, images = _toy_colmap(str(tmp_path), [_pose(np.eye(3), [0.3, 0, 0])])
+        rc, _, err = _run(capsys, ["--colmap", sparse, "--images", images, "--method", "small", "--depth-range", "1",
+                                   "10", "--out", str(tmp_path / "o")])
+    finally:
+        P.METHODS.pop("small", None)
+    assert rc == 2 and "returned depth of shape (1, 1, 8, 8) for views of 64x64" in err

@@ -131,6 +131,10 @@ def predict_depth(predictor: Callable[..., Tuple[torch.Tensor, torch.Tensor]], i
     rng = torch.tensor([inp.depth_range], dtype=torch.float32)
     depth, conf = predictor(images, K, P, rng)
     h, w = inp.images.shape[1:3]
+    for what, t in (("depth", depth), ("confidence", conf)):
+        if tuple(t.shape[-2:]) != (h, w) or t.numel() != h * w:
+            raise InputError(f"the method returned {what} of shape {tuple(t.shape)} for views of {w}x{h}; "
+                             f"expected (1, 1, {h}, {w})")
     depth = depth.detach().float().cpu().numpy().reshape(-1, h, w)[0]
     conf = conf.detach().float().cpu().numpy().reshape(-1, h, w)[0]
     return depth, np.clip(conf, 0.0, 1.0)
