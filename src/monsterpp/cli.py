@@ -27,6 +27,7 @@ SUBCOMMAND_MODULES: Dict[str, str] = {
     "demo": "monsterpp.demo",
     "evaluate": "monsterpp.eval.cli",
     "export": "monsterpp.export.cli",
+    "mvs": "monsterpp.mvs.cli",
     "train": "monsterpp.train.cli",
     "app": "monsterpp.app.cli",
     "weights": "monsterpp.weights.cli",
