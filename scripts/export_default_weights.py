@@ -42,7 +42,8 @@ def main() -> int:
         cfg = reg.model_config(run_cfg["model"]["name"], **overrides)
         model = build_model(cfg)
         model.load_state_dict(st["model"], strict=True)
-        info = {"recipe": run_cfg.get("recipe", ""), "step": str(st["step"]), "val": json.dumps(st.get("val") or {})}
+        info = {"recipe": run_cfg.get("recipe", ""), "step": str(st["step"]),
+                "last_validation": json.dumps(st.get("val") or {})}  # the run's latest, at or before "step"
     else:
         model = monsterpp.load_model(args.src)
         run_dir = os.path.dirname(os.path.abspath(args.src))
