@@ -12,6 +12,11 @@ sets): per kind ``--n`` pairs of
   different generator than the training one;
 * ``sample``: the shipped sample pair (assets/sample).
 
+``--real`` adds the one real photograph pair a registry package ships with ground truth: Middlebury
+2014 "Motorcycle" as scikit-image bundles it (741x500, ``skimage.data.stereo_motorcycle``). It is
+held-out acceptance data: never used for training, hyper-parameters or checkpoint choice, only measured
+here as a final number.
+
 Metrics over valid GT pixels (occluded ones included): EPE and bad-1/2/3 (% of pixels with error > 1, 2,
 3 px); SGBM's rejected pixels are filled by the KITTI devkit's background interpolation (and its
 density is printed). Then the CPU time of one forward pass at 384x1248 (``--threads`` threads), and the
@@ -32,16 +37,18 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _default_weights() -> str:
-    try:
-        from monsterpp.hub import resolve_weights  # the registry's embedded default, when available
-        return str(resolve_weights("default"))
-    except Exception:  # noqa: BLE001 - older trees: the file itself
-        return os.path.join(ROOT, "src", "monsterpp", "weights", "monsterpp_tiny.safetensors")
+    from monsterpp.weights import resolve_weights  # the registry's embedded default
+    return str(resolve_weights("default"))
 
 
 def _pairs(kind: str, n: int):
     from monsterpp.data.formats import read_image, read_pfm
     from monsterpp.data.scenes import render_rich_pair, render_stereo_pair
+    if kind == "motorcycle":
+        from skimage.data import stereo_motorcycle
+        left, right, gt = stereo_motorcycle()
+        yield left, right, gt, np.isfinite(gt)
+        return
     if kind == "sample":
         d = os.path.join(ROOT, "assets", "sample")
         gt = read_pfm(os.path.join(d, "disp_gt.pfm"))
@@ -72,6 +79,7 @@ def main() -> int:
     ap.add_argument("--iters", type=int, default=None)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-timing", action="store_true")
+    ap.add_argument("--real", action="store_true", help="also the held-out real pair (Middlebury Motorcycle, scikit-image)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -85,7 +93,8 @@ def main() -> int:
           f"iters {args.iters or model.config.iters}, max_disp {model.config.max_disp})")
     print(f"{'data':10s} {'n':>3s} | {'model EPE':>9s} {'bad1':>6s} {'bad2':>6s} {'bad3':>6s} | "
           f"{'SGBM EPE':>9s} {'bad1':>6s} {'bad2':>6s} {'bad3':>6s} {'dens%':>6s}")
-    for kind in ("floating", "ground", "room", "clean", "simple", "sample"):
+    kinds = ("floating", "ground", "room", "clean", "simple", "sample") + (("motorcycle",) if args.real else ())
+    for kind in kinds:
         ours, base, dens, count = np.zeros(4), np.zeros(4), 0.0, 0
         for left, right, gt, valid in _pairs(kind, args.n):
             pred = predict(model, left, right, iters=args.iters)

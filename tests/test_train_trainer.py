@@ -69,6 +69,25 @@ def test_resume_mid_epoch_is_bit_identical(uninterrupted, tmp_path):
     assert not glob.glob(os.path.join(run, "checkpoints", "*.tmp"))
 
 
+def test_stop_at_keeps_the_schedule_of_the_full_run(uninterrupted, tmp_path, capsys):
+    """--stop-at N: the run stops at global step N with the learning rate of a max_steps run at N (the
+    losses up to N are the uninterrupted run's), unlike a run with max_steps=N (schedule squeezed)."""
+    run = str(tmp_path / "run")
+    res = Trainer(_cfg(), run, stop_at=3).fit()
+    assert res["stopped"] == "stop_at" and res["step"] == 3
+    st = load_checkpoint(res["checkpoint"])
+    assert st["step"] == 3 and st["config"]["train"]["max_steps"] == 4
+    full = _losses(uninterrupted)
+    assert _losses(run) == {k: v for k, v in full.items() if k <= 3}
+    short = str(tmp_path / "short")
+    Trainer(_cfg("train.max_steps=3"), short).fit()
+    lr = lambda d: load_checkpoint(find_checkpoints(d)[-1])["scheduler"]["_last_lr"]  # noqa: E731
+    assert lr(run) != lr(short)
+    from monsterpp.cli import main
+    assert main(["train", "--config", "synthetic_rt", "--run-dir", str(tmp_path / "x"), "--stop-at", "0"]) == 2
+    assert "--stop-at must be a positive step, got 0" in capsys.readouterr().err
+
+
 def test_sigterm_saves_and_resume_matches(uninterrupted, tmp_path):
     run = str(tmp_path / "run")
     cmd = [PY, "-m", "monsterpp.train", "--config", "synthetic_rt", "--run-dir", run] + TINY

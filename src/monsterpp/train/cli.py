@@ -58,6 +58,8 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --run-dir from its newest checkpoint, if it has one (else start it)")
     p.add_argument("--resume-from", metavar="CKPT", help="continue from this training checkpoint")
+    p.add_argument("--stop-at", type=int, metavar="STEP",
+                   help="stop with a checkpoint at this global step, keeping the schedule of train.max_steps")
     p.add_argument("--list", action="store_true", help="list the recipes and exit")
     p.add_argument("--print-config", action="store_true", help="print the merged config as JSON and exit")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="config overrides, e.g. optim.lr=1e-4")
@@ -106,7 +108,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     from .trainer import Trainer
     resume: Any = args.resume_from or bool(args.resume)
-    result = Trainer(cfg, _run_dir(args), resume=resume).fit()
+    if args.stop_at is not None and args.stop_at < 1:
+        raise ConfigError(f"--stop-at must be a positive step, got {args.stop_at}")
+    result = Trainer(cfg, _run_dir(args), resume=resume, stop_at=args.stop_at).fit()
     return 0 if result is not None else 1
 
 

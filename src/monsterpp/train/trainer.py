@@ -65,15 +65,18 @@ class Trainer:
     ``resume``: ``False`` (a run dir that already has checkpoints is an error), ``True`` / ``"auto"``
     (continue from the newest checkpoint of ``run_dir`` if there is one), or a checkpoint path.
     ``stop_after``: stop (with a checkpoint, like SIGTERM) once this many steps have run in this
-    call; for tests and time-boxed jobs.
+    call; for tests and time-boxed jobs. ``stop_at``: stop the same way once the global step reaches
+    this value, with the learning-rate schedule of ``train.max_steps`` unchanged (so a run stopped at
+    step N is the same run as a longer one, up to N: how the shipped default is reproduced).
     """
 
     def __init__(self, cfg: Mapping[str, Any], run_dir: str, resume: Any = False,
-                 stop_after: Optional[int] = None) -> None:
+                 stop_after: Optional[int] = None, stop_at: Optional[int] = None) -> None:
         self.cfg = merge(DEFAULTS, cfg)
         self.run_dir = os.path.abspath(run_dir)
         self.resume = resume
         self.stop_after = stop_after
+        self.stop_at = stop_at
         self.rank = 0
         self.world = 1
         self.device = torch.device("cpu")
@@ -434,7 +437,8 @@ class Trainer:
                 ran += 1
                 # one collective per step: the stop flag (max over ranks) and the metrics (mean)
                 names = sorted(metrics)
-                want_stop = bool(stop.signum) or (self.stop_after is not None and ran >= self.stop_after)
+                want_stop = (bool(stop.signum) or (self.stop_after is not None and ran >= self.stop_after)
+                             or (self.stop_at is not None and self.step >= self.stop_at))
                 vec = torch.stack([loss.float()] + [metrics[k].float() for k in names]).to(self.device)
                 flag = torch.tensor([1.0 if want_stop else 0.0], device=self.device)
                 if self.world > 1:
@@ -462,7 +466,8 @@ class Trainer:
                 if self.val_sets and val_every and self.step % val_every == 0:
                     self._record(self.validate())
                 if flag.item() > 0:
-                    stopped = signal.Signals(stop.signum).name if stop.signum else "stop_after"
+                    stopped = (signal.Signals(stop.signum).name if stop.signum
+                               else "stop_at" if self.stop_at is not None and self.step >= self.stop_at else "stop_after")
                 if stopped or self.step >= max_steps or (ckpt_every and self.step % ckpt_every == 0):
                     if self.batch_in_epoch >= self.steps_per_epoch:
                         self.epoch, self.batch_in_epoch = self.epoch + 1, 0
