@@ -2,7 +2,7 @@
 """Write the shipped default model file from a training run of the ``tiny`` recipes.
 
     python scripts/export_default_weights.py runs/tiny/model.safetensors \
-        [--out src/monsterpp/weights/monsterpp_tiny.safetensors] [--iters 12] [--max-disp 256]
+        [--out src/monsterpp/weights/monsterpp_tiny.safetensors] [--iters 6] [--max-disp 256]
 
 The input is a run's ``model.safetensors`` or one of its ``checkpoints/step_*.pt``. The output holds
 the weights in float16 (about 21 MB; the loader restores float32) with the inference defaults and the
@@ -24,7 +24,8 @@ def main() -> int:
     ap.add_argument("src", help="run's model.safetensors or checkpoints/step_*.pt")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "src", "monsterpp", "weights",
                                                   "monsterpp_tiny.safetensors"))
-    ap.add_argument("--iters", type=int, default=12, help="default GRU iterations at inference")
+    # 6 (the training iteration count) scored best on the tiny_stage1 validation scenes of 6/8/12/24
+    ap.add_argument("--iters", type=int, default=6, help="default GRU iterations at inference")
     ap.add_argument("--max-disp", type=int, default=256, help="default cost-volume range at inference")
     args = ap.parse_args()
 

@@ -142,8 +142,9 @@ TINY_WIDTHS: Dict[str, Any] = dict(hidden_dims=(64, 64, 64), stem_dims=(16, 24, 
 def tiny_config(**overrides: Any) -> MonsterConfig:
     """The small accuracy model this package trains on CPU and ships as its default
     (``monsterpp_tiny``): ViT-T/8 encoder, GRUs of 64, narrower stems, features and heads, 4 mutual
-    iterations; about 10.7M parameters (21 MB in float16)."""
-    base: Dict[str, Any] = dict(TINY_WIDTHS, max_disp=256, iters=12)
+    iterations; about 10.7M parameters (21 MB in float16). Inference default: 6 iterations (the
+    training count; more scored worse on the validation scenes of the shipped run)."""
+    base: Dict[str, Any] = dict(TINY_WIDTHS, max_disp=256, iters=6)
     base.update(overrides)
     return MonsterConfig(variant="monster", encoder="vitt", **base)
 
