@@ -176,7 +176,8 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     bar = tqdm(pairs, unit="pair", file=sys.stderr, disable=True if len(pairs) == 1 else None)
     for name, left, right in bar:
         try:
-            disp = predict(model, left, right, iters=args.iters, max_disp=args.max_disp, device=device)
+            disp = predict(model, left, right, iters=args.iters, max_disp=args.max_disp, device=device,
+                           precision=args.precision)
         except InputError as e:
             if left in str(e) or right in str(e):
                 raise
@@ -215,7 +216,7 @@ def _cmd_predict_video(args: argparse.Namespace) -> int:
     with tqdm(total=len(source), unit="frame", file=sys.stderr, disable=None) as bar:
         result = predict_video(model, source, out_video, iters=args.iters, max_disp=args.max_disp, device=device,
                                warm_start=args.warm_start, disp_range=args.disp_range, frames_dir=frames_dir,
-                               fps=args.fps, progress=lambda n: bar.update(1))
+                               fps=args.fps, progress=lambda n: bar.update(1), precision=args.precision)
     lo, hi = result.disp_range
     extra = f" and {result.frames} PFM frames to {frames_dir}" if frames_dir else ""
     print(f"monsterpp: wrote {result.frames} frames ({result.fps:g} fps, colour range {lo:.2f}..{hi:.2f} px, "
@@ -241,6 +242,15 @@ def _finite_float(text: str) -> float:
     if value != value or value in (float("inf"), float("-inf")):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text}")
     return value
+
+
+def add_precision_argument(p: argparse.ArgumentParser) -> None:
+    """``--precision {fp32,bf16}`` (shared by predict and demo)."""
+    from monsterpp.precision import PRECISIONS
+
+    p.add_argument("--precision", choices=PRECISIONS, default="fp32",
+                   help="fp32 (default) or bf16: bfloat16 autocast with channels-last layouts, several times "
+                        "faster on CPUs with AMX, disparity within a fraction of a pixel of fp32")
 
 
 def _positive_int(text: str) -> int:
@@ -269,6 +279,7 @@ def _add_predict(subparsers: Any) -> None:
     p.add_argument("--iters", type=_positive_int, metavar="N", help="refinement iterations (default: the model's)")
     p.add_argument("--max-disp", type=_positive_int, metavar="D", help="maximum disparity (default: the model's)")
     p.add_argument("--device", default="auto", help="auto (default: cuda if available), cpu, cuda, cuda:N")
+    add_precision_argument(p)
     p.add_argument("--no-color", action="store_true", help="do not write NAME_color.png")
     p.add_argument("--save-npy", action="store_true", help="also write NAME.npy (float32 disparity)")
     v = p.add_argument_group("video", "stereo video or image sequences (needs PyAV: pip install av)")

@@ -71,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--gt {files['gt']} is {gt.shape[1]}x{gt.shape[0]} but the left image is "
                          f"{left.shape[1]}x{left.shape[0]}")
     model = load_cli_model(args.weights, device=device, max_disp=args.max_disp)
-    disp = predict(model, left, right, iters=args.iters, max_disp=args.max_disp, device=device)
+    disp = predict(model, left, right, iters=args.iters, max_disp=args.max_disp, device=device,
+                   precision=args.precision)
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -115,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def add_parser(subparsers: Any) -> None:
-    from monsterpp.cli import WEIGHTS_ENV, WEIGHTS_HELP, _positive_int
+    from monsterpp.cli import WEIGHTS_ENV, WEIGHTS_HELP, _positive_int, add_precision_argument
 
     p = subparsers.add_parser(
         "demo", help="run the default model (or --weights) on the shipped sample pair",
@@ -131,4 +132,5 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--iters", type=_positive_int, metavar="N", help="refinement iterations (default: the model's)")
     p.add_argument("--max-disp", type=_positive_int, metavar="D", help="maximum disparity (default: the model's)")
     p.add_argument("--device", default="auto", help="auto (default: cuda if available), cpu, cuda, cuda:N")
+    add_precision_argument(p)
     p.set_defaults(func=run)

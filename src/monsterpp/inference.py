@@ -17,6 +17,7 @@ import torch.nn.functional as F
 
 from monsterpp.data.formats import PathLike, atomic_write, read_image
 from monsterpp.errors import InputError
+from monsterpp.precision import autocast, channels_last_, check_precision
 
 __all__ = [
     "InputPadder",
@@ -117,6 +118,7 @@ def predict(
     max_disp: Optional[int] = None,
     device: Optional[Union[str, torch.device]] = None,
     init_disp: Optional[Union[np.ndarray, torch.Tensor]] = None,
+    precision: str = "fp32",
 ) -> np.ndarray:
     """Estimate left-view disparity for a rectified stereo pair.
 
@@ -130,10 +132,16 @@ def predict(
             or ``(B, 1, H, W)`` (numpy or tensor), e.g. the previous video frame's result. It is padded like
             the images (replicated borders: padding moves both views alike, so disparities keep their
             values) and passed to the model as its starting estimate.
+        precision: ``"fp32"`` (default, the reference numerics) or ``"bf16"``: bfloat16 autocast with
+            channels-last convolution weights and inputs (the model's weights are re-laid out in place,
+            their values unchanged). Several times faster on CPUs with AMX; the disparity differs from
+            float32 by a fraction of a pixel on average (README, "Speed and precision"). The result
+            is float32 either way.
 
     Returns:
         float32 disparity in pixels: ``(H, W)`` for unbatched inputs, ``(B, H, W)`` for ``(B, 3, H, W)`` tensors.
     """
+    precision = check_precision(precision)
     if iters is not None and int(iters) < 1:
         raise InputError(f"iters must be at least 1, got {iters}")
     if max_disp is not None and int(max_disp) < 1:
@@ -158,10 +166,15 @@ def predict(
     if init_disp is not None:
         (extra["init_disp"],) = padder.pad_tensors(_init_batch(init_disp, lt.shape[0], padder).to(target))
 
+    if precision == "bf16":
+        # oneDNN picks its fast bf16 kernels when weights (and so every activation after the first
+        # convolution) are channels-last.
+        channels_last_(model)
+        lt, rt = (t.contiguous(memory_format=torch.channels_last) for t in (lt, rt))
     was_training = model.training
     model.eval()  # BatchNorm/dropout in training mode would make results depend on the batch
     try:
-        with torch.inference_mode():
+        with torch.inference_mode(), autocast(target, precision):
             out = model(lt, rt, iters=iters, test_mode=True, max_disp=max_disp, **extra)
     finally:
         model.train(was_training)

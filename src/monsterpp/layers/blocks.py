@@ -148,7 +148,18 @@ class ConvGRU(nn.Module):
 
     ``h (B, Ch, H, W)``; ``cz, cr, cq (B, Ch, H, W)``; inputs ``(B, Ci_k, H, W)`` concatenated
     to ``Ci = sum Ci_k`` channels. Returns the new hidden state ``(B, Ch, H, W)``.
+
+    The parameters are the official three gate convolutions (``convz``, ``convr``, ``convq``) and
+    the state dict keeps them. With ``ConvGRU.fused`` (the default) the forward runs the z and r
+    gates, which read the same input ``[h, x]``, as *one* convolution whose weight is the two
+    weights stacked along the output channels, built at call time (a few MB copied per call, a
+    differentiable view of the parameters, so training and weight updates need no cache
+    invalidation). One wider convolution keeps oneDNN's kernels busier than two narrow ones and
+    reads the input once. The result equals the unfused cell up to float rounding. ``fused =
+    False`` runs the three convolutions as written (the benchmarks' baseline).
     """
+
+    fused: bool = True
 
     def __init__(self, hidden_dim: int, input_dim: int, kernel_size: int = 3) -> None:
         super().__init__()
@@ -161,8 +172,16 @@ class ConvGRU(nn.Module):
         cz, cr, cq = context
         x = torch.cat(inputs, dim=1)
         hx = torch.cat([h, x], dim=1)
-        z = torch.sigmoid(self.convz(hx) + cz)
-        r = torch.sigmoid(self.convr(hx) + cr)
+        if self.fused:
+            weight = torch.cat([self.convz.weight, self.convr.weight], dim=0)
+            bias = torch.cat([self.convz.bias, self.convr.bias], dim=0)
+            zr = F.conv2d(hx, weight, bias, padding=self.convz.padding)
+            z_pre, r_pre = zr.split(h.shape[1], dim=1)
+            z = torch.sigmoid(z_pre + cz)
+            r = torch.sigmoid(r_pre + cr)
+        else:
+            z = torch.sigmoid(self.convz(hx) + cz)
+            r = torch.sigmoid(self.convr(hx) + cr)
         q = torch.tanh(self.convq(torch.cat([r * h, x], dim=1)) + cq)
         return (1 - z) * h + z * q
 

@@ -48,6 +48,8 @@ class MonoBranch(nn.Module):
         x = F.interpolate(x, scale_factor=self.scale, mode="bilinear", align_corners=True)
         ph, pw = x.shape[-2] // 14, x.shape[-1] // 14
         tokens = self.encoder.get_intermediate_layers(x, self.layers)
-        depth = F.relu(self.depth_head([t[:b] for t in tokens], ph, pw))
+        # float32 even under bf16 autocast: the monocular map becomes a disparity (tens of pixels)
+        # that the refinement iterates on, where bf16's 8-bit mantissa would cost ~0.25 px.
+        depth = F.relu(self.depth_head([t[:b] for t in tokens], ph, pw)).float()
         feats = self.feature_head(tokens, ph, pw)
         return depth, [f[:b] for f in feats], [f[b:] for f in feats]

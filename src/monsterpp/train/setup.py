@@ -18,6 +18,7 @@ import torch.distributed as dist
 import torch.nn as nn
 
 from monsterpp.layers import freeze_batchnorm as _freeze_batchnorm
+from monsterpp.precision import channels_last_  # noqa: F401  (re-exported for the trainer)
 
 from .config import ConfigError
 
@@ -30,14 +31,6 @@ def freeze_batchnorm(model: nn.Module, mode: str = "official") -> None:
         _freeze_batchnorm(model, mode)
     except ValueError as e:
         raise ConfigError(f"train.freeze_bn: {e}") from None
-
-
-def channels_last_(model: nn.Module) -> None:
-    """2-D convolution weights in channels-last layout, in place (3-D ones keep theirs): with inputs
-    in that layout too, oneDNN's bf16 kernels run several times faster on CPU."""
-    for m in model.modules():
-        if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d)):
-            m.weight.data = m.weight.data.contiguous(memory_format=torch.channels_last)
 
 
 def param_groups(model: nn.Module, lr: float, feature_head_scale: float) -> List[Dict[str, Any]]:

@@ -1,0 +1,114 @@
+"""Inference precision: the bf16 CPU mode stays close to float32 on the golden inputs, and bad names
+are refused clearly; the fused ConvGRU equals the three-convolution cell."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import monsterpp
+from monsterpp import cli
+from monsterpp.errors import InputError
+from monsterpp.inference import predict
+from monsterpp.layers import ConvGRU
+from monsterpp.precision import autocast, channels_last_, check_precision
+from parity_weights import DATA, official_state_dict
+
+# Measured on the golden inputs with the parity weights (README, "Speed and precision"): mean |bf16 - fp32|
+# 0.042 px (max 0.18) for RT, 0.119 px (max 0.67) for MonSter++ ViT-S (mean disparities 79 and 142 px);
+# the bounds leave room for other oneDNN kernels choosing another summation order.
+BOUNDS = {"rt_vits_128x256": (0.08, 0.5), "monster_vits_128x256": (0.15, 1.0)}
+
+
+def _model(case: str, tmp_path):
+    g = np.load(DATA / f"{case}.npz")
+    layout = f"{'rt' if str(g['variant']) == 'rt' else 'monster'}_{str(g['encoder'])}"
+    path = tmp_path / "w.pth"
+    torch.save(official_state_dict(layout, int(g["seed"])), path)
+    return g, monsterpp.load_model(path, max_disp=int(g["max_disp"]))
+
+
+@pytest.mark.parametrize("case", sorted(BOUNDS))
+def test_bf16_close_to_fp32_on_golden_inputs(case, tmp_path):
+    g, model = _model(case, tmp_path)
+    iters = int(g["iters"])
+    fp32 = predict(model, g["left"], g["right"], iters=iters)
+    bf16 = predict(model, g["left"], g["right"], iters=iters, precision="bf16")
+    assert bf16.dtype == np.float32 and bf16.shape == fp32.shape == g["left"].shape[:2]
+    # fp32 is still the reference numerics after the bf16 call re-laid the weights out channels-last.
+    again = predict(model, g["left"], g["right"], iters=iters)
+    np.testing.assert_allclose(again, g["disp"].squeeze(), atol=5e-2)
+    diff = np.abs(bf16 - fp32)
+    mean_tol, max_tol = BOUNDS[case]
+    assert np.isfinite(bf16).all()
+    assert diff.mean() < mean_tol and diff.max() < max_tol, (diff.mean(), diff.max())
+    assert diff.mean() > 1e-4, "bf16 gave float32's exact result: autocast did not run"
+
+
+def test_bad_precision_names_the_choices():
+    with pytest.raises(InputError, match=r"precision must be one of fp32, bf16, got 'fp16'"):
+        predict(torch.nn.Identity(), np.zeros((64, 64, 3), np.uint8), np.zeros((64, 64, 3), np.uint8),
+                precision="fp16")
+    with pytest.raises(InputError, match="precision must be one of"):
+        check_precision(None)
+    assert check_precision("bf16") == "bf16"
+
+
+def test_cli_precision_reaches_predict(capsys, monkeypatch, tmp_path):
+    from _helpers_io import FakeStereoModel, random_rgb
+    from monsterpp.data.formats import read_pfm, write_image
+
+    seen = []
+
+    class Recorder(FakeStereoModel):
+        def forward(self, left, right, **kw):
+            seen.append((torch.is_autocast_enabled("cpu"), left.is_contiguous(memory_format=torch.channels_last)))
+            return super().forward(left, right, **kw)
+
+    monkeypatch.setattr(cli, "_load_model", lambda path, *, device, max_disp: Recorder(iters=4))
+    weights = tmp_path / "w.pth"
+    weights.write_bytes(b"unused")
+    left = random_rgb(40, 70, 0)
+    write_image(tmp_path / "l.png", left)
+    for precision in ("bf16", "fp32"):
+        rc = cli.main(["predict", "--weights", str(weights), "--left", str(tmp_path / "l.png"), "--right",
+                       str(tmp_path / "l.png"), "--out", str(tmp_path / precision), "--precision", precision])
+        assert rc == 0
+        assert read_pfm(tmp_path / precision / "l.pfm").dtype == np.float32
+    assert seen == [(True, True), (False, False)]
+    with pytest.raises(SystemExit) as e:
+        cli.main(["predict", "--left", "a.png", "--right", "b.png", "--precision", "fp16"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "--precision" in err and "invalid choice: 'fp16'" in err
+
+
+@pytest.mark.parametrize("hidden,inputs", [(16, (8, 4)), (24, (12,))])
+def test_fused_gru_equals_three_convolutions(hidden, inputs, monkeypatch):
+    torch.manual_seed(0)
+    gru = ConvGRU(hidden, sum(inputs))
+    h = torch.randn(2, hidden, 9, 13)
+    ctx = [torch.randn(2, hidden, 9, 13) for _ in range(3)]
+    xs = [torch.randn(2, c, 9, 13) for c in inputs]
+    fused = gru(h, ctx, *xs)
+    monkeypatch.setattr(ConvGRU, "fused", False)
+    plain = gru(h, ctx, *xs)
+    torch.testing.assert_close(fused, plain, rtol=0, atol=1e-5)
+    # Same parameters and state-dict keys either way, and gradients reach all three convolutions.
+    assert sorted(gru.state_dict()) == sorted(f"conv{g}.{p}" for g in "zrq" for p in ("weight", "bias"))
+    monkeypatch.setattr(ConvGRU, "fused", True)
+    gru(h, ctx, *xs).square().sum().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in gru.parameters())
+
+
+def test_channels_last_keeps_values_and_autocast_fp32_is_a_no_op():
+    conv = torch.nn.Conv2d(3, 4, 3)
+    before = conv.weight.detach().clone()
+    channels_last_(conv)
+    assert conv.weight.is_contiguous(memory_format=torch.channels_last)
+    assert torch.equal(conv.weight.detach(), before)
+    with autocast(torch.device("cpu"), "fp32"):
+        assert not torch.is_autocast_enabled("cpu")
+    with autocast(torch.device("cpu"), "bf16"):
+        assert torch.is_autocast_enabled("cpu")
