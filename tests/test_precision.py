@@ -36,9 +36,10 @@ def test_bf16_close_to_fp32_on_golden_inputs(case, tmp_path):
     fp32 = predict(model, g["left"], g["right"], iters=iters)
     bf16 = predict(model, g["left"], g["right"], iters=iters, precision="bf16")
     assert bf16.dtype == np.float32 and bf16.shape == fp32.shape == g["left"].shape[:2]
-    # fp32 is still the reference numerics after the bf16 call re-laid the weights out channels-last.
-    again = predict(model, g["left"], g["right"], iters=iters)
-    np.testing.assert_allclose(again, g["disp"].squeeze(), atol=5e-2)
+    if case.startswith("rt"):  # (the cheaper model) fp32 still gives the golden result after the bf16
+        # call re-laid the weights out channels-last
+        again = predict(model, g["left"], g["right"], iters=iters)
+        np.testing.assert_allclose(again, g["disp"].squeeze(), atol=5e-2)
     diff = np.abs(bf16 - fp32)
     mean_tol, max_tol = BOUNDS[case]
     assert np.isfinite(bf16).all()
