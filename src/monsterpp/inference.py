@@ -19,6 +19,7 @@ import torch.nn.functional as F
 
 from monsterpp.data.formats import PathLike, atomic_write, read_image
 from monsterpp.errors import InputError
+from monsterpp.precision import autocast, channels_last_, check_precision
 
 __all__ = [
     "InputPadder",
@@ -121,6 +122,7 @@ def predict(
     init_disp: Optional[Union[np.ndarray, torch.Tensor]] = None,
     confidence: bool = False,
     lr_check: bool = False,
+    precision: str = "fp32",
 ) -> Union[np.ndarray, Tuple[np.ndarray, np.ndarray]]:
     """Estimate left-view disparity for a rectified stereo pair.
 
@@ -139,11 +141,17 @@ def predict(
         lr_check: multiply the confidence by a left-right consistency factor from a second forward pass
             on the mirrored, swapped pair (twice the time; :func:`~monsterpp.models.confidence.left_right_consistency`).
             Implies ``confidence``.
+        precision: ``"fp32"`` (default, the reference numerics) or ``"bf16"``: bfloat16 autocast with
+            channels-last convolution weights and inputs (the model's weights are re-laid out in place,
+            their values unchanged). Several times faster on CPUs with AMX; the disparity differs from
+            float32 by a fraction of a pixel on average (README, "Speed and precision"). The result
+            is float32 either way.
 
     Returns:
         float32 disparity in pixels: ``(H, W)`` for unbatched inputs, ``(B, H, W)`` for ``(B, 3, H, W)`` tensors;
         with ``confidence`` (or ``lr_check``) a pair ``(disparity, confidence)`` of that shape, confidence in [0, 1].
     """
+    precision = check_precision(precision)
     confidence = confidence or lr_check
     if confidence:
         import inspect
@@ -179,11 +187,16 @@ def predict(
     if init_disp is not None:
         (extra["init_disp"],) = padder.pad_tensors(_init_batch(init_disp, lt.shape[0], padder).to(target))
 
+    if precision == "bf16":
+        # oneDNN picks its fast bf16 kernels when weights (and so every activation after the first
+        # convolution) are channels-last.
+        channels_last_(model)
+        lt, rt = (t.contiguous(memory_format=torch.channels_last) for t in (lt, rt))
     was_training = model.training
     model.eval()  # BatchNorm/dropout in training mode would make results depend on the batch
     conf = None
     try:
-        with torch.inference_mode():
+        with torch.inference_mode(), autocast(target, precision):
             if confidence:
                 out, conf = model(lt, rt, iters=iters, test_mode=True, max_disp=max_disp, return_confidence=True,
                                   **extra)
