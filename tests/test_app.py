@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 
 from _helpers_io import REPO_ROOT, SAMPLE_DIR, FakeStereoModel, expected_fake_disparity, random_rgb
@@ -94,6 +95,25 @@ def test_estimate_writes_every_file_and_a_scaled_cloud(tmp_path):
     np.testing.assert_allclose(np.ptp(z), np.ptp(100.0 * 0.5 / disp), rtol=1e-4)
     np.testing.assert_array_equal(col[:, :3], left.reshape(-1, 3))
     assert "60x40 pair" in res.summary and "2400 points" in res.summary
+
+
+class _ConfidentFake(FakeStereoModel):
+    """The stand-in with a confidence output, as the real models have (``return_confidence``)."""
+
+    def forward(self, left, right, iters=None, test_mode=True, max_disp=None, return_confidence=False):
+        disp = super().forward(left, right, iters=iters, test_mode=test_mode, max_disp=max_disp)
+        return (disp, torch.sigmoid(disp - 10.0)) if return_confidence else disp
+
+
+def test_estimate_shows_the_confidence_when_the_model_has_one(tmp_path):
+    left, right = random_rgb(40, 60, seed=1), random_rgb(40, 60, seed=2)
+    res = estimate(_ConfidentFake(iters=4), left, right, iters=3, focal_px=100.0, baseline=0.5, out_dir=str(tmp_path))
+    disp = expected_fake_disparity(left, iters=3)
+    want = 1.0 / (1.0 + np.exp(-(disp - 10.0)))
+    np.testing.assert_allclose(read_pfm(tmp_path / "confidence.pfm"), want, atol=1e-5)
+    assert res.confidence_image is not None and res.confidence_image.shape == (40, 60, 3)
+    # a model without a confidence output (the plain stand-in above) gets none, and no error
+    assert estimate(FakeStereoModel(), left, right, out_dir=str(tmp_path / "b")).confidence_image is None
 
 
 def test_estimate_errors_and_the_model_cache(tmp_path):

@@ -71,11 +71,20 @@ class ModelCache:
             return self._model
 
 
-def _confidence_supported() -> bool:
-    """Whether this version's ``predict`` can return a confidence map (``predict(..., confidence=True)``)."""
+def _confidence_supported(model: Any = None) -> bool:
+    """Whether a confidence map can be shown: this version's ``predict`` returns one
+    (``predict(..., confidence=True)``) and, when ``model`` is given, its ``forward`` computes one
+    (``return_confidence``; plug-in models and stand-ins may not)."""
     from monsterpp.inference import predict
 
-    return "confidence" in inspect.signature(predict).parameters
+    if "confidence" not in inspect.signature(predict).parameters:
+        return False
+    if model is None:
+        return True
+    try:
+        return "return_confidence" in inspect.signature(model.forward).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 @dataclass
@@ -127,7 +136,7 @@ def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, 
                          f"{rrgb.shape[0]}x{rrgb.shape[1]} (HxW); a rectified pair has views of one size")
     iters = int(iters) if iters else None
     confidence = None
-    if _confidence_supported():
+    if _confidence_supported(model):
         out = predict(model, lrgb, rrgb, iters=iters, confidence=True)
         disp, confidence = out if isinstance(out, tuple) else (out, None)
     else:
