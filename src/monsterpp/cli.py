@@ -20,6 +20,8 @@ import sys
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from monsterpp.errors import CheckpointError, InputError, MonsterError
+from monsterpp.argtypes import finite_float as _finite_float, positive_float as _positive_float
+from monsterpp.argtypes import positive_int as _positive_int
 
 __all__ = ["main", "build_parser", "load_cli_model", "SUBCOMMAND_MODULES", "WEIGHTS_ENV"]
 
@@ -235,26 +237,6 @@ def _cmd_predict_video(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
-    return value
-
-
-def _finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if value != value or value in (float("inf"), float("-inf")):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text}")
-    return value
-
-
 def add_precision_argument(p: argparse.ArgumentParser) -> None:
     """``--precision {fp32,bf16}`` (shared by predict and demo)."""
     from monsterpp.precision import PRECISIONS
@@ -262,16 +244,6 @@ def add_precision_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--precision", choices=PRECISIONS, default="fp32",
                    help="fp32 (default) or bf16: bfloat16 autocast with channels-last layouts, several times "
                         "faster on CPUs with AMX, disparity within a fraction of a pixel of fp32")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def _add_predict(subparsers: Any) -> None:

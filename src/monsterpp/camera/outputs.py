@@ -21,7 +21,6 @@ Extra files, beside the disparity (``NAME`` = the output name of the pair):
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 from typing import Any, Dict, Optional, Tuple
@@ -29,40 +28,12 @@ from typing import Any, Dict, Optional, Tuple
 import numpy as np
 
 from monsterpp.errors import InputError
+from monsterpp.argtypes import finite_float as _finite_float, positive_float as _positive_float
+from monsterpp.argtypes import unit_float as _unit_float
 
 __all__ = ["add_arguments", "PredictExtras", "write_confidence", "write_depth", "depth_valid_mask"]
 
 MAX_DEPTH_PNG_MM = 65535
-
-
-def _unit_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {v}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {v}")
-    return v
-
-
-def _finite_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {v}")
-    return v
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

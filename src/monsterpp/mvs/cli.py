@@ -9,21 +9,12 @@ import argparse
 import os
 import sys
 from typing import Any, Dict, List
+from monsterpp.argtypes import positive_int as _positive_int
 
 __all__ = ["add_parser", "run", "DEFAULT_NUM_VIEWS"]
 
 #: views per prediction, the reference included (MVSNet's test default)
 DEFAULT_NUM_VIEWS = 5
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
 
 
 def add_parser(subparsers: Any) -> None:
