@@ -31,7 +31,7 @@ from monsterpp.data.formats import FormatError, read_image
 PathLike = Union[str, "os.PathLike[str]"]
 Sample = Dict[str, Any]
 
-__all__ = ["DatasetLayoutError", "PairRecord", "StereoDataset", "MixtureDataset", "dense_valid", "same_shape", "Sample"]
+__all__ = ["DatasetLayoutError", "PairRecord", "RecordDataset", "StereoDataset", "MixtureDataset", "dense_valid", "same_shape", "Sample"]
 
 
 class DatasetLayoutError(FileNotFoundError):
@@ -66,37 +66,30 @@ def sorted_glob(pattern: str) -> List[str]:
     return sorted(glob(pattern))
 
 
-class StereoDataset:
-    """Base class: subclasses set ``name``/``layout``/``sparse`` and implement ``_scan``/``_load_gt``.
+class RecordDataset:
+    """What every on-disk dataset shares (stereo here, multi-view in :mod:`.mvs_base`): a root folder
+    scanned once into ``records``, layout errors that show the expected layout, indexing checks and
+    composition into mixtures (``sceneflow + kitti * 5`` is a :class:`MixtureDataset` in which every
+    KITTI pair appears 5 times). Subclasses set ``name``/``layout`` and implement ``_scan`` and
+    ``__getitem__`` (calling :meth:`_record`)."""
 
-    Datasets compose like the official recipes' lists: ``sceneflow + kitti * 5``
-    gives a :class:`MixtureDataset` in which every KITTI pair appears 5 times.
-    """
-
-    name: ClassVar[str] = "stereo"
+    name: ClassVar[str] = "dataset"
     layout: ClassVar[str] = ""
-    sparse: ClassVar[bool] = False
-    #: GT arrays have the image size (False only for MiddEval3 H/Q images scored against F GT)
-    gt_same_size: bool = True
+    #: what an empty scan found none of, for its error message
+    _unit: ClassVar[str] = "samples"
 
     def __init__(self, root: PathLike) -> None:
         self.root = os.path.abspath(os.fspath(root))
         if not os.path.isdir(self.root):
             raise DatasetLayoutError(f"{self.name}: dataset root {self.root} does not exist. Expected layout:\n{self.layout}")
-        self.records: List[PairRecord] = self._scan()
+        self.records: List[Any] = self._scan()
         if not self.records:
             raise DatasetLayoutError(
-                f"{self.name}: no stereo pairs found under {self.root}. Expected layout:\n{self.layout}")
+                f"{self.name}: no {self._unit} found under {self.root}. Expected layout:\n{self.layout}")
 
-    # --- to implement ---------------------------------------------------------------------------
-    def _scan(self) -> List[PairRecord]:
+    def _scan(self) -> List[Any]:
         raise NotImplementedError
 
-    def _load_gt(self, rec: PairRecord) -> Dict[str, np.ndarray]:
-        """Return at least ``disp`` and ``valid`` for a record with GT."""
-        raise NotImplementedError
-
-    # --- sample assembly ----------------------------------------------------------------------
     def _require(self, path: str, what: str) -> str:
         if not os.path.isfile(path):
             raise DatasetLayoutError(
@@ -106,10 +99,42 @@ class StereoDataset:
     def __len__(self) -> int:
         return len(self.records)
 
-    def __getitem__(self, index: int) -> Sample:
+    def _record(self, index: int) -> Any:
         if not -len(self) <= index < len(self):
             raise IndexError(f"{self.name}: index {index} out of range for {len(self)} samples")
-        rec = self.records[index]
+        return self.records[index]
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(root={self.root!r}, n={len(self)})"
+
+    def __mul__(self, times: int) -> "MixtureDataset":
+        return MixtureDataset([(self, times)])
+
+    __rmul__ = __mul__
+
+    def __add__(self, other: Union["RecordDataset", "MixtureDataset"]) -> "MixtureDataset":
+        return MixtureDataset([(self, 1)]) + other
+
+
+class StereoDataset(RecordDataset):
+    """Base class of the stereo datasets: subclasses set ``name``/``layout``/``sparse`` and implement
+    ``_scan`` (-> :class:`PairRecord` list) and ``_load_gt``."""
+
+    name: ClassVar[str] = "stereo"
+    sparse: ClassVar[bool] = False
+    _unit: ClassVar[str] = "stereo pairs"
+    #: GT arrays have the image size (False only for MiddEval3 H/Q images scored against F GT)
+    gt_same_size: bool = True
+    records: List[PairRecord]
+
+    # --- to implement ---------------------------------------------------------------------------
+    def _load_gt(self, rec: PairRecord) -> Dict[str, np.ndarray]:
+        """Return at least ``disp`` and ``valid`` for a record with GT."""
+        raise NotImplementedError
+
+    # --- sample assembly ----------------------------------------------------------------------
+    def __getitem__(self, index: int) -> Sample:
+        rec = self._record(index)
         left = read_image(self._require(rec.left, "left image"))
         right = read_image(self._require(rec.right, "right image"))
         if left.shape != right.shape:
@@ -135,18 +160,6 @@ class StereoDataset:
         meta["files"] = dict(rec.extra)  # further GT files (masks, calib, camera json) by role
         sample["meta"] = meta
         return sample
-
-    def __repr__(self) -> str:
-        return f"{type(self).__name__}(root={self.root!r}, n={len(self)})"
-
-    # --- composition --------------------------------------------------------------------------
-    def __mul__(self, times: int) -> "MixtureDataset":
-        return MixtureDataset([(self, times)])
-
-    __rmul__ = __mul__
-
-    def __add__(self, other: Union["StereoDataset", "MixtureDataset"]) -> "MixtureDataset":
-        return MixtureDataset([(self, 1)]) + other
 
 
 class MixtureDataset:

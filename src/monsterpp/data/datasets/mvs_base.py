@@ -17,13 +17,12 @@ Datasets compose like the stereo ones (``ddad + kitti_eigen * 2`` is a
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Dict, List, Tuple, Union
+from typing import Any, ClassVar, Dict, List, Tuple
 
 import numpy as np
 
-from .base import DatasetLayoutError, MixtureDataset, PathLike, Sample
+from .base import RecordDataset, Sample
 
 __all__ = ["MVSRecord", "MVSDataset", "crop_views"]
 
@@ -45,40 +44,19 @@ def crop_views(images: np.ndarray, intrinsics: np.ndarray, top: int, left: int, 
     return images[:, top:top + height, left:left + width], K
 
 
-class MVSDataset:
-    """Base class: subclasses set ``name``/``layout``/``depth_range`` and implement ``_scan``/``_load``."""
+class MVSDataset(RecordDataset):
+    """Base class of the multi-view datasets: subclasses set ``name``/``layout``/``depth_range`` and
+    implement ``_scan`` (-> :class:`MVSRecord` list) and ``_load``."""
 
     name: ClassVar[str] = "mvs"
-    layout: ClassVar[str] = ""
     depth_range: Tuple[float, float] = (1.0, 80.0)
-
-    def __init__(self, root: PathLike) -> None:
-        self.root = os.path.abspath(os.fspath(root))
-        if not os.path.isdir(self.root):
-            raise DatasetLayoutError(f"{self.name}: dataset root {self.root} does not exist. Expected layout:\n"
-                                     f"{self.layout}")
-        self.records: List[MVSRecord] = self._scan()
-        if not self.records:
-            raise DatasetLayoutError(f"{self.name}: no samples found under {self.root}. Expected layout:\n{self.layout}")
-
-    def _scan(self) -> List[MVSRecord]:
-        raise NotImplementedError
+    records: List[MVSRecord]
 
     def _load(self, rec: MVSRecord) -> Sample:
         raise NotImplementedError
 
-    def _require(self, path: str, what: str) -> str:
-        if not os.path.isfile(path):
-            raise DatasetLayoutError(f"{self.name}: {what} {path} is missing. Expected layout:\n{self.layout}")
-        return path
-
-    def __len__(self) -> int:
-        return len(self.records)
-
     def __getitem__(self, index: int) -> Sample:
-        if not -len(self) <= index < len(self):
-            raise IndexError(f"{self.name}: index {index} out of range for {len(self)} samples")
-        rec = self.records[index]
+        rec = self._record(index)
         s = self._load(rec)
         n, h, w = s["images"].shape[:3]
         if s["depth"].shape != (h, w):
@@ -94,14 +72,3 @@ class MVSDataset:
         meta.update(s.get("meta", {}))
         s["meta"] = meta
         return s
-
-    def __repr__(self) -> str:
-        return f"{type(self).__name__}(root={self.root!r}, n={len(self)})"
-
-    def __mul__(self, times: int) -> MixtureDataset:
-        return MixtureDataset([(self, times)])
-
-    __rmul__ = __mul__
-
-    def __add__(self, other: Union["MVSDataset", MixtureDataset]) -> MixtureDataset:
-        return MixtureDataset([(self, 1)]) + other
