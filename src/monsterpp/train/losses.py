@@ -35,7 +35,7 @@ weights (adjusted gamma) and init term; only the error is measured on depth (see
 
 from __future__ import annotations
 
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import torch
 import torch.nn.functional as F
@@ -81,6 +81,30 @@ def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     if bool(mask.any()):
         return x[mask].mean()
     return (x.nan_to_num(0.0) * 0.0).sum()  # empty: exact zero, still on the graph
+
+
+def _sequence_total(init_err: Optional[torch.Tensor], init_weight: float, errors: Iterable[torch.Tensor],
+                    weights: Sequence[float], mask: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The sequence loss both parameterisations share: ``init_weight`` x smooth-L1 of the initial
+    estimate's signed error, then ``w_i`` x mean |error| of every prediction, accumulated in the
+    official order (init term first). NaN errors are left out of the masks. Returns
+    ``(loss, loss_init, loss_seq)``; ``errors`` may be a generator (evaluated one at a time)."""
+    loss_init = mask.new_zeros((), dtype=torch.float32)
+    if init_err is not None and init_weight:
+        m = mask & ~torch.isnan(init_err)
+        if bool(m.any()):
+            e = init_err[m]
+            loss_init = init_weight * F.smooth_l1_loss(e, torch.zeros_like(e), reduction="mean")
+        else:
+            loss_init = (init_err.nan_to_num(0.0) * 0.0).sum()
+    loss = loss_init
+    loss_seq = mask.new_zeros((), dtype=torch.float32)
+    for w, err in zip(weights, errors):
+        err = err.abs()
+        term = w * _masked_mean(err, mask & ~torch.isnan(err))
+        loss = loss + term
+        loss_seq = loss_seq + term.detach()
+    return loss, loss_init, loss_seq
 
 
 @torch.no_grad()
@@ -133,23 +157,13 @@ def sequence_loss(
         raise ValueError("ground truth has infinite values at valid pixels")
     weights = sequence_weights(n, gamma, variant == "monster" if adjusted is None else adjusted)
 
-    loss_init = gt.new_zeros(())
-    if init_disp is not None and init_weight:
-        init = init_disp.float()
-        m = mask & ~torch.isnan(init)
-        if bool(m.any()):
-            loss_init = init_weight * F.smooth_l1_loss(init[m], gt[m], reduction="mean")
-        else:
-            loss_init = (init.nan_to_num(0.0) * 0.0).sum()
-    loss = loss_init  # accumulated in the official order: init term first, then each prediction
-    loss_seq = gt.new_zeros(())
-    for w, pred in zip(weights, disp_preds):
+    def error(pred: torch.Tensor) -> torch.Tensor:
         if pred.shape != gt.shape:
             raise ValueError(f"prediction {tuple(pred.shape)} does not match ground truth {tuple(gt.shape)}")
-        err = (pred.float() - gt).abs()
-        term = w * _masked_mean(err, mask & ~torch.isnan(err))
-        loss = loss + term
-        loss_seq = loss_seq + term.detach()
+        return pred.float() - gt
+
+    init_err = None if init_disp is None else init_disp.float() - gt
+    loss, loss_init, loss_seq = _sequence_total(init_err, init_weight, map(error, disp_preds), weights, mask)
     metrics = disparity_metrics(disp_preds[-1], gt, mask)
     metrics["train/loss_init"] = loss_init.detach()
     metrics["train/loss_seq"] = loss_seq.detach()
@@ -263,21 +277,8 @@ def depth_sequence_loss(
         return p - safe_gt
 
     weights = sequence_weights(n, gamma, adjusted)
-    loss_init = gt.new_zeros(())
-    if init_depth is not None and init_weight:
-        e = error(init_depth)
-        m = mask & ~torch.isnan(e)
-        if bool(m.any()):
-            loss_init = init_weight * F.smooth_l1_loss(e[m], torch.zeros_like(e[m]), reduction="mean")
-        else:
-            loss_init = (e.nan_to_num(0.0) * 0.0).sum()
-    loss = loss_init
-    loss_seq = gt.new_zeros(())
-    for w, pred in zip(weights, depth_preds):
-        err = error(pred).abs()
-        term = w * _masked_mean(err, mask & ~torch.isnan(err))
-        loss = loss + term
-        loss_seq = loss_seq + term.detach()
+    init_err = None if init_depth is None else error(init_depth)
+    loss, loss_init, loss_seq = _sequence_total(init_err, init_weight, map(error, depth_preds), weights, mask)
     metrics = depth_train_metrics(depth_preds[-1], gt, mask)
     metrics["train/loss_init"] = loss_init.detach()
     metrics["train/loss_seq"] = loss_seq.detach()
