@@ -186,12 +186,12 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     for name, left, right in bar:
         stem = os.path.join(args.out, name)
         try:
+            kw = dict(iters=args.iters, max_disp=args.max_disp, device=device, precision=args.precision,
+                      max_memory=args.max_memory, strip_rows=args.strip_rows)
             if extras is None:
-                disp = predict(model, left, right, iters=args.iters, max_disp=args.max_disp, device=device,
-                               precision=args.precision)
+                disp = predict(model, left, right, **kw)
             else:
-                disp = extras.run(name, left, right, stem, iters=args.iters, max_disp=args.max_disp, device=device,
-                                  precision=args.precision)
+                disp = extras.run(name, left, right, stem, **kw)
         except InputError as e:
             if left in str(e) or right in str(e):
                 raise
@@ -215,6 +215,8 @@ def _cmd_predict_video(args: argparse.Namespace) -> int:
 
     if len(args.video) > 2:
         raise InputError(f"--video takes one side-by-side video or two (left, right), got {len(args.video)} paths")
+    if args.strip_rows is not None:
+        raise InputError("--strip-rows applies to image pairs; for a video give --max-memory (strips chosen per frame)")
     if args.save_npy or args.no_color:
         raise InputError("--save-npy and --no-color apply to image pairs; a video run writes a colour video "
                          "(and PFM frames with --save-frames)")
@@ -229,12 +231,22 @@ def _cmd_predict_video(args: argparse.Namespace) -> int:
     with tqdm(total=len(source), unit="frame", file=sys.stderr, disable=None) as bar:
         result = predict_video(model, source, out_video, iters=args.iters, max_disp=args.max_disp, device=device,
                                warm_start=args.warm_start, disp_range=args.disp_range, frames_dir=frames_dir,
-                               fps=args.fps, progress=lambda n: bar.update(1), precision=args.precision)
+                               fps=args.fps, progress=lambda n: bar.update(1), precision=args.precision,
+                               max_memory=args.max_memory)
     lo, hi = result.disp_range
     extra = f" and {result.frames} PFM frames to {frames_dir}" if frames_dir else ""
     print(f"monsterpp: wrote {result.frames} frames ({result.fps:g} fps, colour range {lo:.2f}..{hi:.2f} px, "
           f"reuse it with --disp-range {lo:.2f} {hi:.2f}) to {result.path}{extra}")
     return 0
+
+
+def _memory_size(text: str) -> int:
+    from monsterpp.tiling import parse_memory
+
+    try:
+        return parse_memory(text)
+    except InputError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def add_precision_argument(p: argparse.ArgumentParser) -> None:
@@ -263,6 +275,13 @@ def _add_predict(subparsers: Any) -> None:
     p.add_argument("--max-disp", type=_positive_int, metavar="D", help="maximum disparity (default: the model's)")
     p.add_argument("--device", default="auto", help="auto (default: cuda if available), cpu, cuda, cuda:N")
     add_precision_argument(p)
+    p.add_argument("--max-memory", type=_memory_size, metavar="SIZE",
+                   help="memory budget of one forward pass (weights + working memory, e.g. 8G or 512M): larger "
+                        "pairs run as overlapping full-width row strips that fit it (results close to, not "
+                        "identical with, one whole-image pass; README, 'High resolution')")
+    p.add_argument("--strip-rows", type=_positive_int, metavar="N",
+                   help="run in row strips of N rows (a multiple of 32, at least 64), 64 rows shared by "
+                        "neighbours; overrides --max-memory")
     p.add_argument("--no-color", action="store_true", help="do not write NAME_color.png")
     p.add_argument("--save-npy", action="store_true", help="also write NAME.npy (float32 disparity)")
     v = p.add_argument_group("video", "stereo video or image sequences (needs PyAV: pip install av)")

@@ -123,6 +123,9 @@ def predict(
     confidence: bool = False,
     lr_check: bool = False,
     precision: str = "fp32",
+    max_memory: Optional[Union[int, str]] = None,
+    strip_rows: Optional[int] = None,
+    strip_overlap: Optional[int] = None,
 ) -> Union[np.ndarray, Tuple[np.ndarray, np.ndarray]]:
     """Estimate left-view disparity for a rectified stereo pair.
 
@@ -146,6 +149,14 @@ def predict(
             their values unchanged). Several times faster on CPUs with AMX; the disparity differs from
             float32 by a fraction of a pixel on average (README, "Speed and precision"). The result
             is float32 either way.
+        max_memory: a budget for the forward pass (bytes, or a string such as ``"8G"``/``"512M"``): the
+            model's weights plus its working memory, estimated by :func:`monsterpp.tiling.estimate_bytes`.
+            When the whole image would exceed it, the pair runs as overlapping full-width row strips
+            (:mod:`monsterpp.tiling`; each strip keeps every epipolar line whole) whose height fits it.
+            ``None``: the whole image in one pass.
+        strip_rows, strip_overlap: run in row strips of exactly ``strip_rows`` rows (a multiple of 32,
+            of the padded image) sharing ``strip_overlap`` rows (default 64, at most half a strip), blended
+            linearly; ``strip_rows`` overrides ``max_memory``.
 
     Returns:
         float32 disparity in pixels: ``(H, W)`` for unbatched inputs, ``(B, H, W)`` for ``(B, 3, H, W)`` tensors;
@@ -192,18 +203,28 @@ def predict(
         # convolution) are channels-last.
         channels_last_(model)
         lt, rt = (t.contiguous(memory_format=torch.channels_last) for t in (lt, rt))
+    rows, strip_overlap = _strip_rows(model, lt, max_memory, strip_rows, strip_overlap)
+
+    def run(left_t: torch.Tensor, right_t: torch.Tensor, init: Optional[torch.Tensor]):
+        kw = {} if init is None else {"init_disp": init}
+        if not confidence:
+            return model(left_t, right_t, iters=iters, test_mode=True, max_disp=max_disp, **kw), None
+        out, conf = model(left_t, right_t, iters=iters, test_mode=True, max_disp=max_disp, return_confidence=True,
+                          **kw)
+        if lr_check:
+            conf = conf * _lr_factor(model, left_t, right_t, out, iters=iters, max_disp=max_disp)
+        return out, conf
+
     was_training = model.training
     model.eval()  # BatchNorm/dropout in training mode would make results depend on the batch
-    conf = None
     try:
         with torch.inference_mode(), autocast(target, precision):
-            if confidence:
-                out, conf = model(lt, rt, iters=iters, test_mode=True, max_disp=max_disp, return_confidence=True,
-                                  **extra)
-                if lr_check:
-                    conf = conf * _lr_factor(model, lt, rt, out, iters=iters, max_disp=max_disp)
+            if rows is None:
+                out, conf = run(lt, rt, extra.get("init_disp"))
             else:
-                out = model(lt, rt, iters=iters, test_mode=True, max_disp=max_disp, **extra)
+                from monsterpp.tiling import predict_in_strips
+
+                out, conf = predict_in_strips(run, lt, rt, rows, strip_overlap, extra.get("init_disp"))
     finally:
         model.train(was_training)
     expected = (lt.shape[0], 1) + padder.padded_shape
@@ -216,6 +237,35 @@ def predict(
         return disp if batched else disp[0]
     c = padder.unpad(conf)[:, 0].float().cpu().numpy()
     return (disp, c) if batched else (disp[0], c[0])
+
+
+def _strip_rows(model: torch.nn.Module, padded: torch.Tensor, max_memory: Optional[Union[int, str]],
+                strip_rows: Optional[int], overlap: Optional[int]) -> Tuple[Optional[int], int]:
+    """``(rows per strip or None for one whole-image pass, overlap)`` for this padded ``(B, 3, H, W)`` input."""
+    from monsterpp import tiling
+
+    if overlap is not None and (isinstance(overlap, bool) or not isinstance(overlap, (int, np.integer))
+                                or overlap < 0):
+        raise InputError(f"strip_overlap must be a non-negative number of rows, got {overlap!r}")
+    b, _, h, w = padded.shape
+    if strip_rows is not None:
+        if isinstance(strip_rows, bool) or not isinstance(strip_rows, (int, np.integer)) \
+                or strip_rows < tiling.MIN_STRIP_ROWS or strip_rows % 32:
+            raise InputError(f"strip_rows must be a multiple of 32 and at least {tiling.MIN_STRIP_ROWS}, "
+                             f"got {strip_rows!r}")
+        if overlap is None:
+            overlap = min(tiling.DEFAULT_OVERLAP, int(strip_rows) // 2)
+        if overlap >= strip_rows:
+            raise InputError(f"strip_overlap ({overlap}) must be smaller than strip_rows ({strip_rows})")
+        return (None if strip_rows >= h else int(strip_rows)), int(overlap)
+    overlap = tiling.DEFAULT_OVERLAP if overlap is None else int(overlap)
+    if max_memory is None:
+        return None, overlap
+    budget = tiling.parse_memory(max_memory) if isinstance(max_memory, str) else max_memory
+    if isinstance(budget, bool) or not isinstance(budget, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(budget) or budget <= 0:
+        raise InputError(f"max_memory must be a positive number of bytes or a size such as '8G', got {max_memory!r}")
+    return tiling.strip_rows_for_budget(model, h, w, int(budget), batch=b, overlap=overlap), overlap
 
 
 def _lr_factor(model: torch.nn.Module, left: torch.Tensor, right: torch.Tensor, disp_left: torch.Tensor,

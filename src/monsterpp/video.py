@@ -319,19 +319,20 @@ def fixed_disparity_range(disp: np.ndarray, percentiles: Tuple[float, float] = (
 
 def iter_disparities(model: Any, source: Union[StereoSource, Sequence[Tuple[Frame, Frame]]], *,
                      iters: Optional[int] = None, max_disp: Optional[int] = None, device: Any = None,
-                     warm_start: bool = False, precision: str = "fp32") -> Iterator[np.ndarray]:
+                     warm_start: bool = False, precision: str = "fp32",
+                     max_memory: Optional[Union[int, str]] = None) -> Iterator[np.ndarray]:
     """Disparity ``(H, W)`` float32 of every frame pair, in order. With ``warm_start`` each frame's
     iterations start from the previous frame's result (``predict(init_disp=...)``) instead of the
     cost volume's regression: fewer iterations reach the same error on smooth motion, and the
     estimate flickers less. A scene cut is then corrected by the iterations alone, so start a new
-    run at cuts. ``precision``: as in :func:`monsterpp.inference.predict`."""
+    run at cuts. ``precision``, ``max_memory``: as in :func:`monsterpp.inference.predict`."""
     from monsterpp.inference import predict
 
     prev: Optional[np.ndarray] = None
     for i, (left, right) in enumerate(source):
         try:
             disp = predict(model, left, right, iters=iters, max_disp=max_disp, device=device,
-                           init_disp=prev if warm_start else None, precision=precision)
+                           init_disp=prev if warm_start else None, precision=precision, max_memory=max_memory)
         except InputError as e:
             raise InputError(f"frame {i}: {e}") from e
         prev = disp
@@ -355,14 +356,16 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
                   max_disp: Optional[int] = None, device: Any = None, warm_start: bool = False,
                   disp_range: Optional[Tuple[float, float]] = None, frames_dir: Optional[PathLike] = None,
                   fps: Optional[float] = None, codec: str = "h264",
-                  progress: Optional[Callable[[int], None]] = None, precision: str = "fp32") -> VideoResult:
+                  progress: Optional[Callable[[int], None]] = None, precision: str = "fp32",
+                  max_memory: Optional[Union[int, str]] = None) -> VideoResult:
     """Run ``model`` on every frame pair of ``source`` and write the disparity as a Turbo-coloured video.
 
     ``disp_range=(lo, hi)`` fixes the colour scale (pixels); by default it is taken from the first frame
     (:func:`fixed_disparity_range`) and kept for all frames, so colours mean the same disparity
     throughout and do not pulse with the content. ``frames_dir``: also write ``000000.pfm``, ... there.
     ``fps``: output rate (default: the source's, or :data:`DEFAULT_FPS` for image sequences).
-    ``precision``: ``"fp32"`` or ``"bf16"`` (see :func:`monsterpp.inference.predict`).
+    ``precision``: ``"fp32"`` or ``"bf16"``; ``max_memory``: a budget for each frame's forward pass (both
+    as in :func:`monsterpp.inference.predict`).
     """
     from monsterpp.viz import colorize_disparity
 
@@ -381,7 +384,7 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
     count = 0
     with VideoWriter(out_path, rate, codec=codec) as writer:
         it = iter_disparities(model, source, iters=iters, max_disp=max_disp, device=device, warm_start=warm_start,
-                              precision=precision)
+                              precision=precision, max_memory=max_memory)
         while True:
             t0 = time.perf_counter()
             disp = next(it, None)

@@ -62,14 +62,36 @@ class ConvNormAct(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = self.conv(x)
         if self.norm_kind == "batch":
-            x = self.bn(x)
+            x = _batch_norm(self.bn, x)
         elif self.norm_kind == "instance":
             x = self.IN(x)
+        # In place: x is this block's own fresh tensor, and neither the convolution's nor the norm's
+        # backward needs it, so the activation costs no second full-size buffer.
         if self.act == "leaky":
-            x = F.leaky_relu(x, 0.01)
+            x = F.leaky_relu_(x, 0.01)
         elif self.act == "relu":
-            x = F.relu(x)
+            x = F.relu_(x)
         return x
+
+
+def _inference_only() -> bool:
+    """No autograd and no graph capture: where an in-place rewrite of a fresh tensor is invisible."""
+    return not torch.is_grad_enabled() and not torch.jit.is_tracing() and not torch.onnx.is_in_onnx_export()
+
+
+def _batch_norm(bn: nn.modules.batchnorm._BatchNorm, x: torch.Tensor) -> torch.Tensor:
+    """``bn(x)``; in inference with running statistics the same affine map ``x * a + b`` (as PyTorch's
+    eval kernel computes it, a = weight / sqrt(var + eps), b = bias - mean * a) is applied in place, so
+    that the convolution output and the normalised copy never coexist (full-resolution blocks)."""
+    # Only where x has the statistics' precision: a bf16 copy of ``a`` would lose what the native
+    # kernel (which computes in float32 for bf16 inputs) keeps.
+    if (bn.training or bn.running_mean is None or bn.weight is None or x.dtype != bn.running_var.dtype
+            or not _inference_only()):
+        return bn(x)
+    scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
+    shift = bn.bias - bn.running_mean * scale
+    shape = (1, -1) + (1,) * (x.dim() - 2)
+    return x.mul_(scale.view(shape)).add_(shift.view(shape))
 
 
 class UpConcat(nn.Module):
@@ -107,7 +129,8 @@ class UpConcat(nn.Module):
         x = self.conv1(x)
         if self.nearest_fix and x.shape[-2:] != skip.shape[-2:]:
             x = F.interpolate(x, size=skip.shape[-2:], mode="nearest")
-        return self.conv2(torch.cat((x, skip), 1))
+        x = torch.cat((x, skip), 1)  # rebinding x frees the upsampled map before conv2 runs
+        return self.conv2(x)
 
 
 class FeatureAttention(nn.Module):

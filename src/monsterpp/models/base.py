@@ -65,6 +65,11 @@ class IterationGeometry(Protocol):
     def finish(self, mono_up: torch.Tensor, state_up: torch.Tensor) -> torch.Tensor:
         """The final full-resolution refinement of the last estimate."""
 
+    def release(self) -> None:
+        """Drop what only ``lookup`` and ``flaw`` read (volume pyramids, matching features). The test-mode
+        loop calls it once the last iteration has read them, so that the full-resolution upsampling and
+        refinement, the peak of a forward pass, do not run beside the 1/4-resolution volumes."""
+
 
 @dataclass
 class Encoded:
@@ -238,9 +243,13 @@ class AccuracyParts(nn.Module):
                 net_mono, mask_mono, delta_mono = self.gru_sga(net_mono, context, (mono, geo_mono, flaw_mono),
                                                                (state, geo, flaw_state))
                 mono = mono + delta_mono
+                if test_mode and last:
+                    geometry.release()
                 if not test_mode or last:
                     mono_up = geometry.upsample(mono, mask_mono)
                     preds.append(mono_up)
+            if test_mode and last and itr < n_stereo:
+                geometry.release()
             state = state + delta
             if test_mode and not last:
                 continue

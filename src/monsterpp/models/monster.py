@@ -42,6 +42,9 @@ class StereoGeometry:
     def upsample(self, disp: torch.Tensor, mask_feat: torch.Tensor) -> torch.Tensor:
         return self.model.upsampler(disp, mask_feat, self.stem2)  # x4: pixels of the full resolution
 
+    def release(self) -> None:
+        self.geo_fn = self.feat_left = self.feat_right = None
+
     def finish(self, mono_up: torch.Tensor, disp_up: torch.Tensor) -> torch.Tensor:
         # Official output: disp + leaky_relu(disp + residual) (see ResidualRefinement).
         return disp_up + self.model.refinement(mono_up, disp_up, self.left, self.right)
@@ -107,6 +110,12 @@ class MonSter(AccuracyParts):
                                         num_levels=self.config.corr_levels, radius=self.config.corr_radius[0])
         coords = torch.arange(w4, device=left.device, dtype=torch.float32).reshape(1, 1, w4, 1).expand(b, h4, w4, 1)
         geometry = StereoGeometry(self, geo_fn, coords, enc.feats_ref[0], enc.feat_other, enc.stem2, image1, image2)
+        # From here on the geometry object is the only owner of the volumes and matching features, so
+        # that its release() before the full-resolution refinement frees them (test mode; in training
+        # autograd keeps them for the backward pass anyway).
+        del geo_fn, geo_volume
+        if test_mode:
+            enc = None
 
         _, align_at = schedule(iters, self.config.mutual_iters)
         start = regressed if init_disp is None else downsample_disparity(init_disp, 4)

@@ -109,6 +109,9 @@ class MVSGeometry:
         # An index does not change with resolution (no x4 as for disparities).
         return context_upsample(index, self.model.upsampler.weights(mask_feat, self.stem2))
 
+    def release(self) -> None:
+        self.geo_fn = self.feat_ref = self.feat_src = None
+
     def finish(self, mono_up: torch.Tensor, index_up: torch.Tensor) -> torch.Tensor:
         k = self.K
         flaw_mono = warp_residual(self.image_ref, self.image_src, k[:, 0], k[:, 1:], self.eye, self.rel,
@@ -195,6 +198,10 @@ class MonSterMVS(AccuracyParts):
         feat_src = enc.feat_other.view(b, n - 1, -1, h4, w4)
         geometry = MVSGeometry(self, geo_fn, enc.feats_ref[0], feat_src, K4, K, rel, depth_range, n_d,
                                enc.stem2, image_ref, image_src)
+        # The geometry object alone owns the volumes from here (see MonSter.forward).
+        del geo_fn, geo_volume, volume, feat_src, match_src, var, count
+        if test_mode:
+            enc = None
         _, align_at = schedule(iters, self.config.mutual_iters, always_align=True)
         index_up, preds, index, _ = self.iterate(geometry, init_index, mono, net, context, iters, test_mode, align_at)
         depth = geometry.depth(index_up)

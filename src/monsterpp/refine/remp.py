@@ -116,8 +116,13 @@ class ResidualRefinement(nn.Module):
             self.conv1_mono(torch.cat((flaw_mono, left), 1)), self.conv2_mono(disp_mono),
             self.conv1_stereo(torch.cat((flaw_stereo, left), 1)), self.conv2_stereo(disp_stereo),
         ), dim=1)
-        x = self.RefinementBlock(self.conv_start(x))
+        x = self.conv_start(x)
+        x = self.RefinementBlock(x)
         low = self.LFE(F.adaptive_avg_pool2d(x, 1))
         motif = self.LMC(x)
-        x = (1 - motif) * low + motif * x
+        if torch.is_grad_enabled():
+            x = (1 - motif) * low + motif * x
+        else:  # the same blend with one full-resolution temporary instead of three (inference peak)
+            x = torch.rsub(motif, 1).mul_(low).addcmul_(motif, x)
+        del motif
         return F.leaky_relu(disp_stereo + self.final_conv(x), 0.01)

@@ -1,0 +1,179 @@
+"""Row-strip tiling: stereo inference under a memory budget at any image size.
+
+A rectified pair can be cut into horizontal strips of full width without cutting any epipolar line:
+every match a pixel can have lies in its own row, so each strip keeps the whole disparity search.
+:func:`predict_in_strips` runs the model on overlapping strips and blends the overlaps with linear
+ramps, so peak memory is that of one strip (linear in its pixels) whatever the image height.
+
+What a strip does lose is context above and below it: the monocular branch sees a shorter image and
+the global scale/shift alignment is fitted per strip; the result is therefore close to, not equal to,
+the whole-image result (``benchmarks/bench_memory.py`` measures the difference; with one strip the
+result is the untiled one exactly).
+
+:func:`strip_rows_for_budget` picks the strip height from a per-pixel memory model of the network
+(:func:`estimate_bytes`), measured by ``benchmarks/bench_memory.py --calibrate``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, List, Optional, Sequence, Tuple
+
+import torch
+
+from monsterpp.errors import InputError
+
+__all__ = ["plan_strips", "blend_weights", "predict_in_strips", "estimate_bytes", "strip_rows_for_budget",
+           "parse_memory", "MIN_STRIP_ROWS"]
+
+#: Rows of the smallest strip: the accuracy model's 1/32 features need two rows.
+MIN_STRIP_ROWS = 64
+#: Default rows shared by neighbouring strips (each side of a seam sees 32 rows of the other).
+DEFAULT_OVERLAP = 64
+
+# Peak resident memory of one forward pass per input pixel, beyond the weights (bytes), measured with
+# ``python benchmarks/bench_memory.py --calibrate`` (slope of peak RSS between 192x640 and 384x640 on
+# CPU, 2 threads, float32, iterations as configured; includes the allocator's slack) and rounded up.
+# The all-pairs correlation of the accuracy model adds a term that grows with the width
+# (CORR_BYTES_PER_PIXEL_PER_COLUMN * W per pixel) and is modelled separately.
+BYTES_PER_PIXEL = {
+    ("monster", "vitt"): 1400,
+    ("monster", "vits"): 2300,
+    ("monster", "vitb"): 2900,
+    ("monster", "vitl"): 3900,
+    ("rt", "vits"): 1500,
+    ("rt", "vitb"): 1900,
+    ("rt", "vitl"): 2500,
+}
+# (1/4 resolution: h/4 x w/4 x w/4 float32 values at level 0, half that at level 1) / (h x w) = 6/64 * w.
+CORR_BYTES_PER_PIXEL_PER_COLUMN = 6.0 / 64.0
+# bf16 autocast keeps many maps in bfloat16, but its float32 islands and the conversions make the
+# peak hard to model; the float32 figure is used (an over-estimate).
+
+
+def parse_memory(text: str) -> int:
+    """``"8G"``, ``"8GB"``, ``"512M"``, ``"1.5g"`` or a plain number of GiB -> bytes (binary units)."""
+    t = str(text).strip().lower().removesuffix("b").removesuffix("i")
+    units = {"k": 2 ** 10, "m": 2 ** 20, "g": 2 ** 30, "t": 2 ** 40}
+    scale = 2 ** 30
+    if t and t[-1] in units:
+        scale, t = units[t[-1]], t[:-1]
+    try:
+        value = float(t)
+    except ValueError:
+        raise InputError(f"cannot read a memory size from {text!r}; use e.g. 8G, 512M or 6.5 (GiB)") from None
+    if not math.isfinite(value) or value <= 0:
+        raise InputError(f"a memory budget must be positive, got {text!r}")
+    return int(value * scale)
+
+
+def _model_key(model: torch.nn.Module) -> Tuple[str, str]:
+    cfg = getattr(model, "config", None)
+    return str(getattr(cfg, "variant", "monster")), str(getattr(cfg, "encoder", "vitl"))
+
+
+def estimate_bytes(model: torch.nn.Module, height: int, width: int, batch: int = 1) -> int:
+    """Estimated peak memory (bytes) of ``model`` on a ``batch x height x width`` input (padded size):
+    its parameters and buffers plus the measured per-pixel working memory (:data:`BYTES_PER_PIXEL`;
+    models not in the table count as the largest encoder of their variant). Excludes the Python and
+    PyTorch runtime itself (a few hundred MiB)."""
+    variant, encoder = _model_key(model)
+    table = {k[1]: v for k, v in BYTES_PER_PIXEL.items() if k[0] == variant} or {"": max(BYTES_PER_PIXEL.values())}
+    per_px = table.get(encoder, max(table.values()))
+    if variant == "monster":
+        per_px += CORR_BYTES_PER_PIXEL_PER_COLUMN * width
+    weights = sum(t.numel() * t.element_size() for t in list(model.parameters()) + list(model.buffers()))
+    return int(weights + batch * height * width * per_px)
+
+
+def strip_rows_for_budget(model: torch.nn.Module, height: int, width: int, budget: int, batch: int = 1,
+                          overlap: int = DEFAULT_OVERLAP) -> Optional[int]:
+    """Rows per strip (a multiple of 32, at least :data:`MIN_STRIP_ROWS`) whose estimated peak fits
+    ``budget`` bytes, or ``None`` when the whole ``height`` fits (no tiling needed). Raises
+    :class:`InputError` when not even the smallest strip fits, naming what would."""
+    if estimate_bytes(model, height, width, batch) <= budget:
+        return None
+    smallest = max(MIN_STRIP_ROWS, _round_up(overlap + 32, 32))
+    need = estimate_bytes(model, smallest, width, batch)
+    if need > budget:
+        raise InputError(
+            f"a memory budget of {budget / 2 ** 30:.2f} GiB is too small for this model at width {width}: "
+            f"even a {smallest}-row strip needs about {need / 2 ** 30:.2f} GiB (weights included); "
+            "raise --max-memory or use a smaller input")
+    rows = smallest
+    while rows + 32 < height and estimate_bytes(model, rows + 32, width, batch) <= budget:
+        rows += 32
+    return rows
+
+
+def _round_up(v: int, m: int) -> int:
+    return -(-v // m) * m
+
+
+def plan_strips(height: int, rows: int, overlap: int = DEFAULT_OVERLAP) -> List[Tuple[int, int]]:
+    """Row ranges ``[(start, stop), ...]`` of strips ``rows`` high covering ``0..height``, neighbours
+    sharing at least ``overlap`` rows, spread evenly (first at 0, last ending at ``height``). One
+    strip when ``rows >= height``."""
+    if rows <= 0 or overlap < 0:
+        raise InputError(f"strip rows must be positive and overlap non-negative, got {rows} and {overlap}")
+    if rows >= height:
+        return [(0, height)]
+    if overlap >= rows:
+        raise InputError(f"the strip overlap ({overlap} rows) must be smaller than the strip ({rows} rows)")
+    n = math.ceil((height - overlap) / (rows - overlap))
+    n = max(n, 2)
+    starts = [round(i * (height - rows) / (n - 1)) for i in range(n)]
+    return [(s, s + rows) for s in starts]
+
+
+def blend_weights(strips: Sequence[Tuple[int, int]], height: int) -> List[torch.Tensor]:
+    """Per-strip row weights ``(rows,)`` that sum to one over every image row: inside the rows a strip
+    shares with a neighbour the weight ramps linearly from one strip to the other; elsewhere 1."""
+    ws = []
+    for i, (s, e) in enumerate(strips):
+        w = torch.ones(e - s, dtype=torch.float64)
+        if i > 0:  # ramp up across the rows shared with the previous strip
+            ps, pe = strips[i - 1]
+            n = pe - s
+            if n > 0:
+                w[:n] = torch.arange(1, n + 1, dtype=torch.float64) / (n + 1)
+        if i + 1 < len(strips):
+            ns, ne = strips[i + 1]
+            n = e - ns
+            if n > 0:
+                w[e - s - n:] = torch.minimum(w[e - s - n:], torch.arange(n, 0, -1, dtype=torch.float64) / (n + 1))
+        ws.append(w)
+    # Normalise exactly (ramps of unequal overlaps would not sum to one by construction).
+    total = torch.zeros(height, dtype=torch.float64)
+    for (s, e), w in zip(strips, ws):
+        total[s:e] += w
+    return [(w / total[s:e]).float() for (s, e), w in zip(strips, ws)]
+
+
+def predict_in_strips(run: Callable[..., Tuple[torch.Tensor, Optional[torch.Tensor]]], left: torch.Tensor,
+                      right: torch.Tensor, rows: int, overlap: int = DEFAULT_OVERLAP,
+                      init_disp: Optional[torch.Tensor] = None
+                      ) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
+    """Run ``run(left_strip, right_strip, init_strip) -> (disp, conf or None)`` on row strips of the
+    padded ``(B, 3, H, W)`` views and blend the ``(B, 1, rows, W)`` results into ``(B, 1, H, W)``.
+
+    ``rows`` must be a multiple of 32 (the models' input granularity); so must ``H``.
+    """
+    h = left.shape[-2]
+    if rows % 32:
+        raise InputError(f"strip rows must be a multiple of 32, got {rows}")
+    strips = plan_strips(h, rows, overlap)
+    if len(strips) == 1:
+        return run(left, right, init_disp)
+    weights = blend_weights(strips, h)
+    disp = conf = None
+    for (s, e), w in zip(strips, weights):
+        d, c = run(left[..., s:e, :], right[..., s:e, :], None if init_disp is None else init_disp[..., s:e, :])
+        w = w.to(d.device).view(1, 1, -1, 1)
+        if disp is None:
+            disp = d.new_zeros(d.shape[:2] + (h, d.shape[-1]), dtype=torch.float32)
+            conf = None if c is None else d.new_zeros(disp.shape, dtype=torch.float32)
+        disp[..., s:e, :] += d.float() * w
+        if c is not None:
+            conf[..., s:e, :] += c.float() * w
+    return disp, conf
