@@ -4,8 +4,11 @@ For MonSter++ (ViT-S, 32 iterations) and RT-MonSter++ at one size (default 384x1
 (default 2), each configuration runs in its own subprocess, so its peak resident memory (ru_maxrss) is
 its own:
 
-* ``baseline``: today's reference path (``ConvGRU.fused = False``: three gate convolutions), float32;
-* ``fp32``: the optimised float32 path (fused z/r gate convolution);
+* ``baseline``: the path before the speed/memory work (``ConvGRU.fused = False``: three gate
+  convolutions; ``blocks.LEAN_INFERENCE = False``: out-of-place batch norm; volumes kept to the end),
+  float32;
+* ``fp32``: the optimised float32 path (fused z/r gate convolution, in-place inference blocks, volumes
+  released before the full-resolution refinement);
 * ``bf16``: ``predict(..., precision="bf16")`` (bf16 autocast, channels-last).
 
 It prints wall time and process CPU time (the sum over threads: on a machine shared with other jobs
@@ -41,7 +44,10 @@ import monsterpp
 from monsterpp.inference import predict
 from monsterpp.layers import ConvGRU
 from parity_weights import official_state_dict
-ConvGRU.fused = args["config"] != "baseline"
+from monsterpp.layers import blocks
+from monsterpp.models.base import AccuracyParts
+lean = args["config"] != "baseline"
+ConvGRU.fused = blocks.LEAN_INFERENCE = AccuracyParts.release_volumes = lean
 path = os.path.join(tempfile.mkdtemp(), "w.pth")
 torch.save(official_state_dict(args["layout"], 0), path)
 model = monsterpp.load_model(path)

@@ -74,9 +74,15 @@ class ConvNormAct(nn.Module):
         return x
 
 
-def _inference_only() -> bool:
+#: In-place batch norm in inference (see :func:`_batch_norm`); ``False`` restores the out-of-place
+#: path (``benchmarks/bench_memory.py --configs baseline`` measures the difference).
+LEAN_INFERENCE = True
+
+
+def lean_inference() -> bool:
     """No autograd and no graph capture: where an in-place rewrite of a fresh tensor is invisible."""
-    return not torch.is_grad_enabled() and not torch.jit.is_tracing() and not torch.onnx.is_in_onnx_export()
+    return (LEAN_INFERENCE and not torch.is_grad_enabled() and not torch.jit.is_tracing()
+            and not torch.onnx.is_in_onnx_export())
 
 
 def _batch_norm(bn: nn.modules.batchnorm._BatchNorm, x: torch.Tensor) -> torch.Tensor:
@@ -86,7 +92,7 @@ def _batch_norm(bn: nn.modules.batchnorm._BatchNorm, x: torch.Tensor) -> torch.T
     # Only where x has the statistics' precision: a bf16 copy of ``a`` would lose what the native
     # kernel (which computes in float32 for bf16 inputs) keeps.
     if (bn.training or bn.running_mean is None or bn.weight is None or x.dtype != bn.running_var.dtype
-            or not _inference_only()):
+            or not lean_inference()):
         return bn(x)
     scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
     shift = bn.bias - bn.running_mean * scale

@@ -104,6 +104,9 @@ class AccuracyParts(nn.Module):
     """
 
     variant = "monster"
+    #: Free the volumes before the full-resolution stages in test mode (``IterationGeometry.release``);
+    #: ``False`` keeps them to the end as before (``benchmarks/bench_memory.py --configs baseline``).
+    release_volumes = True
 
     def __init__(self, config: MonsterConfig) -> None:
         super().__init__()
@@ -243,12 +246,12 @@ class AccuracyParts(nn.Module):
                 net_mono, mask_mono, delta_mono = self.gru_sga(net_mono, context, (mono, geo_mono, flaw_mono),
                                                                (state, geo, flaw_state))
                 mono = mono + delta_mono
-                if test_mode and last:
+                if test_mode and last and self.release_volumes:
                     geometry.release()
                 if not test_mode or last:
                     mono_up = geometry.upsample(mono, mask_mono)
                     preds.append(mono_up)
-            if test_mode and last and itr < n_stereo:
+            if test_mode and last and itr < n_stereo and self.release_volumes:
                 geometry.release()
             state = state + delta
             if test_mode and not last:

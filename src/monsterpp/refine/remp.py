@@ -7,6 +7,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from ..layers import ConvNormAct, UpConcat
+from ..layers.blocks import lean_inference
 from .warp import disp_warp
 
 
@@ -120,7 +121,7 @@ class ResidualRefinement(nn.Module):
         x = self.RefinementBlock(x)
         low = self.LFE(F.adaptive_avg_pool2d(x, 1))
         motif = self.LMC(x)
-        if torch.is_grad_enabled():
+        if not lean_inference():
             x = (1 - motif) * low + motif * x
         else:  # the same blend with one full-resolution temporary instead of three (inference peak)
             x = torch.rsub(motif, 1).mul_(low).addcmul_(motif, x)

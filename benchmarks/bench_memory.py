@@ -1,0 +1,228 @@
+"""Peak memory of stereo inference on CPU: today's path vs the lean one, growth with image size, a
+large pair under a budget (row strips), and what the strips cost in accuracy.
+
+Every measurement runs in its own subprocess (peak resident memory, ``ru_maxrss``, is per process);
+"working" memory is that peak minus the resident memory just before the forward pass (model loaded,
+inputs made). Weights follow the parity tests' deterministic rule (``tests/parity_weights.py``) for the
+MonSter++ / RT-MonSter++ layouts; ``default`` is the shipped trained model. Inputs are random-texture
+pairs shifted by 8 px; memory does not depend on the iteration count in test mode, so a few iterations
+are run (``--iters``).
+
+Sections (``--sections``, default all):
+
+* ``ratio``: ``baseline`` (out-of-place batch norm and activations, volumes kept to the end, unfused
+  GRU gates: the path before this work) vs ``lean`` at ``--size`` (default 384x1248), per model.
+* ``sizes``: the lean path at three sizes (``--sizes``), working memory per megapixel (flat = linear).
+* ``budget``: MonSter++ at ``--big`` (default 773x2560) in one pass and with ``max_memory=--budget``
+  (row strips), peak and working memory against the budget.
+* ``strips``: the shipped default model on generated scenes with ground truth (``--strip-size``) in one
+  pass and in strips: mean |difference| and EPE of both.
+* ``--calibrate``: working bytes per pixel (slope between two heights at one width) per layout, the
+  figures ``monsterpp.tiling.BYTES_PER_PIXEL`` holds.
+
+    python benchmarks/bench_memory.py [--threads 2] [--iters 4] [--sections ratio,sizes,budget,strips]
+    python benchmarks/bench_memory.py --calibrate [--layouts monster_vits,monster_vitb,monster_vitl,rt_vits]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+_CHILD = r"""
+import json, os, resource, sys, tempfile, time
+import numpy as np, torch
+args = json.loads(sys.argv[1])
+torch.set_num_threads(args["threads"])
+sys.path.insert(0, os.path.join(args["root"], "tests"))
+import monsterpp
+from monsterpp.inference import predict
+from monsterpp.layers import ConvGRU
+from monsterpp.layers import blocks
+from monsterpp.models.base import AccuracyParts
+if args["config"] == "baseline":
+    ConvGRU.fused = False
+    blocks.LEAN_INFERENCE = False
+    AccuracyParts.release_volumes = False
+if args["layout"] == "default":
+    from monsterpp.weights.hub import resolve_weights
+    model = monsterpp.load_model(resolve_weights("monsterpp_tiny"))
+else:
+    from parity_weights import official_state_dict
+    path = os.path.join(tempfile.mkdtemp(), "w.pth")
+    torch.save(official_state_dict(args["layout"], 0), path)
+    model = monsterpp.load_model(path)
+    os.remove(path)
+h, w = args["size"]
+if args.get("scene"):
+    left, right, gt = (np.load(args["scene"])[k] for k in ("left", "right", "disp"))
+else:
+    rng = np.random.default_rng(0)
+    left = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    right = np.roll(left, -8, axis=1)
+page = os.sysconf("SC_PAGE_SIZE")
+before = int(open("/proc/self/statm").read().split()[1]) * page / 2 ** 20
+t = time.perf_counter()
+disp = predict(model, left, right, iters=args["iters"], max_memory=args.get("max_memory"),
+               strip_rows=args.get("strip_rows"))
+wall = time.perf_counter() - t
+np.save(args["out"], disp)
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(json.dumps({"before_mib": before, "peak_rss_mib": peak, "wall_s": wall}))
+"""
+
+
+def _size(text: str):
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected HxW, e.g. 384x1248, got {text!r}") from None
+    if h < 64 or w < 64:
+        raise argparse.ArgumentTypeError(f"H and W must be at least 64, got {text}")
+    return h, w
+
+
+def measure(**kw) -> dict:
+    out = tempfile.NamedTemporaryFile(suffix=".npy", delete=False).name
+    env = dict(os.environ, OMP_NUM_THREADS=str(kw["threads"]))
+    res = subprocess.run([sys.executable, "-c", _CHILD, json.dumps(dict(kw, root=str(ROOT), out=out))],
+                         capture_output=True, text=True, env=env)
+    if res.returncode != 0:
+        raise SystemExit(f"measurement {kw} failed:\n{res.stderr[-3000:]}")
+    row = json.loads(res.stdout.strip().splitlines()[-1])
+    row["working_mib"] = row["peak_rss_mib"] - row["before_mib"]
+    row["disp"] = np.load(out)
+    os.remove(out)
+    return row
+
+
+def _mpx(size) -> float:
+    h, w = size
+    return (-(-h // 32) * 32) * (-(-w // 32) * 32) / 1e6  # padded, as the model sees it
+
+
+def section_ratio(a) -> None:
+    print(f"\n== peak memory at {a.size[0]}x{a.size[1]}: baseline path vs lean path ({a.iters} iterations, "
+          f"{a.threads} threads, float32)")
+    print(f"  {'model':14s} {'config':9s} {'peak RSS':>10s} {'working':>10s} {'peak ratio':>11s} {'working ratio':>14s}"
+          f" {'max |diff|':>11s}")
+    for layout in a.layouts:
+        base = measure(layout=layout, size=a.size, iters=a.iters, threads=a.threads, config="baseline")
+        lean = measure(layout=layout, size=a.size, iters=a.iters, threads=a.threads, config="lean")
+        diff = float(np.abs(lean["disp"] - base["disp"]).max())
+        for name, r in (("baseline", base), ("lean", lean)):
+            print(f"  {layout:14s} {name:9s} {r['peak_rss_mib']:8.0f} M {r['working_mib']:8.0f} M "
+                  f"{r['peak_rss_mib'] / base['peak_rss_mib']:10.2f}x {r['working_mib'] / base['working_mib']:13.2f}x"
+                  f" {diff if name == 'lean' else 0.0:11.2e}")
+
+
+def section_sizes(a) -> None:
+    print(f"\n== working memory vs size, lean path ({a.iters} iterations)")
+    print(f"  {'model':14s} {'size':>10s} {'Mpx':>6s} {'peak RSS':>10s} {'working':>10s} {'MiB/Mpx':>8s} {'s':>7s}")
+    for layout in a.layouts:
+        for size in a.sizes:
+            r = measure(layout=layout, size=size, iters=a.iters, threads=a.threads, config="lean")
+            print(f"  {layout:14s} {size[0]:>4d}x{size[1]:<5d} {_mpx(size):6.2f} {r['peak_rss_mib']:8.0f} M "
+                  f"{r['working_mib']:8.0f} M {r['working_mib'] / _mpx(size):8.0f} {r['wall_s']:7.1f}")
+
+
+def section_budget(a) -> None:
+    from monsterpp.tiling import parse_memory
+
+    budget = parse_memory(a.budget)
+    layout = a.layouts[0]
+    print(f"\n== {layout} at {a.big[0]}x{a.big[1]} ({a.iters} iterations): one pass vs max_memory={a.budget}")
+    rows = [("one pass", measure(layout=layout, size=a.big, iters=a.iters, threads=a.threads, config="lean")),
+            (f"max_memory {a.budget}", measure(layout=layout, size=a.big, iters=a.iters, threads=a.threads,
+                                               config="lean", max_memory=budget))]
+    if a.baseline_big:
+        rows.insert(0, ("baseline", measure(layout=layout, size=a.big, iters=a.iters, threads=a.threads,
+                                            config="baseline")))
+    for name, r in rows:
+        print(f"  {name:18s} peak RSS {r['peak_rss_mib']:7.0f} MiB, working {r['working_mib']:7.0f} MiB, "
+              f"{r['wall_s']:6.1f} s")
+    r = rows[-1][1]
+    # The budget counts weights + working memory; the weights are in `before`, so compare the working
+    # memory plus the weights' share against it via the process peak minus the bare runtime.
+    print(f"  budget {budget / 2 ** 20:.0f} MiB vs the strip run's peak RSS {r['peak_rss_mib']:.0f} MiB "
+          f"(runtime and weights included): {'within' if r['peak_rss_mib'] * 2 ** 20 <= budget else 'OVER'} the budget")
+
+
+def section_strips(a) -> None:
+    from monsterpp.data.scenes import render_rich_pair
+
+    h, w = a.strip_size
+    print(f"\n== the shipped default model on {a.scenes} generated scenes at {h}x{w}: one pass vs strips "
+          f"of {a.strip_rows} rows")
+    diffs, epes = [], []
+    for seed in range(a.scenes):
+        # seeds 8_000_000+: not among the training (0..) or validation scenes of the default model
+        scene = render_rich_pair(h, w, seed=8_000_000 + seed, max_disp=float(np.random.default_rng(seed).uniform(48, 200)))
+        path = tempfile.NamedTemporaryFile(suffix=".npz", delete=False).name
+        np.savez(path, left=scene["left"], right=scene["right"], disp=np.where(scene["valid"], scene["disp"], np.nan))
+        one = measure(layout="default", size=(h, w), iters=None, threads=a.threads, config="lean", scene=path)
+        tiled = measure(layout="default", size=(h, w), iters=None, threads=a.threads, config="lean", scene=path,
+                        strip_rows=a.strip_rows)
+        os.remove(path)
+        gt, valid = scene["disp"], scene["valid"]
+        e = [float(np.abs(r["disp"] - gt)[valid].mean()) for r in (one, tiled)]
+        diffs.append(float(np.abs(tiled["disp"] - one["disp"]).mean()))
+        epes.append(e)
+        print(f"  scene {seed}: EPE one pass {e[0]:.3f} px, strips {e[1]:.3f} px; mean |strips - one pass| "
+              f"{diffs[-1]:.3f} px; peak RSS {one['peak_rss_mib']:.0f} vs {tiled['peak_rss_mib']:.0f} MiB")
+    epes = np.array(epes)
+    print(f"  mean: EPE {epes[:, 0].mean():.3f} -> {epes[:, 1].mean():.3f} px, mean |difference| {np.mean(diffs):.3f} px")
+
+
+def calibrate(a) -> None:
+    w = a.calib_width
+    print(f"\n== working bytes per pixel (slope between 192x{w} and 384x{w}, {a.iters} iterations, lean path)")
+    for layout in a.layouts:
+        lo = measure(layout=layout, size=(192, w), iters=a.iters, threads=a.threads, config="lean")
+        hi = measure(layout=layout, size=(384, w), iters=a.iters, threads=a.threads, config="lean")
+        slope = (hi["working_mib"] - lo["working_mib"]) * 2 ** 20 / ((384 - 192) * w)
+        corr = 6.0 / 64.0 * w if layout.startswith("monster") or layout == "default" else 0.0
+        print(f"  {layout:14s} {slope:7.0f} B/px at width {w} (of which the all-pairs correlation ~{corr:.0f}): "
+              f"{slope - corr:7.0f} B/px without it")
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--iters", type=int, default=4)
+    p.add_argument("--size", type=_size, default=(384, 1248))
+    p.add_argument("--sizes", type=lambda t: [_size(s) for s in t.split(",")],
+                   default=[(192, 624), (384, 1248), (768, 2496)])
+    p.add_argument("--big", type=_size, default=(773, 2560))
+    p.add_argument("--budget", default="3G")
+    p.add_argument("--baseline-big", action="store_true", help="also run the baseline path at --big")
+    p.add_argument("--strip-size", type=_size, default=(512, 960))
+    p.add_argument("--strip-rows", type=int, default=256)
+    p.add_argument("--scenes", type=int, default=2)
+    p.add_argument("--layouts", type=lambda t: t.split(","), default=["monster_vits", "rt_vits"])
+    p.add_argument("--sections", type=lambda t: t.split(","), default=["ratio", "sizes", "budget", "strips"])
+    p.add_argument("--calibrate", action="store_true")
+    p.add_argument("--calib-width", type=int, default=640)
+    a = p.parse_args()
+    import torch
+
+    print(f"torch {torch.__version__}, {a.threads} threads, layouts {', '.join(a.layouts)}")
+    if a.calibrate:
+        calibrate(a)
+        return 0
+    for name in a.sections:
+        {"ratio": section_ratio, "sizes": section_sizes, "budget": section_budget, "strips": section_strips}[name](a)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
