@@ -1,9 +1,10 @@
 """Peak memory of stereo inference on CPU: today's path vs the lean one, growth with image size, a
 large pair under a budget (row strips), and what the strips cost in accuracy.
 
-Every measurement runs in its own subprocess (peak resident memory, ``ru_maxrss``, is per process);
-"working" memory is that peak minus the resident memory just before the forward pass (model loaded,
-inputs made). Weights follow the parity tests' deterministic rule (``tests/parity_weights.py``) for the
+Every measurement runs in its own subprocess. After the model is loaded the memory freed while making
+it is returned to the OS (``malloc_trim``) and the peak-RSS mark is reset (Linux ``clear_refs``), so
+"peak RSS" is the process's peak during the forward pass and "working" memory is that peak minus the
+resident memory just before it (runtime, weights and inputs). Weights follow the parity tests' deterministic rule (``tests/parity_weights.py``) for the
 MonSter++ / RT-MonSter++ layouts; ``default`` is the shipped trained model. Inputs are random-texture
 pairs shifted by 8 px; memory does not depend on the iteration count in test mode, so a few iterations
 are run (``--iters``).
@@ -11,8 +12,10 @@ are run (``--iters``).
 Sections (``--sections``, default all):
 
 * ``ratio``: ``baseline`` (out-of-place batch norm and activations, volumes kept to the end, unfused
-  GRU gates: the path before this work) vs ``lean`` at ``--size`` (default 384x1248), per model.
-* ``sizes``: the lean path at three sizes (``--sizes``), working memory per megapixel (flat = linear).
+  GRU gates: the path before this work) vs ``lean`` (the model changes) vs ``lean+heap`` (plus
+  :func:`monsterpp.hostmem.limit_heap_retention`, which the command line applies) at ``--size``
+  (default 384x1248), per model, with the process CPU time of the forward.
+* ``sizes``: ``lean+heap`` at three sizes (``--sizes``), working memory per megapixel.
 * ``budget``: MonSter++ at ``--big`` (default 773x2560) in one pass and with ``max_memory=--budget``
   (row strips), peak and working memory against the budget.
 * ``strips``: the shipped default model on generated scenes with ground truth (``--strip-size``) in one
@@ -53,6 +56,9 @@ if args["config"] == "baseline":
     ConvGRU.fused = False
     blocks.LEAN_INFERENCE = False
     AccuracyParts.release_volumes = False
+if args["config"] == "lean+heap":  # what the command line does (predict(max_memory=...) too)
+    from monsterpp.hostmem import limit_heap_retention
+    assert limit_heap_retention()
 if args["layout"] == "default":
     from monsterpp.weights.hub import resolve_weights
     model = monsterpp.load_model(resolve_weights("monsterpp_tiny"))
@@ -69,15 +75,31 @@ else:
     rng = np.random.default_rng(0)
     left = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
     right = np.roll(left, -8, axis=1)
-page = os.sysconf("SC_PAGE_SIZE")
-before = int(open("/proc/self/statm").read().split()[1]) * page / 2 ** 20
-t = time.perf_counter()
+def status(key):
+    for line in open("/proc/self/status"):
+        if line.startswith(key + ":"):
+            return int(line.split()[1]) / 1024  # kB -> MiB
+# Make the forward's peak its own: hand the memory freed while making and loading the weights back to
+# the OS, then reset the high-water mark (Linux: "5" to clear_refs resets VmHWM).
+import ctypes
+try:
+    ctypes.CDLL("libc.so.6").malloc_trim(0)
+except OSError:
+    pass
+try:
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+    reset = True
+except OSError:
+    reset = False
+before = status("VmRSS")
+t, c = time.perf_counter(), time.process_time()
 disp = predict(model, left, right, iters=args["iters"], max_memory=args.get("max_memory"),
                strip_rows=args.get("strip_rows"))
-wall = time.perf_counter() - t
+wall, cpu = time.perf_counter() - t, time.process_time() - c
 np.save(args["out"], disp)
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-print(json.dumps({"before_mib": before, "peak_rss_mib": peak, "wall_s": wall}))
+peak = status("VmHWM") if reset else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(json.dumps({"before_mib": before, "peak_rss_mib": peak, "wall_s": wall, "cpu_s": cpu}))
 """
 
 
@@ -114,15 +136,16 @@ def section_ratio(a) -> None:
     print(f"\n== peak memory at {a.size[0]}x{a.size[1]}: baseline path vs lean path ({a.iters} iterations, "
           f"{a.threads} threads, float32)")
     print(f"  {'model':14s} {'config':9s} {'peak RSS':>10s} {'working':>10s} {'peak ratio':>11s} {'working ratio':>14s}"
-          f" {'max |diff|':>11s}")
+          f" {'max |diff|':>11s} {'time':>13s}")
     for layout in a.layouts:
-        base = measure(layout=layout, size=a.size, iters=a.iters, threads=a.threads, config="baseline")
-        lean = measure(layout=layout, size=a.size, iters=a.iters, threads=a.threads, config="lean")
-        diff = float(np.abs(lean["disp"] - base["disp"]).max())
-        for name, r in (("baseline", base), ("lean", lean)):
+        rows = [(c, measure(layout=layout, size=a.size, iters=a.iters, threads=a.threads, config=c))
+                for c in ("baseline", "lean", "lean+heap")]
+        base = rows[0][1]
+        for name, r in rows:
+            diff = float(np.abs(r["disp"] - base["disp"]).max())
             print(f"  {layout:14s} {name:9s} {r['peak_rss_mib']:8.0f} M {r['working_mib']:8.0f} M "
                   f"{r['peak_rss_mib'] / base['peak_rss_mib']:10.2f}x {r['working_mib'] / base['working_mib']:13.2f}x"
-                  f" {diff if name == 'lean' else 0.0:11.2e}")
+                  f" {diff:11.2e} {r['cpu_s']:7.1f} s CPU")
 
 
 def section_sizes(a) -> None:
@@ -130,7 +153,7 @@ def section_sizes(a) -> None:
     print(f"  {'model':14s} {'size':>10s} {'Mpx':>6s} {'peak RSS':>10s} {'working':>10s} {'MiB/Mpx':>8s} {'s':>7s}")
     for layout in a.layouts:
         for size in a.sizes:
-            r = measure(layout=layout, size=size, iters=a.iters, threads=a.threads, config="lean")
+            r = measure(layout=layout, size=size, iters=a.iters, threads=a.threads, config="lean+heap")
             print(f"  {layout:14s} {size[0]:>4d}x{size[1]:<5d} {_mpx(size):6.2f} {r['peak_rss_mib']:8.0f} M "
                   f"{r['working_mib']:8.0f} M {r['working_mib'] / _mpx(size):8.0f} {r['wall_s']:7.1f}")
 
@@ -141,9 +164,9 @@ def section_budget(a) -> None:
     budget = parse_memory(a.budget)
     layout = a.layouts[0]
     print(f"\n== {layout} at {a.big[0]}x{a.big[1]} ({a.iters} iterations): one pass vs max_memory={a.budget}")
-    rows = [("one pass", measure(layout=layout, size=a.big, iters=a.iters, threads=a.threads, config="lean")),
+    rows = [("one pass", measure(layout=layout, size=a.big, iters=a.iters, threads=a.threads, config="lean+heap")),
             (f"max_memory {a.budget}", measure(layout=layout, size=a.big, iters=a.iters, threads=a.threads,
-                                               config="lean", max_memory=budget))]
+                                               config="lean+heap", max_memory=budget))]
     if a.baseline_big:
         rows.insert(0, ("baseline", measure(layout=layout, size=a.big, iters=a.iters, threads=a.threads,
                                             config="baseline")))
@@ -169,8 +192,8 @@ def section_strips(a) -> None:
         scene = render_rich_pair(h, w, seed=8_000_000 + seed, max_disp=float(np.random.default_rng(seed).uniform(48, 200)))
         path = tempfile.NamedTemporaryFile(suffix=".npz", delete=False).name
         np.savez(path, left=scene["left"], right=scene["right"], disp=np.where(scene["valid"], scene["disp"], np.nan))
-        one = measure(layout="default", size=(h, w), iters=None, threads=a.threads, config="lean", scene=path)
-        tiled = measure(layout="default", size=(h, w), iters=None, threads=a.threads, config="lean", scene=path,
+        one = measure(layout="default", size=(h, w), iters=None, threads=a.threads, config="lean+heap", scene=path)
+        tiled = measure(layout="default", size=(h, w), iters=None, threads=a.threads, config="lean+heap", scene=path,
                         strip_rows=a.strip_rows)
         os.remove(path)
         gt, valid = scene["disp"], scene["valid"]

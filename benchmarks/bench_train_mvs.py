@@ -25,7 +25,7 @@ import shutil
 import sys
 import time
 
-DEFAULT_STEPS = 1000
+DEFAULT_STEPS = 2000  # the recipe length; it beat plane-sweep from step 1332 on in the run of the README
 
 
 def main() -> int:

@@ -111,17 +111,20 @@ def test_default_model_in_strips_stays_close_to_one_pass(run, sample):
 
 
 def test_memory_budget_picks_the_tallest_strip_that_fits(default_model):
+    from monsterpp.tiling import FIXED_BYTES
+
     h, w = 800, 2560
     full = estimate_bytes(default_model, h, w)
-    weights = sum(t.numel() * t.element_size() for t in default_model.state_dict().values())
-    assert full > weights and estimate_bytes(default_model, 2 * h, w) - weights == pytest.approx(2 * (full - weights), rel=1e-6)
+    fixed = FIXED_BYTES + sum(t.numel() * t.element_size() for t in default_model.state_dict().values())
+    # fixed part + a part linear in the pixels
+    assert full > fixed and estimate_bytes(default_model, 2 * h, w) - fixed == pytest.approx(2 * (full - fixed), rel=1e-6)
     assert strip_rows_for_budget(default_model, h, w, full) is None  # fits: one pass
-    budget = (full + weights) // 2
+    budget = (full + fixed) // 2
     rows = strip_rows_for_budget(default_model, h, w, budget)
     assert rows % 32 == 0 and MIN_STRIP_ROWS <= rows < h
     assert estimate_bytes(default_model, rows, w) <= budget < estimate_bytes(default_model, rows + 32, w)
     with pytest.raises(InputError, match="too small for this model at width 2560"):
-        strip_rows_for_budget(default_model, h, w, weights + 1000)
+        strip_rows_for_budget(default_model, h, w, fixed + 1000)
 
 
 def test_max_memory_runs_in_strips_and_a_generous_one_changes_nothing(default_model, run, sample):
@@ -185,3 +188,16 @@ def test_in_place_inference_blocks_compute_what_the_autograd_path_does(norm, act
     xg = x.clone().requires_grad_(True)
     block(xg).sum().backward()
     assert xg.grad is not None and bool(torch.isfinite(xg.grad).all())
+
+
+def test_heap_retention_setting_is_applied_once_where_glibc_has_it():
+    import sys
+
+    from monsterpp import hostmem
+
+    first = hostmem.limit_heap_retention()
+    assert hostmem.limit_heap_retention() is first
+    if sys.platform.startswith("linux"):
+        import platform
+
+        assert first is (platform.libc_ver()[0] == "glibc")

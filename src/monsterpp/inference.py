@@ -149,8 +149,9 @@ def predict(
             their values unchanged). Several times faster on CPUs with AMX; the disparity differs from
             float32 by a fraction of a pixel on average (README, "Speed and precision"). The result
             is float32 either way.
-        max_memory: a budget for the forward pass (bytes, or a string such as ``"8G"``/``"512M"``): the
-            model's weights plus its working memory, estimated by :func:`monsterpp.tiling.estimate_bytes`.
+        max_memory: a budget for the peak memory of the process (bytes, or a string such as ``"8G"``/
+            ``"512M"``): runtime, weights and working memory, as :func:`monsterpp.tiling.estimate_bytes`
+            estimates them from measured per-pixel figures.
             When the whole image would exceed it, the pair runs as overlapping full-width row strips
             (:mod:`monsterpp.tiling`; each strip keeps every epipolar line whole) whose height fits it.
             ``None``: the whole image in one pass.
@@ -204,6 +205,10 @@ def predict(
         channels_last_(model)
         lt, rt = (t.contiguous(memory_format=torch.channels_last) for t in (lt, rt))
     rows, strip_overlap = _strip_rows(model, lt, max_memory, strip_rows, strip_overlap)
+    if max_memory is not None:
+        from monsterpp.hostmem import limit_heap_retention
+
+        limit_heap_retention()  # a memory budget asked for: freed maps go back to the OS at once
 
     def run(left_t: torch.Tensor, right_t: torch.Tensor, init: Optional[torch.Tensor]):
         kw = {} if init is None else {"init_disp": init}
