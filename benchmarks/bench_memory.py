@@ -13,11 +13,11 @@ Sections (``--sections``, default all):
 
 * ``ratio``: ``baseline`` (out-of-place batch norm and activations, volumes kept to the end, unfused
   GRU gates: the path before this work) vs ``lean`` (the model changes) vs ``lean+heap`` (plus
-  :func:`monsterpp.hostmem.limit_heap_retention`, which the command line applies) at ``--size``
+  :func:`monsterpp.hostmem.limit_heap_retention`, which a memory budget applies) at ``--size``
   (default 384x1248), per model, with the process CPU time of the forward.
-* ``sizes``: ``lean+heap`` at three sizes (``--sizes``), working memory per megapixel.
-* ``budget``: MonSter++ at ``--big`` (default 773x2560) in one pass and with ``max_memory=--budget``
-  (row strips), peak and working memory against the budget.
+* ``sizes``: ``lean`` at three sizes (``--sizes``), working memory per megapixel.
+* ``budget``: MonSter++ at ``--big`` (default 773x2560) in one pass (``lean``, ``lean+heap``) and with
+  ``max_memory=--budget`` (row strips), peak and working memory against the budget.
 * ``strips``: the shipped default model on generated scenes with ground truth (``--strip-size``) in one
   pass and in strips: mean |difference| and EPE of both.
 * ``--calibrate``: working bytes per pixel (slope between two heights at one width) per layout, the
@@ -56,7 +56,7 @@ if args["config"] == "baseline":
     ConvGRU.fused = False
     blocks.LEAN_INFERENCE = False
     AccuracyParts.release_volumes = False
-if args["config"] == "lean+heap":  # what the command line does (predict(max_memory=...) too)
+if args["config"] == "lean+heap":  # what predict(max_memory=...) and --max-memory do
     from monsterpp.hostmem import limit_heap_retention
     assert limit_heap_retention()
 if args["layout"] == "default":
@@ -153,7 +153,7 @@ def section_sizes(a) -> None:
     print(f"  {'model':14s} {'size':>10s} {'Mpx':>6s} {'peak RSS':>10s} {'working':>10s} {'MiB/Mpx':>8s} {'s':>7s}")
     for layout in a.layouts:
         for size in a.sizes:
-            r = measure(layout=layout, size=size, iters=a.iters, threads=a.threads, config="lean+heap")
+            r = measure(layout=layout, size=size, iters=a.iters, threads=a.threads, config="lean")
             print(f"  {layout:14s} {size[0]:>4d}x{size[1]:<5d} {_mpx(size):6.2f} {r['peak_rss_mib']:8.0f} M "
                   f"{r['working_mib']:8.0f} M {r['working_mib'] / _mpx(size):8.0f} {r['wall_s']:7.1f}")
 
@@ -164,7 +164,9 @@ def section_budget(a) -> None:
     budget = parse_memory(a.budget)
     layout = a.layouts[0]
     print(f"\n== {layout} at {a.big[0]}x{a.big[1]} ({a.iters} iterations): one pass vs max_memory={a.budget}")
-    rows = [("one pass", measure(layout=layout, size=a.big, iters=a.iters, threads=a.threads, config="lean+heap")),
+    rows = [("one pass", measure(layout=layout, size=a.big, iters=a.iters, threads=a.threads, config="lean")),
+            ("one pass, heap", measure(layout=layout, size=a.big, iters=a.iters, threads=a.threads,
+                                       config="lean+heap")),
             (f"max_memory {a.budget}", measure(layout=layout, size=a.big, iters=a.iters, threads=a.threads,
                                                config="lean+heap", max_memory=budget))]
     if a.baseline_big:

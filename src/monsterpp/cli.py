@@ -336,22 +336,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-#: Inference commands whose peak memory monsterpp.hostmem.limit_heap_retention lowers (not training,
-#: where the setting's page-fault cost would repeat every step for no gain in what fits).
-HEAP_LIMITED_COMMANDS = ("predict", "demo", "mvs", "evaluate")
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the command line; returns the exit status (argparse usage errors exit with 2 themselves)."""
     parser = build_parser()
     args, unknown = parser.parse_known_args(argv)
     if unknown and not getattr(args, "takes_any_arguments", False):
         parser.error(f"unrecognized arguments: {' '.join(unknown)}")
-    if argv is None and args.command in HEAP_LIMITED_COMMANDS:
-        # Our own process (not a caller's interpreter): let freed maps go back to the OS (monsterpp.hostmem).
-        from monsterpp.hostmem import limit_heap_retention
-
-        limit_heap_retention()
     try:
         return int(args.func(args) or 0)
     except (MonsterError, OSError, ValueError) as e:

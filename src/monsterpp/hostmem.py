@@ -4,13 +4,14 @@ PyTorch's CPU tensors come from the C allocator. glibc serves requests below its
 heap arenas and, by default, raises that threshold up to 32 MiB as large blocks are freed, so after the
 first few forward passes most intermediate maps (a 1/4-resolution feature map of a 384x1248 pair is
 10-20 MiB) live in arenas. Freed arena memory is reused but rarely returned, and the full-resolution
-maps of the refinement (over 32 MiB, always mmapped) cannot reuse it: measured at 384x1248 on the
-MonSter++ ViT-S, about 0.4 GiB of the forward's 1.6 GiB peak RSS was such freed-but-held memory
-(``benchmarks/bench_memory.py``, config ``lean`` vs ``lean+heap``).
+maps of the refinement (over 32 MiB, always mmapped) cannot reuse it.
 
-:func:`limit_heap_retention` fixes the threshold lower (1 MiB), so that large tensors are mmapped and go
-back to the OS when freed. It changes a process-wide allocator setting, so the library applies it only
-where asked: the ``monsterpp`` command line (predict, demo, mvs) and ``predict(..., max_memory=...)``.
+:func:`limit_heap_retention` fixes the threshold at 1 MiB, so that large tensors are mmapped and go back
+to the OS when freed. Measured with ``benchmarks/bench_memory.py`` (MonSter++ ViT-S, 384x1248, 2
+threads): peak RSS 1633 -> 1232 MiB (x0.75), but about 35 % more CPU time, for the page faults of every
+fresh mapping (thresholds of 4 / 8 / 12 / 16 MiB: peak 1292 / 1360 / 1323 / 1454 MiB, CPU time
++33 / +23 / +17 / +3 %). It is a process-wide trade of speed for memory, so the library applies it only
+where a memory budget is asked for: ``predict(..., max_memory=...)`` and ``--max-memory``.
 Other platforms and C libraries: a no-op.
 """
 
