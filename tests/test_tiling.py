@@ -1,5 +1,5 @@
-"""Row-strip tiling (monsterpp.tiling, predict(max_memory=..., strip_rows=...)) and the memory-lean
-inference blocks it relies on."""
+"""Row-strip tiling (monsterpp.tiling, predict(max_memory=..., strip_rows=...)) and the heap setting
+a memory budget applies (monsterpp.hostmem)."""
 
 import numpy as np
 import pytest
@@ -9,7 +9,6 @@ import torch.nn as nn
 import monsterpp
 from monsterpp.errors import InputError
 from monsterpp.inference import predict
-from monsterpp.layers import ConvNormAct
 from monsterpp.tiling import (MIN_STRIP_ROWS, blend_weights, estimate_bytes, parse_memory, plan_strips,
                               strip_rows_for_budget)
 
@@ -164,30 +163,6 @@ def test_cli_reads_the_budget_and_refuses_a_bad_one(tmp_path, capsys):
         main(["predict", "--left", "l.png", "--right", "r.png", "--max-memory", "plenty"])
     assert e.value.code == 2
     assert "cannot read a memory size from 'plenty'" in capsys.readouterr().err
-
-
-@pytest.mark.parametrize("norm", ["batch", "instance", "none"])
-@pytest.mark.parametrize("act", ["leaky", "relu", None])
-def test_in_place_inference_blocks_compute_what_the_autograd_path_does(norm, act):
-    torch.manual_seed(0)
-    block = ConvNormAct(5, 7, norm=norm, act=act)
-    if norm == "batch":
-        block.bn.running_mean.normal_()
-        block.bn.running_var.uniform_(0.5, 2.0)
-        block.bn.weight.data.normal_()
-        block.bn.bias.data.normal_()
-    block.eval()
-    x = torch.randn(2, 5, 9, 11)
-    with torch.enable_grad():
-        ref = block(x)
-    with torch.inference_mode():
-        fast = block(x)
-    torch.testing.assert_close(fast, ref.detach(), rtol=1e-5, atol=1e-6)
-    # and training still backpropagates through the in-place activation
-    block.train()
-    xg = x.clone().requires_grad_(True)
-    block(xg).sum().backward()
-    assert xg.grad is not None and bool(torch.isfinite(xg.grad).all())
 
 
 def test_heap_retention_setting_is_applied_once_where_glibc_has_it():

@@ -60,7 +60,7 @@ class ConvNormAct(nn.Module):
         self.act = act
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = self.conv(x)
+        x = conv_forward(self.conv, x)
         if self.norm_kind == "batch":
             x = _batch_norm(self.bn, x)
         elif self.norm_kind == "instance":
@@ -83,6 +83,31 @@ def lean_inference() -> bool:
     """No autograd and no graph capture: where an in-place rewrite of a fresh tensor is invisible."""
     return (LEAN_INFERENCE and not torch.is_grad_enabled() and not torch.jit.is_tracing()
             and not torch.onnx.is_in_onnx_export())
+
+
+def _autocast_on(device_type: str) -> bool:
+    try:
+        return torch.is_autocast_enabled(device_type)
+    except TypeError:  # torch < 2.4
+        return torch.is_autocast_cpu_enabled() if device_type == "cpu" else torch.is_autocast_enabled()
+
+
+def conv_forward(conv: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """``conv(x)``, with oneDNN's kernel for float32 3-D convolutions on CPU in inference.
+
+    PyTorch sends a convolution to its fallback (im2col) kernel when ``N*C*D*H <= 20480`` and the kernel
+    is at most 3x3: a size rule written for 4-D inputs, which for volumes counts four of the five
+    dimensions, so every 3x3x3 convolution of the coarse hourglass levels (e.g. 16 channels x 24
+    disparities x 48 rows) takes it, 7-10x slower than oneDNN on this project's CPU
+    (``benchmarks/bench_speed.py``). Results agree to float32 rounding (~3e-6 here).
+    """
+    if (type(conv) is nn.Conv3d and x.device.type == "cpu" and x.dtype == torch.float32
+            and conv.weight.dtype == torch.float32 and conv.padding_mode == "zeros"
+            and isinstance(conv.padding, tuple) and lean_inference() and not _autocast_on("cpu")
+            and torch.backends.mkldnn.is_available() and torch.backends.mkldnn.enabled):
+        return torch.mkldnn_convolution(x.contiguous(), conv.weight, conv.bias, conv.padding, conv.stride,
+                                        conv.dilation, conv.groups)
+    return conv(x)
 
 
 def _batch_norm(bn: nn.modules.batchnorm._BatchNorm, x: torch.Tensor) -> torch.Tensor:

@@ -21,6 +21,7 @@ import torch.nn.functional as F
 
 from ..config import MonsterConfig
 from ..layers import ConvNormAct, FeatureAttention, freeze_batchnorm
+from ..layers.blocks import conv_forward
 from ..mono import MonoBranch
 from ..refine import DualMotionEncoder, MotionEncoder, MultiLevelUpdateBlock, ResidualRefinement
 from ..volume import Hourglass
@@ -197,7 +198,7 @@ class AccuracyParts(nn.Module):
             return geo_volume, None
         # float32 softmax: under bf16 autocast the distribution over hundreds of hypotheses loses
         # the precision the regression needs (see ConvexUpsampler).
-        prob = F.softmax(self.classifier(geo_volume).squeeze(1).float(), dim=1)
+        prob = F.softmax(conv_forward(self.classifier, geo_volume).squeeze(1).float(), dim=1)
         return geo_volume, prob
 
     def context(self, enc: Encoded) -> Tuple[List[torch.Tensor], List[List[torch.Tensor]]]:
