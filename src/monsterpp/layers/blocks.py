@@ -74,8 +74,9 @@ class ConvNormAct(nn.Module):
         return x
 
 
-#: In-place batch norm in inference (see :func:`_batch_norm`); ``False`` restores the out-of-place
-#: path (``benchmarks/bench_memory.py --configs baseline`` measures the difference).
+#: The inference-only fast paths: in-place batch norm (:func:`_batch_norm`), oneDNN 3-D convolutions
+#: (:func:`conv_forward`) and the refinement's in-place blend. ``False`` restores the ordinary modules
+#: everywhere (the "baseline" of ``benchmarks/bench_speed.py`` and ``bench_memory.py``).
 LEAN_INFERENCE = True
 
 

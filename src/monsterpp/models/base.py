@@ -106,7 +106,7 @@ class AccuracyParts(nn.Module):
 
     variant = "monster"
     #: Free the volumes before the full-resolution stages in test mode (``IterationGeometry.release``);
-    #: ``False`` keeps them to the end as before (``benchmarks/bench_memory.py --configs baseline``).
+    #: ``False`` keeps them to the end as before (the "baseline" of ``benchmarks/bench_memory.py``).
     release_volumes = True
 
     def __init__(self, config: MonsterConfig) -> None:
