@@ -66,6 +66,17 @@ def test_strips_are_placed_and_blended_where_they_belong():
     assert whole.shape == (300, 200)
 
 
+def test_a_run_in_strips_says_so(caplog):
+    img = np.zeros((256, 128, 3), np.uint8)
+    with caplog.at_level("INFO", logger="monsterpp"):
+        predict(RowLocal(), img, img, strip_rows=128)
+    assert "running 256x128 as 3 row strips of 128 rows (neighbours share at least 64)" in caplog.text
+    caplog.clear()
+    with caplog.at_level("INFO", logger="monsterpp"):
+        predict(RowLocal(), img, img)
+    assert "strips" not in caplog.text
+
+
 @pytest.fixture(scope="module")
 def default_model():
     from monsterpp.weights.hub import resolve_weights

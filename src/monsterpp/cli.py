@@ -336,12 +336,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_info_messages() -> None:
+    """The library's INFO log lines (e.g. that a pair runs in strips) as ``monsterpp: ...`` on stderr."""
+    import logging
+
+    logger = logging.getLogger("monsterpp")
+    if not logger.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("monsterpp: %(message)s"))
+        logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the command line; returns the exit status (argparse usage errors exit with 2 themselves)."""
     parser = build_parser()
     args, unknown = parser.parse_known_args(argv)
     if unknown and not getattr(args, "takes_any_arguments", False):
         parser.error(f"unrecognized arguments: {' '.join(unknown)}")
+    if argv is None:
+        _show_info_messages()
     try:
         return int(args.func(args) or 0)
     except (MonsterError, OSError, ValueError) as e:

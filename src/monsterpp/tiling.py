@@ -16,6 +16,7 @@ result is the untiled one exactly).
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import Callable, List, Optional, Sequence, Tuple
 
@@ -25,6 +26,8 @@ from monsterpp.errors import InputError
 
 __all__ = ["plan_strips", "blend_weights", "predict_in_strips", "estimate_bytes", "strip_rows_for_budget",
            "parse_memory", "MIN_STRIP_ROWS"]
+
+log = logging.getLogger(__name__)
 
 #: Rows of the smallest strip: the accuracy model's 1/32 features need two rows.
 MIN_STRIP_ROWS = 64
@@ -173,6 +176,8 @@ def predict_in_strips(run: Callable[..., Tuple[torch.Tensor, Optional[torch.Tens
     if len(strips) == 1:
         return run(left, right, init_disp)
     weights = blend_weights(strips, h)
+    log.info("running %dx%d as %d row strips of %d rows (neighbours share at least %d)", h, left.shape[-1],
+             len(strips), rows, overlap)
     disp = conf = None
     for (s, e), w in zip(strips, weights):
         d, c = run(left[..., s:e, :], right[..., s:e, :], None if init_disp is None else init_disp[..., s:e, :])
