@@ -135,8 +135,8 @@ DEFAULT_WEIGHTS = Release(
     "procedurally generated scenes only (monsterpp.data.scenes; no real benchmark image); see README 'Training'",
     "the embedded default: runs offline with no download; stored in float16, loaded as float32",
     repo_id=None, licence=APACHE_LICENCE, aliases=("default",),
-    sha256="ce9d813f07f08bff5d8f1940c1b74be4a1a0390faf425d4bd23a7043b9b7c4dd", size=21542220,
-    integrity="recorded when the file was committed (recipe tiny_stage1, step 4500, iters 6; "
+    sha256="fbbd95ef8bc0ebd3787ef99ca6213afec85eb403d36a2f561e116bce88dcd25e", size=21542220,
+    integrity="recorded when the file was committed (recipe tiny_stage1, step 6000 of 8000, iters 6; "
               "scripts/export_default_weights.py)",
 )
 
