@@ -7,7 +7,7 @@ import torch.nn as nn
 
 from monsterpp.layers import ConvNormAct
 from monsterpp.layers import blocks
-from monsterpp.layers.blocks import conv_forward
+from monsterpp.layers.blocks import Conv3d
 
 
 @pytest.mark.parametrize("norm", ["batch", "instance", "none"])
@@ -39,11 +39,14 @@ def test_in_place_inference_blocks_compute_what_the_autograd_path_does(norm, act
 @pytest.mark.parametrize("cin,cout,shape,stride", [(16, 16, (24, 48, 40), 1), (8, 8, (12, 24, 20), 2),
                                                    (32, 32, (6, 12, 10), 1)])
 def test_small_3d_convolutions_take_onednn_in_inference_with_the_same_result(cin, cout, shape, stride):
-    """These sizes are below PyTorch's N*C*D*H <= 20480 rule, where F.conv3d uses its slow kernel."""
+    """These sizes are below PyTorch's N*C*D*H <= 20480 rule, where nn.Conv3d uses its slow kernel."""
     torch.manual_seed(0)
-    conv = nn.Conv3d(cin, cout, 3, stride=stride, padding=1, bias=False)
+    conv = Conv3d(cin, cout, 3, stride=stride, padding=1, bias=False)
+    plain = nn.Conv3d(cin, cout, 3, stride=stride, padding=1, bias=False)
+    plain.load_state_dict(conv.state_dict())  # same parameters, same keys
     x = torch.randn(1, cin, *shape)
-    calls = []
+    calls, hooked = [], []
+    conv.register_forward_hook(lambda m, i, o: hooked.append(1))
     real = torch.mkldnn_convolution
 
     def spy(*a, **k):
@@ -53,26 +56,29 @@ def test_small_3d_convolutions_take_onednn_in_inference_with_the_same_result(cin
     torch.mkldnn_convolution = spy
     try:
         with torch.inference_mode():
-            fast = conv_forward(conv, x)
-        ref = conv(x).detach()
+            fast = conv(x)
+        ref = plain(x).detach()
         with torch.enable_grad():
-            trained = conv_forward(conv, x.requires_grad_(True))  # autograd: the ordinary module call
+            trained = conv(x.requires_grad_(True))  # autograd: the ordinary kernel
     finally:
         torch.mkldnn_convolution = real
     assert calls == [x.shape]  # only the inference call went to oneDNN directly
+    assert len(hooked) == 2  # still a module call: forward hooks fire
     torch.testing.assert_close(fast, ref, rtol=1e-5, atol=1e-5)
     assert trained.requires_grad and trained.shape == fast.shape
 
 
 def test_fast_paths_switch_off_together():
     torch.manual_seed(0)
-    conv = nn.Conv3d(4, 4, 3, padding=1, bias=False)
+    conv = Conv3d(4, 4, 3, padding=1, bias=False)
+    plain = nn.Conv3d(4, 4, 3, padding=1, bias=False)
+    plain.load_state_dict(conv.state_dict())
     x = torch.randn(1, 4, 6, 8, 8)
     old = blocks.LEAN_INFERENCE
     blocks.LEAN_INFERENCE = False
     try:
         with torch.inference_mode():
             assert not blocks.lean_inference()
-            torch.testing.assert_close(conv_forward(conv, x), conv(x), rtol=0, atol=0)
+            torch.testing.assert_close(conv(x), plain(x), rtol=0, atol=0)
     finally:
         blocks.LEAN_INFERENCE = old

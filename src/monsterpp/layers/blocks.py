@@ -41,7 +41,7 @@ class ConvNormAct(nn.Module):
     ) -> None:
         super().__init__()
         if is_3d:
-            conv_cls = nn.ConvTranspose3d if deconv else nn.Conv3d
+            conv_cls = nn.ConvTranspose3d if deconv else Conv3d
         else:
             conv_cls = nn.ConvTranspose2d if deconv else nn.Conv2d
         self.conv = conv_cls(
@@ -60,7 +60,7 @@ class ConvNormAct(nn.Module):
         self.act = act
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = conv_forward(self.conv, x)
+        x = self.conv(x)
         if self.norm_kind == "batch":
             x = _batch_norm(self.bn, x)
         elif self.norm_kind == "instance":
@@ -75,7 +75,7 @@ class ConvNormAct(nn.Module):
 
 
 #: The inference-only fast paths: in-place batch norm (:func:`_batch_norm`), oneDNN 3-D convolutions
-#: (:func:`conv_forward`) and the refinement's in-place blend. ``False`` restores the ordinary modules
+#: (:class:`Conv3d`) and the refinement's in-place blend. ``False`` restores the ordinary modules
 #: everywhere (the "baseline" of ``benchmarks/bench_speed.py`` and ``bench_memory.py``).
 LEAN_INFERENCE = True
 
@@ -93,22 +93,26 @@ def _autocast_on(device_type: str) -> bool:
         return torch.is_autocast_cpu_enabled() if device_type == "cpu" else torch.is_autocast_enabled()
 
 
-def conv_forward(conv: nn.Module, x: torch.Tensor) -> torch.Tensor:
-    """``conv(x)``, with oneDNN's kernel for float32 3-D convolutions on CPU in inference.
+class Conv3d(nn.Conv3d):
+    """``nn.Conv3d`` (same parameters and state-dict keys) whose float32 CPU inference uses oneDNN.
 
     PyTorch sends a convolution to its fallback (im2col) kernel when ``N*C*D*H <= 20480`` and the kernel
     is at most 3x3: a size rule written for 4-D inputs, which for volumes counts four of the five
     dimensions, so every 3x3x3 convolution of the coarse hourglass levels (e.g. 16 channels x 24
     disparities x 48 rows) takes it, 7-10x slower than oneDNN on this project's CPU
-    (``benchmarks/bench_speed.py``). Results agree to float32 rounding (~3e-6 here).
+    (``benchmarks/bench_speed.py``). Results agree to float32 rounding (~3e-6 here). Only with no
+    autograd, tracing or export (:func:`lean_inference`) and no autocast; the module is still called as
+    a module, so hooks see it.
     """
-    if (type(conv) is nn.Conv3d and x.device.type == "cpu" and x.dtype == torch.float32
-            and conv.weight.dtype == torch.float32 and conv.padding_mode == "zeros"
-            and isinstance(conv.padding, tuple) and lean_inference() and not _autocast_on("cpu")
-            and torch.backends.mkldnn.is_available() and torch.backends.mkldnn.enabled):
-        return torch.mkldnn_convolution(x.contiguous(), conv.weight, conv.bias, conv.padding, conv.stride,
-                                        conv.dilation, conv.groups)
-    return conv(x)
+
+    def _conv_forward(self, input: torch.Tensor, weight: torch.Tensor, bias: Optional[torch.Tensor]) -> torch.Tensor:
+        if (input.device.type == "cpu" and input.dtype == torch.float32 and weight.dtype == torch.float32
+                and self.padding_mode == "zeros" and isinstance(self.padding, tuple) and lean_inference()
+                and not _autocast_on("cpu") and torch.backends.mkldnn.is_available()
+                and torch.backends.mkldnn.enabled):
+            return torch.mkldnn_convolution(input.contiguous(), weight, bias, self.padding, self.stride,
+                                            self.dilation, self.groups)
+        return super()._conv_forward(input, weight, bias)
 
 
 def _batch_norm(bn: nn.modules.batchnorm._BatchNorm, x: torch.Tensor) -> torch.Tensor:

@@ -21,7 +21,7 @@ import torch.nn.functional as F
 
 from ..config import MonsterConfig
 from ..layers import ConvNormAct, FeatureAttention, freeze_batchnorm
-from ..layers.blocks import conv_forward
+from ..layers.blocks import Conv3d
 from ..mono import MonoBranch
 from ..refine import DualMotionEncoder, MotionEncoder, MultiLevelUpdateBlock, ResidualRefinement
 from ..volume import Hourglass
@@ -138,7 +138,7 @@ class AccuracyParts(nn.Module):
         self.volume_stem = ConvNormAct(8, 8, kernel_size=3, padding=1, is_3d=True)
         self.volume_att = FeatureAttention(8, match_dim)
         self.aggregation = Hourglass(8, feat_channels=fd[1:])
-        self.classifier = nn.Conv3d(8, 1, 3, 1, 1, bias=False)
+        self.classifier = Conv3d(8, 1, 3, 1, 1, bias=False)
 
         self.init_mask = nn.Sequential(
             ConvNormAct(match_dim, 24, kernel_size=3, padding=1, norm="instance"),
@@ -198,7 +198,7 @@ class AccuracyParts(nn.Module):
             return geo_volume, None
         # float32 softmax: under bf16 autocast the distribution over hundreds of hypotheses loses
         # the precision the regression needs (see ConvexUpsampler).
-        prob = F.softmax(conv_forward(self.classifier, geo_volume).squeeze(1).float(), dim=1)
+        prob = F.softmax(self.classifier(geo_volume).squeeze(1).float(), dim=1)
         return geo_volume, prob
 
     def context(self, enc: Encoded) -> Tuple[List[torch.Tensor], List[List[torch.Tensor]]]:

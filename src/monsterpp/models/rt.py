@@ -19,7 +19,7 @@ import torch.nn.functional as F
 from ..config import MonsterConfig
 from ..errors import InputError
 from ..layers import ConvNormAct, freeze_batchnorm, FeatureAttention, UpConcat
-from ..layers.blocks import conv_forward
+from ..layers.blocks import Conv3d
 from ..mono import MonoBranch, align_scale_shift
 from ..refine import CoarseToFineUpdateBlock, DualMotionEncoder, MultiLevelUpdateBlock, disp_warp
 from ..volume import (GeometryEncodingVolume, build_gwc_volume, build_local_gwc_volume, disparity_regression,
@@ -97,7 +97,7 @@ class RTMonSter(nn.Module):
         self.aggregations = nn.ModuleList(
             nn.Sequential(OrderedDict(conv1=ConvNormAct(8, 8, kernel_size=3, padding=1, is_3d=True)))
             for _ in range(3))
-        self.classifier = nn.Conv3d(8, 1, 3, 1, 1, bias=False)
+        self.classifier = Conv3d(8, 1, 3, 1, 1, bias=False)
 
         self.gru_stages = nn.ModuleList(CoarseToFineUpdateBlock(config.hidden_dims, config.corr_radius) for _ in range(3))
         geo4 = 9 * (2 * config.corr_radius[2] + 1)
@@ -199,7 +199,7 @@ class RTMonSter(nn.Module):
             geo_volume = self.aggregations[i](volume)
             if i == 0:
                 if init_disp is None or not test_mode or return_confidence:
-                    prob = F.softmax(conv_forward(self.classifier, geo_volume).squeeze(1).float(), dim=1)
+                    prob = F.softmax(self.classifier(geo_volume).squeeze(1).float(), dim=1)
                     regressed = disparity_regression(prob, d16)
                     if return_confidence:
                         vol_prob = prob
