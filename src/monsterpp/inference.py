@@ -18,6 +18,7 @@ import torch
 import torch.nn.functional as F
 
 from monsterpp.data.formats import PathLike, atomic_write, read_image
+from monsterpp import tiling
 from monsterpp.errors import InputError
 from monsterpp.precision import autocast, channels_last_, check_precision
 
@@ -204,7 +205,7 @@ def predict(
         # convolution) are channels-last.
         channels_last_(model)
         lt, rt = (t.contiguous(memory_format=torch.channels_last) for t in (lt, rt))
-    rows, strip_overlap = _strip_rows(model, lt, max_memory, strip_rows, strip_overlap)
+    rows, strip_overlap = tiling.resolve_strips(model, lt.shape, max_memory, strip_rows, strip_overlap)
     if max_memory is not None:
         from monsterpp.hostmem import limit_heap_retention
 
@@ -227,9 +228,7 @@ def predict(
             if rows is None:
                 out, conf = run(lt, rt, extra.get("init_disp"))
             else:
-                from monsterpp.tiling import predict_in_strips
-
-                out, conf = predict_in_strips(run, lt, rt, rows, strip_overlap, extra.get("init_disp"))
+                out, conf = tiling.predict_in_strips(run, lt, rt, rows, strip_overlap, extra.get("init_disp"))
     finally:
         model.train(was_training)
     expected = (lt.shape[0], 1) + padder.padded_shape
@@ -242,35 +241,6 @@ def predict(
         return disp if batched else disp[0]
     c = padder.unpad(conf)[:, 0].float().cpu().numpy()
     return (disp, c) if batched else (disp[0], c[0])
-
-
-def _strip_rows(model: torch.nn.Module, padded: torch.Tensor, max_memory: Optional[Union[int, str]],
-                strip_rows: Optional[int], overlap: Optional[int]) -> Tuple[Optional[int], int]:
-    """``(rows per strip or None for one whole-image pass, overlap)`` for this padded ``(B, 3, H, W)`` input."""
-    from monsterpp import tiling
-
-    if overlap is not None and (isinstance(overlap, bool) or not isinstance(overlap, (int, np.integer))
-                                or overlap < 0):
-        raise InputError(f"strip_overlap must be a non-negative number of rows, got {overlap!r}")
-    b, _, h, w = padded.shape
-    if strip_rows is not None:
-        if isinstance(strip_rows, bool) or not isinstance(strip_rows, (int, np.integer)) \
-                or strip_rows < tiling.MIN_STRIP_ROWS or strip_rows % 32:
-            raise InputError(f"strip_rows must be a multiple of 32 and at least {tiling.MIN_STRIP_ROWS}, "
-                             f"got {strip_rows!r}")
-        if overlap is None:
-            overlap = min(tiling.DEFAULT_OVERLAP, int(strip_rows) // 2)
-        if overlap >= strip_rows:
-            raise InputError(f"strip_overlap ({overlap}) must be smaller than strip_rows ({strip_rows})")
-        return (None if strip_rows >= h else int(strip_rows)), int(overlap)
-    overlap = tiling.DEFAULT_OVERLAP if overlap is None else int(overlap)
-    if max_memory is None:
-        return None, overlap
-    budget = tiling.parse_memory(max_memory) if isinstance(max_memory, str) else max_memory
-    if isinstance(budget, bool) or not isinstance(budget, (int, float, np.integer, np.floating)) \
-            or not np.isfinite(budget) or budget <= 0:
-        raise InputError(f"max_memory must be a positive number of bytes or a size such as '8G', got {max_memory!r}")
-    return tiling.strip_rows_for_budget(model, h, w, int(budget), batch=b, overlap=overlap), overlap
 
 
 def _lr_factor(model: torch.nn.Module, left: torch.Tensor, right: torch.Tensor, disp_left: torch.Tensor,

@@ -18,14 +18,15 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import Callable, List, Optional, Sequence, Tuple
+from typing import Callable, List, Optional, Sequence, Tuple, Union
 
+import numpy as np
 import torch
 
 from monsterpp.errors import InputError
 
 __all__ = ["plan_strips", "blend_weights", "predict_in_strips", "estimate_bytes", "strip_rows_for_budget",
-           "parse_memory", "MIN_STRIP_ROWS"]
+           "resolve_strips", "parse_memory", "MIN_STRIP_ROWS"]
 
 log = logging.getLogger(__name__)
 
@@ -81,19 +82,25 @@ def _model_key(model: torch.nn.Module) -> Tuple[str, str]:
     return str(getattr(cfg, "variant", "monster")), str(getattr(cfg, "encoder", "vitl"))
 
 
-def estimate_bytes(model: torch.nn.Module, height: int, width: int, batch: int = 1) -> int:
-    """Estimated peak memory (bytes) of a process running ``model`` on a ``batch x height x width``
-    input (padded size): the runtime and fixed working memory (:data:`FIXED_BYTES`), the model's
-    parameters and buffers, and the measured per-pixel working memory (:data:`BYTES_PER_PIXEL`; models
-    not in the table count as the largest encoder of their variant). Measured on CPU; on a GPU it is a
-    conservative figure for the device memory."""
+def _footprint(model: torch.nn.Module, width: int, batch: int) -> Tuple[int, float]:
+    """``(fixed bytes, bytes per input row)`` of the memory model behind :func:`estimate_bytes`."""
     variant, encoder = _model_key(model)
     table = {k[1]: v for k, v in BYTES_PER_PIXEL.items() if k[0] == variant} or {"": max(BYTES_PER_PIXEL.values())}
     per_px = table.get(encoder, max(table.values()))
     if variant == "monster":
         per_px += CORR_BYTES_PER_PIXEL_PER_COLUMN * width
     weights = sum(t.numel() * t.element_size() for t in list(model.parameters()) + list(model.buffers()))
-    return int(FIXED_BYTES + weights + batch * height * width * per_px)
+    return FIXED_BYTES + weights, batch * width * per_px
+
+
+def estimate_bytes(model: torch.nn.Module, height: int, width: int, batch: int = 1) -> int:
+    """Estimated peak memory (bytes) of a process running ``model`` on a ``batch x height x width``
+    input (padded size): the runtime and fixed working memory (:data:`FIXED_BYTES`), the model's
+    parameters and buffers, and the measured per-pixel working memory (:data:`BYTES_PER_PIXEL`; models
+    not in the table count as the largest encoder of their variant). Measured on CPU; on a GPU it is a
+    conservative figure for the device memory."""
+    fixed, per_row = _footprint(model, width, batch)
+    return int(fixed + height * per_row)
 
 
 def strip_rows_for_budget(model: torch.nn.Module, height: int, width: int, budget: int, batch: int = 1,
@@ -101,19 +108,53 @@ def strip_rows_for_budget(model: torch.nn.Module, height: int, width: int, budge
     """Rows per strip (a multiple of 32, at least :data:`MIN_STRIP_ROWS`) whose estimated peak fits
     ``budget`` bytes, or ``None`` when the whole ``height`` fits (no tiling needed). Raises
     :class:`InputError` when not even the smallest strip fits, naming what would."""
-    if estimate_bytes(model, height, width, batch) <= budget:
+    fixed, per_row = _footprint(model, width, batch)  # once: it sums the model's parameters
+
+    def estimate(rows: int) -> int:
+        return int(fixed + rows * per_row)
+
+    if estimate(height) <= budget:
         return None
     smallest = max(MIN_STRIP_ROWS, _round_up(overlap + 32, 32))
-    need = estimate_bytes(model, smallest, width, batch)
+    need = estimate(smallest)
     if need > budget:
         raise InputError(
             f"a memory budget of {budget / 2 ** 30:.2f} GiB is too small for this model at width {width}: "
             f"even a {smallest}-row strip needs about {need / 2 ** 30:.2f} GiB (weights included); "
             "raise --max-memory or use a smaller input")
     rows = smallest
-    while rows + 32 < height and estimate_bytes(model, rows + 32, width, batch) <= budget:
+    while rows + 32 < height and estimate(rows + 32) <= budget:
         rows += 32
     return rows
+
+
+def resolve_strips(model: torch.nn.Module, shape: Sequence[int], max_memory: Optional[Union[int, float, str]],
+                   strip_rows: Optional[int], overlap: Optional[int]) -> Tuple[Optional[int], int]:
+    """``(rows per strip, or None for one whole-image pass; overlap)`` for a padded ``(B, 3, H, W)`` input
+    and :func:`monsterpp.inference.predict`'s ``max_memory`` / ``strip_rows`` / ``strip_overlap``
+    arguments (validated here, with errors naming them)."""
+    if overlap is not None and (isinstance(overlap, bool) or not isinstance(overlap, (int, np.integer))
+                                or overlap < 0):
+        raise InputError(f"strip_overlap must be a non-negative number of rows, got {overlap!r}")
+    b, _, h, w = shape
+    if strip_rows is not None:
+        if isinstance(strip_rows, bool) or not isinstance(strip_rows, (int, np.integer)) \
+                or strip_rows < MIN_STRIP_ROWS or strip_rows % 32:
+            raise InputError(f"strip_rows must be a multiple of 32 and at least {MIN_STRIP_ROWS}, "
+                             f"got {strip_rows!r}")
+        if overlap is None:
+            overlap = min(DEFAULT_OVERLAP, int(strip_rows) // 2)
+        if overlap >= strip_rows:
+            raise InputError(f"strip_overlap ({overlap}) must be smaller than strip_rows ({strip_rows})")
+        return (None if strip_rows >= h else int(strip_rows)), int(overlap)
+    overlap = DEFAULT_OVERLAP if overlap is None else int(overlap)
+    if max_memory is None:
+        return None, overlap
+    budget = parse_memory(max_memory) if isinstance(max_memory, str) else max_memory
+    if isinstance(budget, bool) or not isinstance(budget, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(budget) or budget <= 0:
+        raise InputError(f"max_memory must be a positive number of bytes or a size such as '8G', got {max_memory!r}")
+    return strip_rows_for_budget(model, h, w, int(budget), batch=b, overlap=overlap), overlap
 
 
 def _round_up(v: int, m: int) -> int:
@@ -143,13 +184,11 @@ def blend_weights(strips: Sequence[Tuple[int, int]], height: int) -> List[torch.
     for i, (s, e) in enumerate(strips):
         w = torch.ones(e - s, dtype=torch.float64)
         if i > 0:  # ramp up across the rows shared with the previous strip
-            ps, pe = strips[i - 1]
-            n = pe - s
+            n = strips[i - 1][1] - s
             if n > 0:
                 w[:n] = torch.arange(1, n + 1, dtype=torch.float64) / (n + 1)
-        if i + 1 < len(strips):
-            ns, ne = strips[i + 1]
-            n = e - ns
+        if i + 1 < len(strips):  # and down across those shared with the next
+            n = e - strips[i + 1][0]
             if n > 0:
                 w[e - s - n:] = torch.minimum(w[e - s - n:], torch.arange(n, 0, -1, dtype=torch.float64) / (n + 1))
         ws.append(w)
