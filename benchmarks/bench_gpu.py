@@ -17,10 +17,8 @@ small ``--sizes`` smoke-tests it.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -75,8 +73,7 @@ def run_one(model, left, right, iters, precision, device, warmup, repeats):
 
 
 def main(argv=None) -> int:
-    import monsterpp
-    from parity_weights import official_state_dict
+    from parity_weights import parity_model
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=_sizes, default=_sizes("384x1248,773x2560"))
@@ -98,9 +95,7 @@ def main(argv=None) -> int:
     name = torch.cuda.get_device_name() if device.type == "cuda" else "cpu"
     print(f"bench_gpu on {name}, batch {args.batch}, compile={args.compile}", flush=True)
     for key in args.models.split(","):
-        path = os.path.join(tempfile.mkdtemp(), "w.pth")
-        torch.save(official_state_dict(LAYOUTS[key], 0), path)
-        model = monsterpp.load_model(path, device=device)
+        model = parity_model(LAYOUTS[key], 0).to(device)
         if args.compile:
             model = torch.compile(model)
         iters = args.iters if key == "monster" else 4

@@ -42,7 +42,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 _CHILD = r"""
-import json, os, resource, sys, tempfile, time
+import json, os, resource, sys, time
 import numpy as np, torch
 args = json.loads(sys.argv[1])
 torch.set_num_threads(args["threads"])
@@ -63,11 +63,8 @@ if args["layout"] == "default":
     from monsterpp.weights.hub import resolve_weights
     model = monsterpp.load_model(resolve_weights("monsterpp_tiny"))
 else:
-    from parity_weights import official_state_dict
-    path = os.path.join(tempfile.mkdtemp(), "w.pth")
-    torch.save(official_state_dict(args["layout"], 0), path)
-    model = monsterpp.load_model(path)
-    os.remove(path)
+    from parity_weights import parity_model
+    model = parity_model(args["layout"], 0)
 h, w = args["size"]
 if args.get("scene"):
     left, right, gt = (np.load(args["scene"])[k] for k in ("left", "right", "disp"))

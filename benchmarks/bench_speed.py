@@ -35,7 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 _CHILD = r"""
-import json, os, resource, sys, tempfile, time
+import json, os, resource, sys, time
 import numpy as np, torch
 args = json.loads(sys.argv[1])
 torch.set_num_threads(args["threads"])
@@ -43,15 +43,12 @@ sys.path.insert(0, os.path.join(args["root"], "tests"))
 import monsterpp
 from monsterpp.inference import predict
 from monsterpp.layers import ConvGRU
-from parity_weights import official_state_dict
+from parity_weights import parity_model
 from monsterpp.layers import blocks
 from monsterpp.models.base import AccuracyParts
 lean = args["config"] != "baseline"
 ConvGRU.fused = blocks.LEAN_INFERENCE = AccuracyParts.release_volumes = lean
-path = os.path.join(tempfile.mkdtemp(), "w.pth")
-torch.save(official_state_dict(args["layout"], 0), path)
-model = monsterpp.load_model(path)
-os.remove(path)
+model = parity_model(args["layout"], 0)
 h, w = args["size"]
 rng = np.random.default_rng(0)
 left = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)

@@ -47,3 +47,14 @@ def param(key: str, shape: Sequence[int], seed: int) -> torch.Tensor:
 def official_state_dict(layout_name: str, seed: int) -> Dict[str, torch.Tensor]:
     """The official-named state dict the golden runs used for ``layout_name`` and ``seed``."""
     return {k: param(k, s, seed) for k, s, _ in load_layout(layout_name)}
+
+
+def parity_model(layout_name: str, seed: int = 0, **overrides) -> torch.nn.Module:
+    """The model ``monsterpp.load_model`` builds from a file holding :func:`official_state_dict`
+    (``overrides`` such as ``max_disp`` as for ``load_model``), in eval mode, without the file."""
+    from monsterpp.checkpoints import build_model, infer_config, load_state_dict_into
+
+    sd = official_state_dict(layout_name, seed)
+    model = build_model(infer_config(sd, **overrides))
+    load_state_dict_into(model, sd, source=f"parity weights {layout_name} (seed {seed})")
+    return model.eval()

@@ -7,13 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-import monsterpp
 from monsterpp import cli
 from monsterpp.errors import InputError
 from monsterpp.inference import predict
 from monsterpp.layers import ConvGRU
 from monsterpp.precision import autocast, channels_last_, check_precision
-from parity_weights import DATA, official_state_dict
+from parity_weights import DATA, parity_model
 
 # Measured on the golden inputs with the parity weights (README, "Speed and precision"): mean |bf16 - fp32|
 # 0.042 px (max 0.18) for RT, 0.119 px (max 0.67) for MonSter++ ViT-S (mean disparities 79 and 142 px);
@@ -21,17 +20,15 @@ from parity_weights import DATA, official_state_dict
 BOUNDS = {"rt_vits_128x256": (0.08, 0.5), "monster_vits_128x256": (0.15, 1.0)}
 
 
-def _model(case: str, tmp_path):
+def _model(case: str):
     g = np.load(DATA / f"{case}.npz")
     layout = f"{'rt' if str(g['variant']) == 'rt' else 'monster'}_{str(g['encoder'])}"
-    path = tmp_path / "w.pth"
-    torch.save(official_state_dict(layout, int(g["seed"])), path)
-    return g, monsterpp.load_model(path, max_disp=int(g["max_disp"]))
+    return g, parity_model(layout, int(g["seed"]), max_disp=int(g["max_disp"]))
 
 
 @pytest.mark.parametrize("case", sorted(BOUNDS))
-def test_bf16_close_to_fp32_on_golden_inputs(case, tmp_path):
-    g, model = _model(case, tmp_path)
+def test_bf16_close_to_fp32_on_golden_inputs(case):
+    g, model = _model(case)
     iters = int(g["iters"])
     fp32 = predict(model, g["left"], g["right"], iters=iters)
     bf16 = predict(model, g["left"], g["right"], iters=iters, precision="bf16")
