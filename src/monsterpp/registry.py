@@ -135,9 +135,9 @@ DEFAULT_WEIGHTS = Release(
     "procedurally generated scenes only (monsterpp.data.scenes; no real benchmark image); see README 'Training'",
     "the embedded default: runs offline with no download; stored in float16, loaded as float32",
     repo_id=None, licence=APACHE_LICENCE, aliases=("default",),
-    sha256="fbbd95ef8bc0ebd3787ef99ca6213afec85eb403d36a2f561e116bce88dcd25e", size=21542220,
-    integrity="recorded when the file was committed (recipe tiny_stage1, step 6000 of 8000, iters 6; "
-              "scripts/export_default_weights.py)",
+    sha256="fabab1cd5fa0b3ca896c52ffa09714ca21b1eca1891d2acc0480459749a60fcc", size=21541820,
+    integrity="recorded when the file was committed (recipe tiny_stage1, 8000 steps, then tiny with "
+              "train.max_steps=500; iters 6; scripts/export_default_weights.py)",
 )
 
 
