@@ -330,9 +330,9 @@ RECIPES["tiny_stage1"] = _r(_TINY,
     optim={"lr": 4e-4}, train={"max_steps": 8000})
 RECIPES["tiny"] = _r(_TINY,
     description="monsterpp_tiny stage 2 (the shipped default): from tiny_stage1, larger crops (224x448) and "
-                "disparities up to 320 px, renders 256-384 x 448-768; 500 steps (~40 min on 2 CPU cores; "
-                "a longer schedule, e.g. train.max_steps=3000, is untried)",
+                "disparities up to 320 px, renders 256-384 x 448-768; 1400 steps (~2 h on 2 CPU cores; "
+                "500 steps, the file shipped before, scored worse on the validation scenes)",
     model={"init": "runs/tiny_stage1/model.safetensors", "max_disp": 320},
     data={"train": [_rich(200000, 2, (256, 384), (448, 768), (16, 320))]},
     augment={"crop_size": [224, 448]},
-    optim={"lr": 1.5e-4}, train={"max_steps": 500, "seed": 2027})
+    optim={"lr": 1.5e-4}, train={"max_steps": 1400, "seed": 2027})
