@@ -112,15 +112,19 @@ def main() -> int:
         left = (np.random.default_rng(0).random((384, 1248, 3)) * 255).astype(np.uint8)
         right = np.roll(left, -20, axis=1)
         predict(model, left[:128, :256], right[:128, :256], iters=args.iters)   # warm-up
-        t = time.perf_counter()
-        predict(model, left, right, iters=args.iters)
-        t_model = time.perf_counter() - t
+        # The median of three passes: one pass on a shared 2-core machine varied by +-30 % between runs.
+        def median_time(fn) -> float:
+            times = []
+            for _ in range(3):
+                t = time.perf_counter()
+                fn()
+                times.append(time.perf_counter() - t)
+            return float(np.median(times))
+        t_model = median_time(lambda: predict(model, left, right, iters=args.iters))
         sgbm = SGBMPredictor(192)
-        t = time.perf_counter()
-        sgbm(left, right)
-        t_sgbm = time.perf_counter() - t
-        print(f"CPU time at 384x1248 ({args.threads} threads): model {t_model:.2f} s, SGBM {t_sgbm:.2f} s "
-              f"(model / SGBM = {t_model / t_sgbm:.1f}x)")
+        t_sgbm = median_time(lambda: sgbm(left, right))
+        print(f"CPU time at 384x1248 ({args.threads} threads, median of 3): model {t_model:.2f} s, "
+              f"SGBM {t_sgbm:.2f} s (model / SGBM = {t_model / t_sgbm:.1f}x)")
     return 0
 
 
