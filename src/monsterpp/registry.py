@@ -135,9 +135,9 @@ DEFAULT_WEIGHTS = Release(
     "procedurally generated scenes only (monsterpp.data.scenes; no real benchmark image); see README 'Training'",
     "the embedded default: runs offline with no download; stored in float16, loaded as float32",
     repo_id=None, licence=APACHE_LICENCE, aliases=("default",),
-    sha256="5d45ff70b4c314b8fa29a6c2b1d8500a5003a24df7898c115398e7a1d22ac8d7", size=21541820,
-    integrity="recorded when the file was committed (recipe tiny_stage1, 8000 steps, then tiny, 1400 "
-              "steps; iters 6; scripts/export_default_weights.py)",
+    sha256="26af55d6b2d6dfe5db92b914616248094c1cc2e11a0a91057ae73f17032b5736", size=21541820,
+    integrity="recorded when the file was committed (recipes tiny_stage1, 8000 steps; tiny_stage2, 1400 "
+              "steps; tiny, 1200 steps; iters 6; scripts/export_default_weights.py)",
 )
 
 
