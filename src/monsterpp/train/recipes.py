@@ -328,19 +328,23 @@ RECIPES["tiny_stage1"] = _r(_TINY,
     data={"train": [_rich(200000, 1, (160, 288), (288, 576), (12, 256))]},
     augment={"crop_size": [128, 256]},
     optim={"lr": 4e-4}, train={"max_steps": 8000})
-RECIPES["tiny_stage2"] = _r(_TINY,
-    description="monsterpp_tiny stage 2: from tiny_stage1, larger crops (224x448) and disparities up to 320 px, "
-                "renders 256-384 x 448-768; 1400 steps (~2 h on 2 CPU cores)",
-    model={"init": "runs/tiny_stage1/model.safetensors", "max_disp": 320},
-    data={"train": [_rich(200000, 2, (256, 384), (448, 768), (16, 320))]},
-    augment={"crop_size": [224, 448]},
-    optim={"lr": 1.5e-4}, train={"max_steps": 1400, "seed": 2027})
+
+
+def _tiny_large(description: str, init: str, data_seed: int, min_disp: int, lr: float, steps: int,
+                seed: int) -> Dict[str, Any]:
+    """A later tiny stage: renders 256-384 x 448-768 cropped to 224x448, disparities min_disp-320 px."""
+    return _r(_TINY, description=description, model={"init": init, "max_disp": 320},
+              data={"train": [_rich(200000, data_seed, (256, 384), (448, 768), (min_disp, 320))]},
+              augment={"crop_size": [224, 448]}, optim={"lr": lr}, train={"max_steps": steps, "seed": seed})
+
+
+RECIPES["tiny_stage2"] = _tiny_large(
+    "monsterpp_tiny stage 2: from tiny_stage1, larger crops (224x448) and disparities up to 320 px, "
+    "renders 256-384 x 448-768; 1400 steps (~2 h on 2 CPU cores)",
+    "runs/tiny_stage1/model.safetensors", data_seed=2, min_disp=16, lr=1.5e-4, steps=1400, seed=2027)
 # A warm restart (a fresh one-cycle schedule) on new scenes beat running stage 2 on: validation mean EPE
 # 1.51 -> 1.45 px for 1.6 h more; the wider disparity range (from 8 px) covers small, near views too.
-RECIPES["tiny"] = _r(_TINY,
-    description="monsterpp_tiny stage 3 (the shipped default): a warm restart from tiny_stage2 on new scenes "
-                "(data seed 3), disparities 8-320 px, lr 1e-4, 1200 steps (~1.6 h on 2 CPU cores)",
-    model={"init": "runs/tiny_stage2/model.safetensors", "max_disp": 320},
-    data={"train": [_rich(200000, 3, (256, 384), (448, 768), (8, 320))]},
-    augment={"crop_size": [224, 448]},
-    optim={"lr": 1e-4}, train={"max_steps": 1200, "seed": 2028})
+RECIPES["tiny"] = _tiny_large(
+    "monsterpp_tiny stage 3 (the shipped default): a warm restart from tiny_stage2 on new scenes "
+    "(data seed 3), disparities 8-320 px, lr 1e-4, 1200 steps (~1.6 h on 2 CPU cores)",
+    "runs/tiny_stage2/model.safetensors", data_seed=3, min_disp=8, lr=1e-4, steps=1200, seed=2028)
