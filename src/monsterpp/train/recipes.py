@@ -342,8 +342,9 @@ RECIPES["tiny_stage2"] = _tiny_large(
     "monsterpp_tiny stage 2: from tiny_stage1, larger crops (224x448) and disparities up to 320 px, "
     "renders 256-384 x 448-768; 1400 steps (~2 h on 2 CPU cores)",
     "runs/tiny_stage1/model.safetensors", data_seed=2, min_disp=16, lr=1.5e-4, steps=1400, seed=2027)
-# A warm restart (a fresh one-cycle schedule) on new scenes beat running stage 2 on: validation mean EPE
-# 1.51 -> 1.45 px for 1.6 h more; the wider disparity range (from 8 px) covers small, near views too.
+# Stage 3 is a warm restart (a fresh one-cycle schedule) on new scenes: validation mean EPE 1.51 -> 1.45 px
+# for 1.6 h more (running stage 2 longer instead is untried). Its disparities start at 8 px to include
+# small, near views; the 128x256 confidence benchmark's EPE did not improve with it (1.55 -> 1.59 px).
 RECIPES["tiny"] = _tiny_large(
     "monsterpp_tiny stage 3 (the shipped default): a warm restart from tiny_stage2 on new scenes "
     "(data seed 3), disparities 8-320 px, lr 1e-4, 1200 steps (~1.6 h on 2 CPU cores)",
