@@ -1,7 +1,7 @@
 """What the trainer does differently for the MVS model: batch keys, loss, validation, images.
 
-The trainer itself is variant-agnostic; where a stereo run unpacks ``left``/``right``/``disp``, an
-MVS run (``model.name`` of variant ``"mvs"``) calls these. MVS batches hold ``images (B, N, 3, H, W)``,
+The trainer itself is variant-agnostic: a stereo run calls :mod:`monsterpp.train.stereo`, an MVS run
+(``model.name`` of variant ``"mvs"``) these. MVS batches hold ``images (B, N, 3, H, W)``,
 ``intrinsics (B, N, 3, 3)``, ``poses (B, N, 4, 4)``, ``depth_range (B, 2)``, ``depth (B, 1, H, W)``
 and ``valid (B, H, W)`` (see :func:`monsterpp.train.data.to_tensors`).
 """
@@ -86,9 +86,8 @@ def score_depth(pred: np.ndarray, sample: Mapping[str, torch.Tensor]) -> Optiona
 def validate(trainer: Any) -> Dict[str, float]:
     """Per-image depth metrics averaged over images (AFNet's protocol: GT within the sample's
     ``(d_min, d_max)``), each rank scoring a slice, sums all-reduced. Keys
-    ``val/<set>/{abs_rel,sq_rel,rmse,a1,images}``."""
+    ``val/<set>/{abs_rel,sq_rel,rmse,a1,images}``. The trainer has put the model in eval mode."""
     model, rank, world, device = trainer.model, trainer.rank, trainer.world, trainer.device
-    model.eval()
     out: Dict[str, float] = {}
     iters = int(trainer.cfg["val"]["iters"])
     for vs in trainer.val_sets:
@@ -105,9 +104,6 @@ def validate(trainer: Any) -> Dict[str, float]:
         for j, k in enumerate(VAL_METRICS):
             out[f"val/{vs.name}/{k}"] = acc[j].item() / n
         out[f"val/{vs.name}/images"] = acc[-1].item()
-    model.train()
-    from .trainer import freeze_batchnorm
-    freeze_batchnorm(model, str(trainer.cfg["train"]["freeze_bn"]))
     return out
 
 

@@ -10,7 +10,8 @@ What it does, following the official training scripts (facts, not code):
 * Gradient-norm clipping at 1.0; ``model.train()`` then BatchNorm2d layers in eval mode before
   every step (``train.freeze_bn``); bf16 autocast on CUDA (``train.precision``); on CPU fp32 unless
   ``train.cpu_precision=bf16`` (with ``train.channels_last``: fast on CPUs with AMX).
-* The loss of :mod:`monsterpp.train.losses` on every prediction of the training-mode forward.
+* The loss of :mod:`monsterpp.train.losses` on every prediction of the training-mode forward (the
+  variant-specific parts, batch keys, loss and validation, are in :mod:`.stereo` and :mod:`.mvs`).
 
 Distributed: under ``torchrun`` (``WORLD_SIZE`` > 1) a process group is initialised from the
 environment (NCCL on CUDA, gloo on CPU), the model is wrapped in DDP (gradients averaged), and each
@@ -48,7 +49,7 @@ from monsterpp.data.formats import atomic_write
 from .checkpointing import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, find_checkpoints, latest_checkpoint,
                             load_checkpoint, remove_stale_temporaries, rng_state, save_checkpoint, set_rng_state)
 from .config import ConfigError, merge, DEFAULTS, to_json
-from .losses import mono_ssi_loss, sequence_loss
+from . import mvs, stereo
 from .setup import (SignalStop as _SignalStop, build_optimizer, build_scheduler, channels_last_, freeze_batchnorm,
                     init_distributed, log_images, param_groups)
 
@@ -287,47 +288,15 @@ class Trainer:
     # ------------------------------------------------------------------ validation
     @torch.no_grad()
     def validate(self) -> Dict[str, float]:
-        """Per-image EPE and bad-pixel rate (% of pixels with error > threshold), averaged over images
-        (the official validation's protocol); each rank scores a slice, sums are all-reduced.
-        MVS models: per-image depth metrics (:func:`monsterpp.train.mvs.validate`)."""
-        if self.variant == "mvs":
-            from . import mvs
-            return mvs.validate(self)
-        from monsterpp.inference import InputPadder
-        model = self.model
-        model.eval()
-        out: Dict[str, float] = {}
-        iters = int(self.cfg["val"]["iters"])
-        for vs in self.val_sets:
-            acc = torch.zeros(3, dtype=torch.float64, device=self.device)
-            for i in range(self.rank, len(vs), self.world):
-                s = vs[i]
-                left, right = s["left"][None].to(self.device), s["right"][None].to(self.device)
-                padder = InputPadder(left.shape, divis_by=32)
-                left, right = padder.pad_tensors(left, right)
-                with self._autocast():
-                    pred = model(left, right, iters=iters, test_mode=True)
-                pred = padder.unpad(pred.float()).cpu()[0, 0]
-                gt = s["disp"][0]
-                mask = s["valid"] >= 0.5
-                if vs.max_disp is not None:
-                    mask &= gt.abs() < float(vs.max_disp)
-                if "nocc" in s:
-                    mask &= s["nocc"] >= 0.5
-                if not bool(mask.any()):
-                    continue
-                err = (pred - gt).abs()[mask]
-                acc += torch.tensor([err.mean().item(), (err > vs.threshold).float().mean().item(), 1.0],
-                                    dtype=torch.float64, device=self.device)
-            if self.world > 1:
-                dist.all_reduce(acc)
-            n = max(acc[2].item(), 1.0)
-            out[f"val/{vs.name}/epe"] = acc[0].item() / n
-            out[f"val/{vs.name}/bad{vs.threshold:g}"] = 100.0 * acc[1].item() / n
-            out[f"val/{vs.name}/images"] = acc[2].item()
-        model.train()
-        freeze_batchnorm(model, str(self.cfg["train"]["freeze_bn"]))
-        return out
+        """The metrics of every validation set (:func:`monsterpp.train.stereo.validate`: per-image EPE
+        and bad-pixel rate; MVS models: :func:`monsterpp.train.mvs.validate`, depth metrics), with the
+        model in eval mode for the duration."""
+        self.model.eval()
+        try:
+            return (mvs if self.variant == "mvs" else stereo).validate(self)
+        finally:
+            self.model.train()
+            freeze_batchnorm(self.model, str(self.cfg["train"]["freeze_bn"]))
 
     # ------------------------------------------------------------------ training
     def _autocast(self):
@@ -354,25 +323,10 @@ class Trainer:
         self.ddp.train()
         freeze_batchnorm(self.model, str(cfg["train"]["freeze_bn"]))
         if self.variant == "mvs":
-            from . import mvs
             loss, metrics, out = mvs.forward_loss(self.ddp, batch, cfg, self.device, self.model.config.num_depths,
                                                   self._autocast)
-            return self._optimize(loss, metrics, out)
-        fmt = torch.channels_last if cfg["train"].get("channels_last") else torch.contiguous_format
-        left = batch["left"].to(self.device, non_blocking=True).contiguous(memory_format=fmt)
-        right = batch["right"].to(self.device, non_blocking=True).contiguous(memory_format=fmt)
-        disp = batch["disp"].to(self.device, non_blocking=True)
-        valid = batch["valid"].to(self.device, non_blocking=True)
-        with self._autocast():
-            out = self.ddp(left, right, iters=int(cfg["train"]["train_iters"]), test_mode=False)
-        lcfg = cfg["loss"]
-        loss, metrics = sequence_loss(out.disp_preds, out.init_disp, disp, valid, variant=self.variant,
-                                      gamma=float(lcfg["gamma"]), max_disp=float(cfg["model"]["max_disp"]),
-                                      init_weight=float(lcfg["init_weight"]), adjusted=lcfg["adjusted_gamma"])
-        if float(lcfg.get("mono_weight") or 0.0) > 0 and out.depth_mono is not None:
-            mono = mono_ssi_loss(out.depth_mono, disp, valid, max_disp=float(cfg["model"]["max_disp"]))
-            loss = loss + float(lcfg["mono_weight"]) * mono
-            metrics["train/loss_mono"] = mono.detach()
+        else:
+            loss, metrics, out = stereo.forward_loss(self.ddp, batch, cfg, self.device, self.variant, self._autocast)
         return self._optimize(loss, metrics, out)
 
     def _optimize(self, loss: torch.Tensor, metrics: Dict[str, torch.Tensor], out: Any
@@ -509,9 +463,9 @@ class Trainer:
         line = json.dumps({"step": self.step, **{k: float(v) for k, v in values.items()}})
         with open(os.path.join(self.run_dir, "metrics.jsonl"), "a") as f:
             f.write(line + "\n")
+
     def _images(self, batch: Mapping[str, torch.Tensor], out: Any) -> None:
         if self.variant == "mvs":
-            from . import mvs
             for k, v in mvs.image_summaries(batch, out).items():
                 self.writer.add_image(f"images/{k}", v, self.step, dataformats="HWC")
             return
