@@ -113,7 +113,12 @@ def test_alignment_solvers_agree_when_well_conditioned():
     stereo = 30 * mono + 5 + torch.randn_like(mono)
     a = align_scale_shift(mono, stereo, solver="stable")
     b = align_scale_shift(mono, stereo, solver="official")
-    assert torch.allclose(a, b, rtol=1e-5, atol=1e-4)
+    ref = torch.stack([_official_align_reference(mono[i], stereo[i]) for i in range(2)])
+    assert torch.allclose(a.double(), ref, rtol=1e-5, atol=1e-4)
+    # the official rule solves the normal equations in float32: a relative error of about cond(X^T X) * eps
+    # (2.4e-5 on an AVX2 CPU, whose summation order differs from AVX-512's), so the bound is looser
+    assert torch.allclose(b.double(), ref, rtol=1e-4, atol=1e-4)
+    assert not torch.equal(a, b)  # two different solvers, not one called twice
     with pytest.raises(ValueError, match="solver"):
         align_scale_shift(mono, stereo, solver="magic")
 
