@@ -110,3 +110,46 @@ def test_channels_last_keeps_values_and_autocast_fp32_is_a_no_op():
         assert not torch.is_autocast_enabled("cpu")
     with autocast(torch.device("cpu"), "bf16"):
         assert torch.is_autocast_enabled("cpu")
+
+
+def test_bf16_on_a_cpu_without_native_bf16_warns_once_per_call_and_still_predicts(monkeypatch):
+    """On AVX2-only CPUs oneDNN runs bf16 in slow reference kernels: predict says so and names the fix,
+    and the result is still the bf16 result; fp32 never warns, nor does bf16 where it is native."""
+    import warnings
+
+    import monsterpp.precision as prec
+    g, model = _model("rt_vits_128x256")
+    iters = int(g["iters"])
+    monkeypatch.setattr(prec, "bf16_is_native", lambda device: False)
+    with pytest.warns(prec.SlowPrecisionWarning, match=r"no native bfloat16.*--precision fp32"):
+        slow = predict(model, g["left"], g["right"], iters=iters, precision="bf16")
+    assert np.abs(slow - g["disp"].squeeze()).mean() < BOUNDS["rt_vits_128x256"][0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", prec.SlowPrecisionWarning)
+        predict(model, g["left"], g["right"], iters=iters, precision="fp32")
+        monkeypatch.setattr(prec, "bf16_is_native", lambda device: True)
+        predict(model, g["left"], g["right"], iters=iters, precision="bf16")
+
+
+def test_bf16_is_native_follows_onednn_on_cpu(monkeypatch):
+    import monsterpp.precision as prec
+    assert prec.bf16_is_native("cpu") is bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    assert prec.warn_if_emulated("cpu", "fp32") is False
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: False, raising=False)
+    with pytest.warns(prec.SlowPrecisionWarning, match="bf16 on cpu"):
+        assert prec.warn_if_emulated("cpu", "bf16") is True
+
+
+def test_cli_shows_the_slow_bf16_warning_as_one_line(capsys):
+    import warnings
+
+    from monsterpp.precision import SlowPrecisionWarning
+    passed_on = []
+    with warnings.catch_warnings():  # restores warnings.showwarning afterwards
+        warnings.simplefilter("always")
+        warnings.showwarning = lambda message, category, *a, **k: passed_on.append((category, str(message)))
+        cli._plain_warnings()
+        warnings.warn("bf16 is slow here", SlowPrecisionWarning)
+        warnings.warn("something else", UserWarning)
+    assert capsys.readouterr().err == "monsterpp: warning: bf16 is slow here\n"
+    assert passed_on == [(UserWarning, "something else")]  # other warnings keep the handler they had

@@ -222,3 +222,17 @@ def test_sigkill_after_periodic_checkpoint_resumes_bit_identically(uninterrupted
     assert "using 1 CPU threads like the run being resumed" in res.stdout, res.stdout
     _assert_same_state(_final(uninterrupted), _final(run))
     assert _losses(run) == _losses(uninterrupted)
+
+
+def test_bf16_training_on_a_cpu_without_native_bf16_warns(tmp_path, monkeypatch):
+    import warnings
+
+    import monsterpp.precision as prec
+    monkeypatch.setattr(prec, "bf16_is_native", lambda device: False)
+    with pytest.warns(prec.SlowPrecisionWarning, match="train.cpu_precision=fp32"):
+        Trainer(_cfg("train.cpu_precision=bf16"), str(tmp_path / "a"))._setup()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", prec.SlowPrecisionWarning)
+        t = Trainer(_cfg("train.cpu_precision=fp32"), str(tmp_path / "b"))
+        t._setup()
+    assert t.precision == "fp32"

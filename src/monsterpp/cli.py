@@ -348,6 +348,24 @@ def _show_info_messages() -> None:
         logger.setLevel(logging.INFO)
 
 
+def _plain_warnings() -> None:
+    """The library's advice warnings (:class:`~monsterpp.precision.SlowPrecisionWarning`) as one
+    ``monsterpp: warning: ...`` line on stderr instead of Python's file-and-line format."""
+    import warnings
+
+    from monsterpp.precision import SlowPrecisionWarning
+
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, SlowPrecisionWarning):
+            print(f"monsterpp: warning: {message}", file=sys.stderr if file is None else file)
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the command line; returns the exit status (argparse usage errors exit with 2 themselves)."""
     parser = build_parser()
@@ -356,6 +374,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     if argv is None:
         _show_info_messages()
+        _plain_warnings()
     try:
         return int(args.func(args) or 0)
     except (MonsterError, OSError, ValueError) as e:

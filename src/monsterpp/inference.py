@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from monsterpp.data.formats import PathLike, atomic_write, read_image
 from monsterpp import tiling
 from monsterpp.errors import InputError
-from monsterpp.precision import autocast, channels_last_, check_precision
+from monsterpp.precision import autocast, channels_last_, check_precision, warn_if_emulated
 
 __all__ = [
     "InputPadder",
@@ -201,6 +201,7 @@ def predict(
         (extra["init_disp"],) = padder.pad_tensors(_init_batch(init_disp, lt.shape[0], padder).to(target))
 
     if precision == "bf16":
+        warn_if_emulated(target, precision)
         # oneDNN picks its fast bf16 kernels when weights (and so every activation after the first
         # convolution) are channels-last.
         channels_last_(model)

@@ -12,14 +12,16 @@ state). See the "Speed and precision" section of the README for measured differe
 from __future__ import annotations
 
 import contextlib
-from typing import ContextManager, Tuple
+import warnings
+from typing import ContextManager, Tuple, Union
 
 import torch
 import torch.nn as nn
 
 from .errors import InputError
 
-__all__ = ["PRECISIONS", "check_precision", "autocast", "channels_last_"]
+__all__ = ["PRECISIONS", "check_precision", "autocast", "channels_last_", "bf16_is_native", "warn_if_emulated",
+           "SlowPrecisionWarning"]
 
 PRECISIONS: Tuple[str, ...] = ("fp32", "bf16")
 
@@ -29,6 +31,39 @@ def check_precision(precision: str) -> str:
     if not isinstance(precision, str) or precision not in PRECISIONS:
         raise InputError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
     return precision
+
+
+class SlowPrecisionWarning(UserWarning):
+    """bf16 was asked for on a device that has no native bf16 arithmetic (it works, but slowly)."""
+
+
+def bf16_is_native(device: Union[str, torch.device]) -> bool:
+    """Whether ``device`` computes bf16 natively: a CUDA GPU that supports it, or a CPU on which oneDNN
+    has bf16 kernels (AVX-512 with BF16 / AMX on x86, or Arm's bf16 extension). On other CPUs (AVX2-only
+    x86, for one) oneDNN falls back to reference kernels: on a 2-core AVX2 AMD EPYC, RT-MonSter++ at
+    384x1248 took 72 s in bf16 against 11.6 s in fp32 (``benchmarks/bench_speed.py --models rt``), and a
+    training step of the default model's recipe about 160 s against 20-40 s. Devices this cannot tell
+    about count as native (no warning rather than a false one)."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
+    if device.type == "cpu":
+        try:
+            return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+        except (AttributeError, RuntimeError):  # an op that a future PyTorch may rename
+            return True
+    return True
+
+
+def warn_if_emulated(device: Union[str, torch.device], precision: str) -> bool:
+    """Warn (:class:`SlowPrecisionWarning`) when ``precision`` is ``"bf16"`` and ``device`` has no native
+    bf16 (:func:`bf16_is_native`); returns whether it warned. The result is still correct, only slow."""
+    if precision != "bf16" or bf16_is_native(device):
+        return False
+    warnings.warn(f"bf16 on {torch.device(device)}: this CPU has no native bfloat16 kernels (no AVX-512 BF16 / "
+                  "AMX), so bf16 runs far slower than fp32 here; use precision fp32 (CLI: --precision fp32, "
+                  "training: train.cpu_precision=fp32)", SlowPrecisionWarning, stacklevel=3)
+    return True
 
 
 def autocast(device: torch.device, precision: str) -> ContextManager:

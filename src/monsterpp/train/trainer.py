@@ -45,6 +45,7 @@ import torch.distributed as dist
 import torch.nn as nn
 
 from monsterpp.data.formats import atomic_write
+from monsterpp.precision import warn_if_emulated
 
 from .checkpointing import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, find_checkpoints, latest_checkpoint,
                             load_checkpoint, remove_stale_temporaries, rng_state, save_checkpoint, set_rng_state)
@@ -126,6 +127,8 @@ class Trainer:
             self.precision = str(tcfg.get("cpu_precision") or "fp32")
             if self.precision not in ("bf16", "fp32"):
                 raise ConfigError(f"train.cpu_precision must be bf16 or fp32, got {self.precision!r}")
+        if self.is_main:
+            warn_if_emulated(self.device, self.precision)  # the shipped recipes ask for bf16 on CPU
 
         self.model = self._build_model().to(self.device)
         if tcfg.get("channels_last"):
