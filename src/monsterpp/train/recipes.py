@@ -349,3 +349,20 @@ RECIPES["tiny"] = _tiny_large(
     "monsterpp_tiny stage 3 (the shipped default): a warm restart from tiny_stage2 on new scenes "
     "(data seed 3), disparities 8-320 px, lr 1e-4, 1200 steps (~1.6 h on 2 CPU cores)",
     "runs/tiny_stage2/model.safetensors", data_seed=3, min_disp=8, lr=1e-4, steps=1200, seed=2028)
+
+# The GPU quarter-hour of the default-weights issue: scripts/train_default_gpu.py runs this recipe on one
+# GPU, with train.max_steps sized to a time budget from a measured step rate and data.num_workers from the
+# machine's cores (the procedural renders are made on its CPUs, about 0.6 s per pair per core). A warm
+# restart from the shipped file at a 4x larger batch, on scenes of another data seed.
+RECIPES["tiny_gpu"] = _r(_TINY,
+    description="monsterpp_tiny on one GPU for minutes (scripts/train_default_gpu.py sizes the steps): a warm "
+                "restart from the shipped default, batch 8, 256x512 crops of 288-384 x 512-768 renders, "
+                "disparities 8-320 px, lr 2e-4, bf16 autocast",
+    model={"init": "default", "max_disp": 320},
+    data={"train": [_rich(400000, 5, (288, 384), (512, 768), (8, 320))], "num_workers": 8, "pin_memory": True,
+          "prefetch_factor": 4},
+    augment={"crop_size": [256, 512]},
+    optim={"lr": 2e-4},
+    train={"batch_size": 8, "max_steps": 2000, "seed": 2030, "device": "cuda", "threads": 0},
+    val={"every": 0, "at_end": True},
+    ckpt={"every": 0, "keep": 1})
