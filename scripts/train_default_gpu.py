@@ -4,7 +4,7 @@
     python scripts/train_default_gpu.py --out DIR [--minutes 7] [--work DIR] [--probe-steps 30]
                                         [--reserve-s 60] [--min-steps 50] [--max-steps N] [KEY=VALUE ...]
     python scripts/train_default_gpu.py --join DIR
-    python scripts/train_default_gpu.py --validate WEIGHTS [WEIGHTS ...] [KEY=VALUE ...]
+    python scripts/train_default_gpu.py --validate WEIGHTS [WEIGHTS ...] [--iters 6] [KEY=VALUE ...]
 
 On a lent device machine (PyTorch there, nothing installed): ``PYTHONPATH=src python
 scripts/train_default_gpu.py --out $OUT --minutes 7``.
@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import glob
-import hashlib
 import json
 import os
 import statistics
@@ -46,14 +45,6 @@ from typing import Any, Dict, List, Optional
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FILE = "monsterpp_tiny.safetensors"
-
-
-def _sha256(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def step_times(metrics_jsonl: str) -> List[float]:
@@ -101,7 +92,8 @@ def join(folder: str) -> str:
         for p in parts:
             with open(p, "rb") as f:
                 g.write(f.read())
-    digest = _sha256(out + ".tmp")
+    from monsterpp.weights.hub import file_sha256
+    digest = file_sha256(out + ".tmp")
     if digest != summary["sha256"]:
         os.unlink(out + ".tmp")
         raise SystemExit(f"{folder}: the joined file's sha256 {digest} is not the summary's {summary['sha256']}")
@@ -151,6 +143,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--join", metavar="DIR", help="only rejoin and check the parts in DIR, then exit")
     ap.add_argument("--validate", nargs="+", metavar="WEIGHTS",
                     help="only score these weights files (or names) on the recipe's validation scenes, then exit")
+    ap.add_argument("--iters", type=int, default=6, help="with --validate: GRU iterations (default 6)")
     ap.add_argument("--minutes", type=float, default=7.0, help="wall-clock budget from the start (default 7)")
     ap.add_argument("--work", default=None, help="run folders (default: a temporary folder)")
     ap.add_argument("--probe-steps", type=int, default=30)
@@ -169,7 +162,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.validate:  # KEY=VALUE items after the weights are overrides, which nargs="+" collected too
         weights = [w for w in args.validate if "=" not in w]
         overrides = args.overrides + [w for w in args.validate if "=" in w]
-        for path, scores in validate_files(weights, build_config(args.recipe, overrides)).items():
+        for path, scores in validate_files(weights, build_config(args.recipe, overrides), args.iters).items():
             print(f"{path}: " + ", ".join(f"{k} {v:.3f}" for k, v in scores.items()), flush=True)
         return 0
     if not args.out:
@@ -206,7 +199,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     out_file = os.path.join(args.out, FILE)
     subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "export_default_weights.py"), model_file,
                     "--out", out_file], check=True, env={**os.environ, "PYTHONPATH": os.path.join(ROOT, "src")})
-    size, digest = os.path.getsize(out_file), _sha256(out_file)
+    from monsterpp.weights.hub import file_sha256
+    size, digest = os.path.getsize(out_file), file_sha256(out_file)
     parts = split(out_file, int(args.part_mib * 2 ** 20))
     summary = {"recipe": args.recipe, "overrides": overrides, "steps": steps, "probe_step_s": step_s,
                "train_s": train_s, "train_step_s": result["seconds_per_step"],

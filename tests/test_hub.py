@@ -319,7 +319,7 @@ def test_shipped_default_matches_the_registry():
         pytest.skip(f"{path} is not committed yet")
     entry = registry.DEFAULT_WEIGHTS
     assert path.stat().st_size <= 25 * 2**20
-    assert entry.size == path.stat().st_size and entry.sha256 == hub._sha256(path)
+    assert entry.size == path.stat().st_size and entry.sha256 == hub.file_sha256(path)
     model = monsterpp.load_model(path)
     assert model.config.encoder == "vitt" and all(p.dtype == torch.float32 for p in model.parameters())
 

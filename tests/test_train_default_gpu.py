@@ -79,14 +79,14 @@ def test_validate_scores_match_predict_on_the_same_scenes(script, capsys):
             "threshold": 3.0, "max_disp": None, "max_samples": 0,
             "args": {"length": 2, "seed": 77, "height": [64, 64], "width": [128, 128], "max_disp": [4, 20]}}
     overrides = ["val.datasets=" + json.dumps([vset])]
-    assert script.main(["--validate", "default"] + overrides) == 0
+    assert script.main(["--validate", "default", "--iters", "3"] + overrides) == 0
     printed = capsys.readouterr().out
     vs = build_val_datasets(build_config("tiny_gpu", overrides))[0]
     model = monsterpp.load_model("default")
     epes = []
     for i in range(len(vs)):
         s = vs[i]
-        pred = predict(model, s["left"][None], s["right"][None], iters=6)[0]
+        pred = predict(model, s["left"][None], s["right"][None], iters=3)[0]
         mask = s["valid"].numpy() >= 0.5
         epes.append(float(abs(pred - s["disp"][0].numpy())[mask].mean()))
     expected = sum(epes) / len(epes)

@@ -51,6 +51,7 @@ __all__ = [
     "hub_endpoint",
     "is_offline",
     "local_status",
+    "file_sha256",
 ]
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -265,7 +266,8 @@ def _fetch(entry: Release) -> Path:
 
 
 # ---------------------------------------------------------------------------------- verification
-def _sha256(path: Path) -> str:
+def file_sha256(path: PathLike) -> str:
+    """The SHA-256 of a file's bytes, as hex (read in 4 MiB blocks)."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 22), b""):
@@ -279,7 +281,7 @@ def _check_file(path: Path, sha256: Optional[str], size: Optional[int]) -> Optio
     if size is not None and actual != size:
         return f"it has {actual} bytes instead of {size}"
     if sha256 is not None:
-        digest = _sha256(path)
+        digest = file_sha256(path)
         if digest != sha256.lower():
             return f"sha256 mismatch: {digest} instead of {sha256.lower()}"
     return None
@@ -362,7 +364,7 @@ def _verify(entry: Release, path: Path, sha: Optional[str], size: Optional[int],
     _write_record(path, {
         "name": entry.name, "repo_id": entry.repo_id, "filename": entry.filename, "revision": entry.revision,
         "path": str(path), "size": st.st_size, "mtime_ns": st.st_mtime_ns,
-        "sha256": sha or _sha256(path), "checked_against": source.replace("the ", "").replace("'s", ""),
+        "sha256": sha or file_sha256(path), "checked_against": source.replace("the ", "").replace("'s", ""),
         "hub_sha256": _hub_sha256(path), "hub_size": hub_size, "verified_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     })
 
