@@ -83,7 +83,10 @@ def split(path: str, part_bytes: int) -> List[str]:
 
 def join(folder: str) -> str:
     """Rejoin ``folder``'s parts into ``folder/monsterpp_tiny.safetensors`` and check the summary's sha256."""
-    summary = json.load(open(os.path.join(folder, "summary.json")))
+    try:
+        summary = json.load(open(os.path.join(folder, "summary.json")))
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"{folder}: no readable summary.json from train_default_gpu.py ({e})") from None
     parts = sorted(glob.glob(os.path.join(folder, FILE + ".part*")), key=lambda p: int(p.rsplit("part", 1)[1]))
     if len(parts) != summary["parts"]:
         raise SystemExit(f"{folder}: {len(parts)} parts found, the summary names {summary['parts']}")
@@ -154,10 +157,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--recipe", default="tiny_gpu")
     ap.add_argument("overrides", nargs="*", metavar="KEY=VALUE")
     args = ap.parse_args(argv)
+    sys.path.insert(0, os.path.join(ROOT, "src"))  # runs from a checkout without the package installed
     if args.join:
         print(f"train_default_gpu: joined {join(args.join)}")
         return 0
-    sys.path.insert(0, os.path.join(ROOT, "src"))
     from monsterpp.train.cli import build_config
     if args.validate:  # KEY=VALUE items after the weights are overrides, which nargs="+" collected too
         weights = [w for w in args.validate if "=" not in w]

@@ -153,3 +153,13 @@ def test_cli_shows_the_slow_bf16_warning_as_one_line(capsys):
         warnings.warn("something else", UserWarning)
     assert capsys.readouterr().err == "monsterpp: warning: bf16 is slow here\n"
     assert passed_on == [(UserWarning, "something else")]  # other warnings keep the handler they had
+
+
+def test_the_slow_bf16_warning_names_the_device_kind(monkeypatch):
+    import monsterpp.precision as prec
+    monkeypatch.setattr(prec, "bf16_is_native", lambda device: False)
+    with pytest.warns(prec.SlowPrecisionWarning) as rec:
+        prec.warn_if_emulated("cuda:1", "bf16")
+    text = str(rec[0].message)
+    assert text.startswith("bf16 on cuda:1: this device has no native bfloat16") and "CPU" not in text
+    assert "train.precision=fp32" in text

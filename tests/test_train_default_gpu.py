@@ -69,6 +69,9 @@ def test_cpu_run_is_sized_exported_in_parts_and_rejoins(script, tmp_path, capsys
         f.write(b"\x00" * 16)
     with pytest.raises(SystemExit, match="sha256"):
         script.join(str(out))
+    os.unlink(out / "summary.json")
+    with pytest.raises(SystemExit, match="no readable summary.json"):
+        script.join(str(out))
 
 
 def test_validate_scores_match_predict_on_the_same_scenes(script, capsys):

@@ -60,9 +60,12 @@ def warn_if_emulated(device: Union[str, torch.device], precision: str) -> bool:
     bf16 (:func:`bf16_is_native`); returns whether it warned. The result is still correct, only slow."""
     if precision != "bf16" or bf16_is_native(device):
         return False
-    warnings.warn(f"bf16 on {torch.device(device)}: this CPU has no native bfloat16 kernels (no AVX-512 BF16 / "
-                  "AMX), so bf16 runs far slower than fp32 here; use precision fp32 (CLI: --precision fp32, "
-                  "training: train.cpu_precision=fp32)", SlowPrecisionWarning, stacklevel=3)
+    device = torch.device(device)
+    what = ("this CPU has no native bfloat16 kernels (no AVX-512 BF16 / AMX)" if device.type == "cpu"
+            else "this device has no native bfloat16 arithmetic")
+    fix = "training: train.cpu_precision=fp32" if device.type == "cpu" else "training: train.precision=fp32"
+    warnings.warn(f"bf16 on {device}: {what}, so bf16 runs far slower than fp32 here; use precision fp32 "
+                  f"(CLI: --precision fp32, {fix})", SlowPrecisionWarning, stacklevel=3)
     return True
 
 
