@@ -16,7 +16,8 @@ scripts/train_default_gpu.py --out $OUT --minutes 7``.
    ``--reserve-s`` for the final validation and the export), clamped to ``[--min-steps, --max-steps]``.
    The one-cycle schedule then anneals over exactly the steps that will run, which stopping a longer
    run by the clock would not. ``data.num_workers`` defaults to the machine's cores less two: the
-   procedural scenes are rendered on the CPUs (about 0.6 s per pair per core), so few cores starve the GPU.
+   procedural scenes are rendered on the CPUs (about 0.9 s per augmented training sample per core), so
+   few cores starve the GPU.
 3. **Train** that run from the recipe's ``model.init`` (the shipped default) into ``--work``.
 4. **Export** it as ``scripts/export_default_weights.py`` does (float16, inference defaults, provenance)
    to ``DIR/monsterpp_tiny.safetensors``, split into parts of at most ``--part-mib`` MiB

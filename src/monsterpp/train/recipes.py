@@ -352,8 +352,10 @@ RECIPES["tiny"] = _tiny_large(
 
 # The GPU quarter-hour of the default-weights issue: scripts/train_default_gpu.py runs this recipe on one
 # GPU, with train.max_steps sized to a time budget from a measured step rate and data.num_workers from the
-# machine's cores (the procedural renders are made on its CPUs, about 0.6 s per pair per core). A warm
-# restart from the shipped file at a 4x larger batch, on scenes of another data seed.
+# machine's cores. The procedural renders are made on its CPUs: 0.9 s per rendered and augmented 256x512
+# sample per core on an AVX2 EPYC, so 14 workers give ~15 samples/s, ~2 steps/s at batch 8: the run is
+# likely data-bound, which the summary's step time will show. A warm restart from the shipped file at a
+# 4x larger batch, on scenes of another data seed.
 RECIPES["tiny_gpu"] = _r(_TINY,
     description="monsterpp_tiny on one GPU for minutes (scripts/train_default_gpu.py sizes the steps): a warm "
                 "restart from the shipped default, batch 8, 256x512 crops of 288-384 x 512-768 renders, "
