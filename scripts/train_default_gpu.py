@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Fine-tune the shipped default model on one GPU within a time budget (the "GPU quarter-hour").
 
-    python scripts/train_default_gpu.py --out DIR [--minutes 7] [--work DIR] [--probe-steps 30]
+    python scripts/train_default_gpu.py --out DIR [--minutes 7] [--work DIR] [--probe-steps 40]
                                         [--reserve-s 60] [--min-steps 50] [--max-steps N] [KEY=VALUE ...]
     python scripts/train_default_gpu.py --join DIR
     python scripts/train_default_gpu.py --validate WEIGHTS [WEIGHTS ...] [--iters 6] [KEY=VALUE ...]
@@ -10,12 +10,14 @@ On a lent device machine (PyTorch there, nothing installed): ``PYTHONPATH=src py
 scripts/train_default_gpu.py --out $OUT --minutes 7``.
 
 1. **Probe**: the ``tiny_gpu`` recipe (``monsterpp.train.recipes``; ``KEY=VALUE`` overrides as for
-   ``monsterpp train``) runs ``--probe-steps`` steps in a scratch run directory; the median time of the
+   ``monsterpp train``) runs ``--probe-steps`` steps in a scratch run directory; the mean time of the
    steps after the first five (data workers warming up, kernels being picked) is the step rate.
 2. **Size**: ``train.max_steps`` = what fits in the budget left (``--minutes`` from the start, less
    ``--reserve-s`` for the final validation and the export), clamped to ``[--min-steps, --max-steps]``.
    The one-cycle schedule then anneals over exactly the steps that will run, which stopping a longer
-   run by the clock would not. ``data.num_workers`` defaults to the machine's cores less two: the
+   run by the clock would not; only if the estimate was badly off does the run stop at a deadline (half
+   the reserve before the budget ends), and then its last checkpoint is exported and the summary says
+   ``"stopped": "deadline"``. ``data.num_workers`` defaults to the machine's cores less two: the
    procedural scenes are rendered on the CPUs (about 0.9 s per augmented training sample per core), so
    few cores starve the GPU.
 3. **Train** that run from the recipe's ``model.init`` (the shipped default) into ``--work``.
@@ -136,9 +138,10 @@ def validate_files(paths: List[str], cfg: Dict[str, Any], iters: int = 6) -> Dic
     return out
 
 
-def _train(cfg: Dict[str, Any], run_dir: str, stop_after: Optional[int] = None) -> Dict[str, Any]:
+def _train(cfg: Dict[str, Any], run_dir: str, stop_after: Optional[int] = None,
+           deadline: Optional[float] = None) -> Dict[str, Any]:
     from monsterpp.train.trainer import Trainer
-    return Trainer(cfg, run_dir, stop_after=stop_after).fit()
+    return Trainer(cfg, run_dir, stop_after=stop_after, deadline=deadline).fit()
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -150,7 +153,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--iters", type=int, default=6, help="with --validate: GRU iterations (default 6)")
     ap.add_argument("--minutes", type=float, default=7.0, help="wall-clock budget from the start (default 7)")
     ap.add_argument("--work", default=None, help="run folders (default: a temporary folder)")
-    ap.add_argument("--probe-steps", type=int, default=30)
+    ap.add_argument("--probe-steps", type=int, default=40, help="(default 40: about three bursts of 14 workers)")
     ap.add_argument("--reserve-s", type=float, default=60.0, help="kept for validation and export (default 60)")
     ap.add_argument("--min-steps", type=int, default=50)
     ap.add_argument("--max-steps", type=int, default=None)
@@ -171,7 +174,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 0
     if not args.out:
         ap.error("--out is required")
-    t_start = time.perf_counter()
+    t_start = time.monotonic()
     budget_s = 60.0 * args.minutes
     import tempfile
 
@@ -185,20 +188,27 @@ def main(argv: Optional[List[str]] = None) -> int:
                                     "log.tensorboard=false"], base=cfg)
     probe = _train(probe_cfg, os.path.join(work, "probe"), stop_after=args.probe_steps)
     times = step_times(os.path.join(work, "probe", "metrics.jsonl"))
+    # the mean, not the median: a data-bound loader delivers in bursts (many quick steps, then a wait
+    # for the workers' next batches), and the median would see only the quick ones
     steady = times[5:] if len(times) > 8 else times[1:] or times
-    step_s = statistics.median(steady)
-    elapsed = time.perf_counter() - t_start
+    step_s = statistics.fmean(steady)
+    elapsed = time.monotonic() - t_start
     steps = size_steps(step_s, budget_s, elapsed, args.reserve_s, args.min_steps, args.max_steps)
     print(f"train_default_gpu: probe {probe['step']} steps, {step_s:.3f} s/step steady; {elapsed:.0f} s used of "
           f"{budget_s:.0f}; training {steps} steps", flush=True)
 
     cfg = build_config(None, [f"train.max_steps={steps}"], base=cfg)
-    t_train = time.perf_counter()
-    result = _train(cfg, os.path.join(work, "run"))
-    train_s = time.perf_counter() - t_train
+    t_train = time.monotonic()
+    # should the estimate be off, stop by the clock with half the reserve left for the export
+    result = _train(cfg, os.path.join(work, "run"), deadline=t_start + budget_s - args.reserve_s / 2)
+    train_s = time.monotonic() - t_train
     model_file = os.path.join(work, "run", "model.safetensors")
-    if result["stopped"] or not os.path.isfile(model_file):
-        raise SystemExit(f"train_default_gpu: the run stopped early ({result['stopped']}); nothing exported")
+    if result["stopped"]:  # the schedule did not finish: export the last checkpoint, and say so
+        print(f"train_default_gpu: stopped by {result['stopped']} at step {result['step']} of {steps}; "
+              "exporting that checkpoint", flush=True)
+        model_file = result["checkpoint"]
+    if not model_file or not os.path.isfile(model_file):
+        raise SystemExit("train_default_gpu: the run left no model file; nothing exported")
 
     out_file = os.path.join(args.out, FILE)
     subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "export_default_weights.py"), model_file,
@@ -206,9 +216,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     from monsterpp.weights.hub import file_sha256
     size, digest = os.path.getsize(out_file), file_sha256(out_file)
     parts = split(out_file, int(args.part_mib * 2 ** 20))
-    summary = {"recipe": args.recipe, "overrides": overrides, "steps": steps, "probe_step_s": step_s,
+    summary = {"recipe": args.recipe, "overrides": overrides, "steps": steps, "steps_run": result["step"],
+               "stopped": result["stopped"], "probe_step_s": step_s,
                "train_s": train_s, "train_step_s": result["seconds_per_step"],
-               "total_s": time.perf_counter() - t_start, "budget_s": budget_s, "val": result["val"],
+               "total_s": time.monotonic() - t_start, "budget_s": budget_s, "val": result["val"],
                "bytes": size, "sha256": digest, "parts": len(parts), "device": str(cfg["train"]["device"])}
     try:
         import torch

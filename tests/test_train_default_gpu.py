@@ -37,18 +37,22 @@ def test_step_times_from_cumulative_means_and_sizing(script, tmp_path):
     assert script.size_steps(0.5, 100, 90, 60, 50, None) == 50  # budget already spent: the minimum
 
 
-def test_cpu_run_is_sized_exported_in_parts_and_rejoins(script, tmp_path, capsys):
-    out, work = tmp_path / "out", tmp_path / "work"
+def _toy_overrides():
     part = {"dataset": "synthetic_rich", "root": ".", "repeat": 1, "sparse": False,
             "args": {"length": 20, "seed": 1, "height": [72, 72], "width": [144, 144], "max_disp": [4, 24]}}
-    rc = script.main(["--out", str(out), "--work", str(work), "--minutes", "0.05", "--probe-steps", "3",
-                      "--min-steps", "2", "--part-mib", "8", "train.device=cpu", "train.cpu_precision=fp32",
-                      "train.batch_size=1", "train.threads=1", "augment.crop_size=64,128", "log.progress=false",
-                      "data.num_workers=0", "data.train=" + json.dumps([part]), "val.datasets=[]"])
+    return ["train.device=cpu", "train.cpu_precision=fp32", "train.batch_size=1", "train.threads=1",
+            "augment.crop_size=64,128", "log.progress=false", "data.num_workers=0", "data.train=" + json.dumps([part]),
+            "val.datasets=[]"]
+
+
+def test_cpu_run_is_sized_exported_in_parts_and_rejoins(script, tmp_path, capsys):
+    out, work = tmp_path / "out", tmp_path / "work"
+    rc = script.main(["--out", str(out), "--work", str(work), "--minutes", "10", "--probe-steps", "3",
+                      "--max-steps", "2", "--part-mib", "8"] + _toy_overrides())
     assert rc == 0
     summary = json.load(open(out / "summary.json"))
-    # a 3 s budget is spent by the probe: the minimum, and the run's schedule is that many steps long
-    assert summary["steps"] == 2
+    # ten minutes would fit many steps: the cap, and the run's schedule is that many steps long
+    assert summary["steps"] == summary["steps_run"] == 2 and summary["stopped"] is None
     assert json.load(open(work / "run" / "config.json"))["train"]["max_steps"] == 2
     assert summary["overrides"][0].startswith("data.num_workers=") and "data.num_workers=0" in summary["overrides"]
     parts = sorted(p for p in os.listdir(out) if ".part" in p)
@@ -96,3 +100,15 @@ def test_validate_scores_match_predict_on_the_same_scenes(script, capsys):
     assert printed.startswith("default: tiny_val ")
     got = float(printed.split("tiny_val ")[1].split(",")[0])
     assert got == pytest.approx(expected, abs=2e-3) and expected > 0.01
+
+
+def test_a_run_past_its_deadline_still_exports_its_last_checkpoint(script, tmp_path):
+    out, work = tmp_path / "out", tmp_path / "work"
+    # a 3 s budget is spent by the probe: the minimum of 500 steps is planned, the deadline cuts it short
+    rc = script.main(["--out", str(out), "--work", str(work), "--minutes", "0.05", "--reserve-s", "0",
+                      "--probe-steps", "3", "--min-steps", "500"] + _toy_overrides())
+    assert rc == 0
+    summary = json.load(open(out / "summary.json"))
+    assert summary["steps"] == 500 and summary["stopped"] == "deadline" and 1 <= summary["steps_run"] < 500
+    model = monsterpp.load_model(script.join(str(out)))
+    assert model.config.encoder == "vitt"

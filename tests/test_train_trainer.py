@@ -236,3 +236,12 @@ def test_bf16_training_on_a_cpu_without_native_bf16_warns(tmp_path, monkeypatch)
         t = Trainer(_cfg("train.cpu_precision=fp32"), str(tmp_path / "b"))
         t._setup()
     assert t.precision == "fp32"
+
+
+def test_deadline_stops_after_the_current_step_with_a_checkpoint(tmp_path):
+    t0 = time.monotonic()
+    res = Trainer(_cfg(), str(tmp_path / "run"), deadline=t0).fit()  # already past: one step runs
+    assert res["stopped"] == "deadline" and res["step"] == 1
+    assert res["checkpoint"] and load_checkpoint(res["checkpoint"])["step"] == 1
+    res = Trainer(_cfg(), str(tmp_path / "run2"), deadline=t0 + 3600).fit()
+    assert res["stopped"] is None and res["step"] == 4  # a far deadline changes nothing

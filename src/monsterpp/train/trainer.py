@@ -70,15 +70,19 @@ class Trainer:
     call; for tests and time-boxed jobs. ``stop_at``: stop the same way once the global step reaches
     this value, with the learning-rate schedule of ``train.max_steps`` unchanged (so a run stopped at
     step N is the same run as a longer one, up to N: how the shipped default is reproduced).
+    ``deadline``: stop the same way after the first step that ends past this ``time.monotonic()``
+    value (a guard for time-boxed machines: the run is cut short, not its schedule shortened).
     """
 
     def __init__(self, cfg: Mapping[str, Any], run_dir: str, resume: Any = False,
-                 stop_after: Optional[int] = None, stop_at: Optional[int] = None) -> None:
+                 stop_after: Optional[int] = None, stop_at: Optional[int] = None,
+                 deadline: Optional[float] = None) -> None:
         self.cfg = merge(DEFAULTS, cfg)
         self.run_dir = os.path.abspath(run_dir)
         self.resume = resume
         self.stop_after = stop_after
         self.stop_at = stop_at
+        self.deadline = deadline
         self.rank = 0
         self.world = 1
         self.device = torch.device("cpu")
@@ -394,8 +398,9 @@ class Trainer:
                 ran += 1
                 # one collective per step: the stop flag (max over ranks) and the metrics (mean)
                 names = sorted(metrics)
+                late = self.deadline is not None and time.monotonic() >= self.deadline
                 want_stop = (bool(stop.signum) or (self.stop_after is not None and ran >= self.stop_after)
-                             or (self.stop_at is not None and self.step >= self.stop_at))
+                             or (self.stop_at is not None and self.step >= self.stop_at) or late)
                 vec = torch.stack([loss.float()] + [metrics[k].float() for k in names]).to(self.device)
                 flag = torch.tensor([1.0 if want_stop else 0.0], device=self.device)
                 if self.world > 1:
@@ -424,7 +429,8 @@ class Trainer:
                     self._record(self.validate())
                 if flag.item() > 0:
                     stopped = (signal.Signals(stop.signum).name if stop.signum
-                               else "stop_at" if self.stop_at is not None and self.step >= self.stop_at else "stop_after")
+                               else "stop_at" if self.stop_at is not None and self.step >= self.stop_at
+                               else "deadline" if late else "stop_after")
                 if stopped or self.step >= max_steps or (ckpt_every and self.step % ckpt_every == 0):
                     if self.batch_in_epoch >= self.steps_per_epoch:
                         self.epoch, self.batch_in_epoch = self.epoch + 1, 0
