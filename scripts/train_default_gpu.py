@@ -110,29 +110,19 @@ def join(folder: str) -> str:
 def validate_files(paths: List[str], cfg: Dict[str, Any], iters: int = 6) -> Dict[str, Dict[str, float]]:
     """The selection rule for the default file: each weights file's mean EPE on every validation set of
     ``cfg`` (generated scenes), float32, ``iters`` iterations, every valid pixel (occluded ones too), and
-    the mean over the sets. Returns ``{path: {set name: EPE, ..., "mean": EPE}}``."""
+    the mean over the sets (:func:`monsterpp.train.stereo.score`). Returns ``{path: {set name: EPE, ...,
+    "mean": EPE}}``."""
     import torch
 
     import monsterpp
-    from monsterpp.inference import InputPadder
     from monsterpp.train.data import build_val_datasets
+    from monsterpp.train.stereo import score
     sets = build_val_datasets(cfg)
     out: Dict[str, Dict[str, float]] = {}
     for path in paths:
-        model = monsterpp.load_model(path, iters=iters)
-        scores: Dict[str, float] = {}
-        for vs in sets:
-            epes = []
-            for i in range(len(vs)):
-                s = vs[i]
-                padder = InputPadder(s["left"][None].shape, divis_by=32)
-                left, right = padder.pad_tensors(s["left"][None], s["right"][None])
-                with torch.inference_mode():
-                    pred = padder.unpad(model(left, right, iters=iters, test_mode=True).float())[0, 0]
-                mask = s["valid"] >= 0.5
-                if bool(mask.any()):
-                    epes.append(float((pred - s["disp"][0]).abs()[mask].mean()))
-            scores[vs.name] = sum(epes) / max(len(epes), 1)
+        metrics = score(monsterpp.load_model(path, iters=iters), sets, iters, device=torch.device("cpu"),
+                        include_occluded=True)
+        scores = {vs.name: metrics[f"val/{vs.name}/epe"] for vs in sets}
         scores["mean"] = sum(scores.values()) / max(len(scores), 1)
         out[path] = scores
     return out

@@ -7,14 +7,15 @@ variant. Stereo batches hold ``left``/``right (B, 3, H, W)`` in 0-255, ``disp (B
 
 from __future__ import annotations
 
-from typing import Any, Callable, Dict, Mapping, Tuple
+import contextlib
+from typing import Any, Callable, Dict, Mapping, Sequence, Tuple
 
 import torch
 import torch.distributed as dist
 
 from .losses import mono_ssi_loss, sequence_loss
 
-__all__ = ["forward_loss", "validate"]
+__all__ = ["forward_loss", "validate", "score"]
 
 
 def forward_loss(model: torch.nn.Module, batch: Mapping[str, torch.Tensor], cfg: Mapping[str, Any],
@@ -44,29 +45,38 @@ def forward_loss(model: torch.nn.Module, batch: Mapping[str, torch.Tensor], cfg:
 
 @torch.no_grad()
 def validate(trainer: Any) -> Dict[str, float]:
+    """:func:`score` of the trainer's model on its validation sets at ``val.iters`` iterations, under the
+    run's autocast, each rank scoring a slice. The trainer has put the model in eval mode."""
+    return score(trainer.model, trainer.val_sets, int(trainer.cfg["val"]["iters"]), device=trainer.device,
+                 autocast=trainer._autocast, rank=trainer.rank, world=trainer.world)
+
+
+@torch.no_grad()
+def score(model: torch.nn.Module, sets: Sequence[Any], iters: int, *, device: torch.device,
+          autocast: Callable[[], Any] = contextlib.nullcontext, include_occluded: bool = False,
+          rank: int = 0, world: int = 1) -> Dict[str, float]:
     """Per-image EPE and bad-pixel rate (% of pixels with error > the set's threshold), averaged over
-    images (the official validation's protocol), each rank scoring a slice, sums all-reduced. Pixels
-    count where ``valid`` (and ``nocc``, when the set has it) hold and, for sets with a ``max_disp``,
-    where the GT is below it. Keys ``val/<set>/{epe,bad<threshold>,images}``."""
+    images (the official validation's protocol), this rank scoring images ``rank::world``, sums
+    all-reduced when ``world`` > 1. Pixels count where ``valid`` holds, where the GT is below the set's
+    ``max_disp`` (if it has one) and, unless ``include_occluded``, where ``nocc`` holds (when the set
+    has it). Images with no such pixel are skipped. Keys ``val/<set>/{epe,bad<threshold>,images}``."""
     from monsterpp.inference import InputPadder
-    model, rank, world, device = trainer.model, trainer.rank, trainer.world, trainer.device
-    iters = int(trainer.cfg["val"]["iters"])
     out: Dict[str, float] = {}
-    for vs in trainer.val_sets:
+    for vs in sets:
         acc = torch.zeros(3, dtype=torch.float64, device=device)  # sum of EPE, sum of bad fraction, images
         for i in range(rank, len(vs), world):
             s = vs[i]
             left, right = s["left"][None].to(device), s["right"][None].to(device)
             padder = InputPadder(left.shape, divis_by=32)
             left, right = padder.pad_tensors(left, right)
-            with trainer._autocast():
+            with autocast():
                 pred = model(left, right, iters=iters, test_mode=True)
             pred = padder.unpad(pred.float()).cpu()[0, 0]
             gt = s["disp"][0]
             mask = s["valid"] >= 0.5
             if vs.max_disp is not None:
                 mask &= gt.abs() < float(vs.max_disp)
-            if "nocc" in s:
+            if "nocc" in s and not include_occluded:
                 mask &= s["nocc"] >= 0.5
             if not bool(mask.any()):
                 continue
