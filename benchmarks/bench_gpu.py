@@ -25,7 +25,6 @@ import numpy as np
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
 LAYOUTS = {"monster": "monster_vits", "rt": "rt_vits"}
 DTYPES = {"bf16": torch.bfloat16, "fp16": torch.float16}
 
@@ -73,7 +72,7 @@ def run_one(model, left, right, iters, precision, device, warmup, repeats):
 
 
 def main(argv=None) -> int:
-    from parity_weights import parity_model
+    from monsterpp.testing import parity_model
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=_sizes, default=_sizes("384x1248,773x2560"))

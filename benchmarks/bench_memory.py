@@ -4,7 +4,7 @@ large pair under a budget (row strips), and what the strips cost in accuracy.
 Every measurement runs in its own subprocess. After the model is loaded the memory freed while making
 it is returned to the OS (``malloc_trim``) and the peak-RSS mark is reset (Linux ``clear_refs``), so
 "peak RSS" is the process's peak during the forward pass and "working" memory is that peak minus the
-resident memory just before it (runtime, weights and inputs). Weights follow the parity tests' deterministic rule (``tests/parity_weights.py``) for the
+resident memory just before it (runtime, weights and inputs). Weights follow the parity tests' deterministic rule (:mod:`monsterpp.testing`) for the
 MonSter++ / RT-MonSter++ layouts; ``default`` is the shipped trained model. Inputs are random-texture
 pairs shifted by 8 px; memory does not depend on the iteration count in test mode, so a few iterations
 are run (``--iters``).
@@ -46,7 +46,6 @@ import json, os, resource, sys, time
 import numpy as np, torch
 args = json.loads(sys.argv[1])
 torch.set_num_threads(args["threads"])
-sys.path.insert(0, os.path.join(args["root"], "tests"))
 import monsterpp
 from monsterpp.inference import predict
 from monsterpp.layers import ConvGRU
@@ -63,7 +62,7 @@ if args["layout"] == "default":
     from monsterpp.weights.hub import resolve_weights
     model = monsterpp.load_model(resolve_weights("monsterpp_tiny"))
 else:
-    from parity_weights import parity_model
+    from monsterpp.testing import parity_model
     model = parity_model(args["layout"], 0)
 h, w = args["size"]
 if args.get("scene"):

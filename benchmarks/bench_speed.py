@@ -14,7 +14,7 @@ its own:
 It prints wall time and process CPU time (the sum over threads: on a machine shared with other jobs
 CPU time is the steadier measure of the work done), peak RSS, every ratio against the baseline of the
 same run, and the bf16-vs-fp32 disparity difference (mean / max px). Weights follow the parity tests'
-deterministic rule (``tests/parity_weights.py``), the input is a random-texture pair shifted by 8 px.
+deterministic rule (:mod:`monsterpp.testing`), the input is a random-texture pair shifted by 8 px.
 
     python benchmarks/bench_speed.py [--size 384x1248] [--repeats 1] [--threads 2] [--models monster,rt]
                                      [--configs baseline,fp32,bf16] [--iters 32]
@@ -39,11 +39,10 @@ import json, os, resource, sys, time
 import numpy as np, torch
 args = json.loads(sys.argv[1])
 torch.set_num_threads(args["threads"])
-sys.path.insert(0, os.path.join(args["root"], "tests"))
 import monsterpp
 from monsterpp.inference import predict
 from monsterpp.layers import ConvGRU
-from parity_weights import parity_model
+from monsterpp.testing import parity_model
 from monsterpp.layers import blocks
 from monsterpp.models.base import AccuracyParts
 lean = args["config"] != "baseline"

@@ -30,7 +30,7 @@ def main() -> int:
     args = ap.parse_args()
 
     import monsterpp
-    from monsterpp.checkpoints import build_model
+    from monsterpp.models.factory import build_model
     from monsterpp.config import MonsterConfig
 
     info = {}

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 import monsterpp
-from monsterpp.checkpoints import (build_model, convert_checkpoint, detect_encoder, detect_variant,
-                                   official_to_ours, ours_to_official, save_model)
+from monsterpp.checkpoints import detect_encoder, detect_variant, official_to_ours, ours_to_official, save_model
+from monsterpp.models.factory import build_model, convert_checkpoint
 from monsterpp.config import monster_config, rt_config
 from monsterpp.errors import CheckpointError
 from parity_weights import load_layout, official_state_dict

@@ -7,7 +7,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from monsterpp.checkpoints import build_model
+from monsterpp.models.factory import build_model
 from monsterpp.config import rt_config, tiny_config
 from monsterpp.errors import InputError
 from monsterpp.eval.sparsification import sparsification_auc, sparsification_curve, sparsification_report

@@ -4,7 +4,8 @@ import pytest
 import torch
 
 import monsterpp
-from monsterpp.checkpoints import build_model, load_state_dict_into
+from monsterpp.checkpoints import load_state_dict_into
+from monsterpp.models.factory import build_model
 from monsterpp.config import monster_config, rt_config
 from monsterpp.errors import InputError
 from parity_weights import official_state_dict

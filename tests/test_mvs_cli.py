@@ -123,7 +123,7 @@ def test_mvsnet_folder_with_pair_txt(scene, oracle, tmp_path, capsys):
 
 
 def test_model_path_through_the_contract(scene, tmp_path, capsys, monkeypatch):
-    import monsterpp.checkpoints as ck
+    import monsterpp.models.factory as ck
 
     fake = H.ContractModel(scene["oracle"])
     monkeypatch.setattr(ck, "load_model", lambda path, device="cpu", **kw: fake)

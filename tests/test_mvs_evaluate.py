@@ -129,7 +129,7 @@ def test_kitti_eigen_caps_skip_and_mean(kitti_root, tmp_path, capsys):
 
 
 def test_kitti_eigen_through_the_model_contract(kitti_root, tmp_path, capsys, monkeypatch):
-    import monsterpp.checkpoints as ck
+    import monsterpp.models.factory as ck
 
     fake = H.ContractModel(Tagged(2, {5: 11.0, 7: 60.0, 9: 1.0}))
     monkeypatch.setattr(ck, "load_model", lambda path, device="cpu", **kw: fake)

@@ -5,7 +5,8 @@ import pytest
 import torch
 
 import monsterpp
-from monsterpp.checkpoints import build_model, convert_checkpoint, load_model, save_model
+from monsterpp.checkpoints import save_model
+from monsterpp.models.factory import build_model, convert_checkpoint, load_model
 from monsterpp.config import mvs_config, mvs_tiny_config, tiny_config
 from monsterpp.data.multiview import render_mvs_sample
 from monsterpp.errors import CheckpointError, InputError

@@ -22,11 +22,11 @@ from typing import Any, Dict, Iterable, Mapping, Optional, Tuple, Union
 
 import torch
 
+from monsterpp.types import PathLike
 from .config import MonsterConfig
 from .data.formats import atomic_write
 from .errors import CheckpointError
 
-PathLike = Union[str, os.PathLike]
 
 # Official prefix -> our prefix, per variant. Longest match wins, so order does not matter.
 _COMMON_RULES = {
@@ -289,18 +289,6 @@ def _describe(model: torch.nn.Module) -> str:
     return f"{name} ({cfg.encoder}, hidden_dims={list(cfg.hidden_dims)})"
 
 
-def build_model(config: MonsterConfig) -> torch.nn.Module:
-    """Instantiate the model class for ``config.variant``."""
-    if config.variant == "rt":
-        from .models.rt import RTMonSter
-        return RTMonSter(config)
-    if config.variant == "mvs":
-        from .models.mvs import MonSterMVS
-        return MonSterMVS(config)
-    from .models.monster import MonSter
-    return MonSter(config)
-
-
 def infer_config(sd: Mapping[str, torch.Tensor], path: str = "", **overrides: Any) -> MonsterConfig:
     """Config for a state dict: architecture from the tensors, defaults from the release table.
 
@@ -339,54 +327,6 @@ def load_state_dict_into(model: torch.nn.Module, sd: Mapping[str, torch.Tensor],
     model.load_state_dict(sd, strict=True)
 
 
-def load_model(
-    path: PathLike,
-    *,
-    device: Union[str, torch.device] = "cpu",
-    max_disp: Optional[int] = None,
-    iters: Optional[int] = None,
-    config: Optional[MonsterConfig] = None,
-    **overrides: Any,
-) -> torch.nn.Module:
-    """Load a MonSter++ / RT-MonSter++ / MonSter++ MVS model from an official ``.pth``, our
-    ``.safetensors``, or a registered name (``"default"``, ``"Mix_all_large"``, ...: see
-    :func:`monsterpp.weights.resolve_weights`, which downloads released checkpoints into the Hugging
-    Face cache on first use).
-
-    The variant, encoder size and GRU widths are read off the tensors (for our format: from the
-    embedded config, which is the only way an MVS checkpoint is recognised); ``max_disp`` and
-    ``iters`` default to the settings of the matching official release (by file name) or to
-    the values saved with our format, and can be overridden, as can other config fields
-    (``variant="mvs"`` builds the MVS model over accuracy-model weights). Parameters are float32
-    whatever the file stores (the embedded default is saved in float16). Returns the model in eval mode.
-    """
-    from .weights import resolve_weights
-
-    path = str(resolve_weights(path))
-    sd, saved_cfg = read_state_dict(path)
-    # Files may store half precision (the embedded default does, to stay small); the models compute in
-    # float32, so widen here rather than rely on load_state_dict's implicit cast into float32 parameters.
-    sd = {k: v.float() if v.is_floating_point() and v.dtype != torch.float32 else v for k, v in sd.items()}
-    if config is None:
-        if saved_cfg is not None:
-            try:
-                config = MonsterConfig.from_dict(saved_cfg)
-            except (TypeError, ValueError) as e:
-                raise CheckpointError(f"{path}: invalid embedded config ({e})") from None
-            changes = {k: v for k, v in dict(overrides, max_disp=max_disp, iters=iters).items() if v is not None}
-            config = config.replace(**changes) if changes else config
-        else:
-            try:
-                config = infer_config(sd, path, max_disp=max_disp, iters=iters, **overrides)
-            except ValueError as e:
-                if isinstance(e, CheckpointError):
-                    raise CheckpointError(f"{path}: {e}") from None
-                raise
-    model = build_model(config)
-    load_state_dict_into(model, sd, source=path)
-    return model.to(device).eval()
-
-
 # --------------------------------------------------------------------------------- writing
 
 def save_model(model: torch.nn.Module, path: PathLike, *, dtype: Optional[torch.dtype] = None,
@@ -415,20 +355,6 @@ def save_model(model: torch.nn.Module, path: PathLike, *, dtype: Optional[torch.
     with atomic_write(path.with_suffix(".json")) as f:
         f.write((cfg_json + "\n").encode())
     return path
-
-
-def convert_checkpoint(src: PathLike, dst: PathLike, **overrides: Any) -> Path:
-    """Official ``.pth`` -> our ``.safetensors`` (+ JSON), or ours -> official ``.pth`` when ``dst``
-    ends in ``.pth``/``.pt``."""
-    dst = Path(dst)
-    model = load_model(src, **overrides)
-    if dst.suffix in (".pth", ".pt"):
-        official = to_official_state_dict(model.state_dict(), model.config.variant)
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_write(dst) as f:
-            torch.save(official, f)
-        return dst
-    return save_model(model, dst)
 
 
 # ------------------------------------------------------------------- Depth Anything V2 weights

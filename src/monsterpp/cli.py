@@ -43,7 +43,7 @@ IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".t
 
 def _load_model(weights: str, *, device: Any, max_disp: Optional[int]) -> Any:
     """The one place the CLI builds a model (tests replace this function with a fake)."""
-    from monsterpp.checkpoints import load_model
+    from monsterpp.models.factory import load_model
 
     return load_model(weights, device=device, max_disp=max_disp)
 

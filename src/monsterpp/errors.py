@@ -5,6 +5,10 @@ class MonsterError(Exception):
     """Base class of all errors that monsterpp raises on purpose."""
 
 
+class UnknownNameError(MonsterError, ValueError):
+    """A name that no registry knows (a model, recipe, dataset, method, ...); the message lists the known ones."""
+
+
 class CheckpointError(MonsterError, ValueError):
     """A checkpoint file that cannot be read or does not fit a known model layout."""
 

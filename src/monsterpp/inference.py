@@ -1,6 +1,6 @@
 """Running a loaded stereo model on image pairs, and turning its disparity into depth and points.
 
-The model contract (see ``monsterpp.checkpoints.load_model``): ``model(left, right, iters=None,
+The model contract (see ``monsterpp.models.factory.load_model``): ``model(left, right, iters=None,
 test_mode=True, max_disp=None)`` takes float32 RGB tensors ``(B, 3, H, W)`` in ``[0, 255]`` with H and W
 multiples of 32 and returns left-view disparity ``(B, 1, H, W)`` in pixels; with ``return_confidence=True``
 it returns ``(disparity, confidence)``, both ``(B, 1, H, W)`` (:mod:`monsterpp.models.confidence`).

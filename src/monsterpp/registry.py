@@ -1,19 +1,136 @@
-"""Named models, and the weights files known by name: the seven official releases and our embedded default.
+"""The one registry type, and the registries of the ground floor: model names and weights files.
 
-Each :class:`Release` records what the file holds (its :class:`~monsterpp.config.MonsterConfig` and the
-settings it was trained with), where it lives (a Hugging Face repository, file and revision, or this
-package), its licence, and its size and sha256 where they are known. Where they are not, the record says
-so (``None`` and :attr:`Release.integrity`), and :mod:`monsterpp.weights` verifies a download against the
-sha256 and size the hub reports for the file instead, and records what it observed.
+:class:`Registry` is a name -> object table with one lookup rule and one error: :meth:`Registry.get`
+raises an error listing the known names (and the closest one), :meth:`Registry.register` adds an entry
+(also as a decorator), :meth:`Registry.names` lists them. Every named collection of the package is one:
+models (:data:`MODELS`), weights files (:data:`WEIGHTS`), model variants
+(:data:`monsterpp.models.factory.VARIANTS`), evaluation methods (:data:`monsterpp.methods.STEREO_METHODS`,
+:data:`monsterpp.methods.MVS_METHODS`), benchmarks, datasets, training recipes and evaluation suites.
+
+The weights registry: each :class:`Release` records what the file holds (its
+:class:`~monsterpp.config.MonsterConfig` and the settings it was trained with), where it lives (a
+Hugging Face repository, file and revision, or this package), its licence, and its size and sha256
+where they are known. Where they are not, the record says so (``None`` and :attr:`Release.integrity`),
+and :mod:`monsterpp.weights` verifies a download against the sha256 and size the hub reports for the
+file instead, and records what it observed.
 """
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import MutableMapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, Generic, Iterator, List, Optional, Tuple, Type, TypeVar
 
 from .config import MonsterConfig, monster_config, mvs_config, mvs_tiny_config, rt_config, tiny_config
+from .errors import MonsterError, UnknownNameError, WeightsError
+
+T = TypeVar("T")
+_MISSING: Any = object()
+
+
+class Registry(MutableMapping, Generic[T]):
+    """Named objects of one ``kind`` (``"model"``, ``"recipe"``, ...).
+
+    ``normalize`` maps a name as typed to its key (e.g. ``str.lower``), so lookups forgive case or
+    suffixes; ``aliases`` of an entry resolve to it. A missing name raises ``error`` (a
+    :class:`~monsterpp.errors.MonsterError` subclass, :class:`~monsterpp.errors.UnknownNameError` by
+    default) with the message ``unknown KIND 'NAME' (did you mean 'X'?); known: A, B, ...``.
+
+    It is also a mutable mapping of the normalised keys (``in``, ``[]``, iteration, ``len``), so tests
+    can add a stand-in entry with ``monkeypatch.setitem``.
+    """
+
+    def __init__(self, kind: str, *, normalize: Optional[Callable[[str], str]] = None,
+                 error: Type[MonsterError] = UnknownNameError) -> None:
+        self.kind = kind
+        self._normalize = normalize or (lambda name: name)
+        self._error = error
+        self._entries: Dict[str, T] = {}
+        self._aliases: Dict[str, str] = {}
+
+    # ------------------------------------------------------------------------------- adding
+    def register(self, name: str, obj: Any = _MISSING, *, aliases: Tuple[str, ...] = (), replace: bool = False) -> Any:
+        """Add ``obj`` as ``name`` (and its ``aliases``); returns ``obj``. Without ``obj``, a decorator.
+
+        Registering a taken name raises ``ValueError`` unless ``replace`` is true."""
+        if obj is _MISSING:
+            return lambda o: self.register(name, o, aliases=aliases, replace=replace)
+        key = self._normalize(name)
+        if key in self._entries and not replace:
+            raise ValueError(f"{self.kind} {name!r} is registered already")
+        self._entries[key] = obj
+        for alias in aliases:
+            self._aliases[self._normalize(alias)] = key
+        return obj
+
+    def unregister(self, name: str) -> Optional[T]:
+        """Remove ``name`` (and aliases pointing at it); returns the entry, or ``None`` if there was none."""
+        key = self._resolve(name)
+        if key is None:
+            return None
+        self._aliases = {a: k for a, k in self._aliases.items() if k != key}
+        return self._entries.pop(key)
+
+    # ------------------------------------------------------------------------------ looking up
+    def _resolve(self, name: Any) -> Optional[str]:
+        if not isinstance(name, str):
+            return None
+        key = self._normalize(name)
+        if key in self._entries:
+            return key
+        return self._aliases.get(key)
+
+    def find(self, name: str) -> Optional[T]:
+        """The entry called ``name`` (or one of its aliases), or ``None``."""
+        key = self._resolve(name)
+        return None if key is None else self._entries[key]
+
+    def get(self, name: str, default: Any = _MISSING) -> T:  # type: ignore[override]
+        """The entry called ``name``; an unknown name raises the registry's error listing the known ones
+        (or returns ``default`` when one is given)."""
+        key = self._resolve(name)
+        if key is not None:
+            return self._entries[key]
+        if default is not _MISSING:
+            return default
+        raise self.unknown(name)
+
+    def unknown(self, name: Any, extra: str = "") -> MonsterError:
+        """The error for an unknown ``name`` (``extra`` is appended to the list of known names)."""
+        names = self.names()
+        close = difflib.get_close_matches(str(name), names, n=1) if isinstance(name, str) else []
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        return self._error(f"unknown {self.kind} {name!r}{hint}; known: {', '.join(names)}{extra}")
+
+    def names(self) -> List[str]:
+        """The registered keys, sorted."""
+        return sorted(self._entries)
+
+    # --------------------------------------------------------------------------- mapping protocol
+    def __getitem__(self, name: str) -> T:
+        return self.get(name)
+
+    def __setitem__(self, name: str, obj: T) -> None:
+        self.register(name, obj, replace=True)
+
+    def __delitem__(self, name: str) -> None:
+        if self.unregister(name) is None:
+            raise KeyError(name)
+
+    def __contains__(self, name: object) -> bool:
+        return self._resolve(name) is not None  # type: ignore[arg-type]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._entries)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def __repr__(self) -> str:
+        return f"Registry({self.kind!r}, {len(self)} entries)"
+
 
 HF_REPO = "cjd24/MonSter-plusplus"
 RELEASE_PAGE = f"https://github.com/Junda24/MonSter-plusplus (README, 'Model weights'; files hosted on Hugging Face: {HF_REPO})"
@@ -141,26 +258,31 @@ DEFAULT_WEIGHTS = Release(
 )
 
 
-def _weights_table() -> Dict[str, Release]:
-    return {r.name.lower(): r for r in (DEFAULT_WEIGHTS, *RELEASES.values())}
+_WEIGHT_SUFFIXES = (".pth", ".pt", ".safetensors")
+
+
+def _weights_key(name: str) -> str:
+    """Weights names are case-insensitive and may carry their file's suffix."""
+    key = name.strip().lower()
+    for suffix in _WEIGHT_SUFFIXES:
+        if key.endswith(suffix):
+            return key[: -len(suffix)]
+    return key
 
 
 # Every weights file known by name, keyed by lower-case name. Tests add stand-in entries here.
-WEIGHTS: Dict[str, Release] = _weights_table()
-
-_WEIGHT_SUFFIXES = (".pth", ".pt", ".safetensors")
+WEIGHTS: Registry[Release] = Registry("weights", normalize=_weights_key, error=WeightsError)
+for _release in (DEFAULT_WEIGHTS, *RELEASES.values()):
+    WEIGHTS.register(_release.name, _release, aliases=_release.aliases)
 
 
 def find_weights(name: str) -> Optional[Release]:
     """The registered weights called ``name``: case-insensitive, with or without ``.pth`` / ``.safetensors``,
-    or an alias (``default``). ``None`` if there is none."""
-    key = name.strip().lower()
-    for suffix in _WEIGHT_SUFFIXES:
-        if key.endswith(suffix):
-            key = key[: -len(suffix)]
-            break
-    if key in WEIGHTS:
-        return WEIGHTS[key]
+    or an alias (``default``), including aliases of entries added later. ``None`` if there is none."""
+    entry = WEIGHTS.find(name)
+    if entry is not None:
+        return entry
+    key = _weights_key(name)
     for rel in WEIGHTS.values():
         if key in (a.lower() for a in rel.aliases):
             return rel
@@ -182,23 +304,18 @@ def release_for(path: str) -> Optional[Release]:
     return None
 
 
-MODELS: Dict[str, Callable[..., MonsterConfig]] = {
-    "monsterpp_vits": lambda **kw: monster_config("vits", **kw),
-    "monsterpp_vitb": lambda **kw: monster_config("vitb", **kw),
-    "monsterpp_vitl": lambda **kw: monster_config("vitl", **kw),
-    "monsterpp_vitg": lambda **kw: monster_config("vitg", **kw),
-    "rt_monsterpp": lambda **kw: rt_config("vits", **kw),
-    "monsterpp_tiny": tiny_config,
+#: Model names -> config builders (``builder(**overrides) -> MonsterConfig``); :func:`model_config` and
+#: :func:`monsterpp.create_model` take these names.
+MODELS: Registry[Callable[..., MonsterConfig]] = Registry("model")
+for _enc in ("vits", "vitb", "vitl", "vitg"):
+    MODELS.register(f"monsterpp_{_enc}", lambda _e=_enc, **kw: monster_config(_e, **kw))
     # Multi-view stereo (no official release exists; the paper's third model).
-    "monsterpp_mvs_vits": lambda **kw: mvs_config("vits", **kw),
-    "monsterpp_mvs_vitb": lambda **kw: mvs_config("vitb", **kw),
-    "monsterpp_mvs_vitl": lambda **kw: mvs_config("vitl", **kw),
-    "monsterpp_mvs_vitg": lambda **kw: mvs_config("vitg", **kw),
-    "monsterpp_mvs_tiny": mvs_tiny_config,
-}
+    MODELS.register(f"monsterpp_mvs_{_enc}", lambda _e=_enc, **kw: mvs_config(_e, **kw))
+MODELS.register("rt_monsterpp", lambda **kw: rt_config("vits", **kw))
+MODELS.register("monsterpp_tiny", tiny_config)
+MODELS.register("monsterpp_mvs_tiny", mvs_tiny_config)
 
 
 def model_config(name: str, **overrides: Any) -> MonsterConfig:
-    if name not in MODELS:
-        raise ValueError(f"unknown model {name!r}; known: {', '.join(sorted(MODELS))}")
-    return MODELS[name](**overrides)
+    """The config of registered model ``name`` (:data:`MODELS`) with field ``overrides``."""
+    return MODELS.get(name)(**overrides)

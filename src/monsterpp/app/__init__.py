@@ -41,7 +41,7 @@ def sample_pair() -> Optional[Tuple[str, str]]:
 class ModelCache:
     """Loads each weights spec once (a path, or a name ``load_model`` knows) and keeps the latest model.
 
-    ``loader(spec, device)`` defaults to :func:`monsterpp.checkpoints.load_model`; one model at a time
+    ``loader(spec, device)`` defaults to :func:`monsterpp.models.factory.load_model`; one model at a time
     is kept, since two large models would not fit where one barely does.
     """
 
@@ -62,7 +62,7 @@ class ModelCache:
                 if self._loader is not None:
                     model = self._loader(spec, self.device)
                 else:
-                    from monsterpp.checkpoints import load_model
+                    from monsterpp.models.factory import load_model
 
                     if not os.path.exists(spec):
                         raise FileNotFoundError(f"checkpoint not found: {spec}")

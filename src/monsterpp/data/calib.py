@@ -33,9 +33,9 @@ from typing import Any, Dict, Optional, Tuple, Union
 
 import numpy as np
 
+from monsterpp.types import PathLike
 from monsterpp.data.formats import FormatError
 
-PathLike = Union[str, "os.PathLike[str]"]
 
 __all__ = ["StereoCalibration", "read_stereo_calibration", "calibration_from_focal_baseline", "UNITS"]
 

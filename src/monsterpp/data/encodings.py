@@ -24,10 +24,10 @@ from typing import Any, Dict, Optional, Tuple, Union
 import numpy as np
 from PIL import Image
 
+from monsterpp.types import PathLike
 from monsterpp.data.exr import read_exr
 from monsterpp.data.formats import FormatError, _open_image, atomic_write, check_pixels
 
-PathLike = Union[str, "os.PathLike[str]"]
 
 __all__ = [
     "MiddleburyCalib", "read_middlebury_calib",

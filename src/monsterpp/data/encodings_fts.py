@@ -32,11 +32,11 @@ from typing import Any, Dict, List, Mapping, Sequence, Tuple, Union
 
 import numpy as np
 
+from monsterpp.types import PathLike
 from monsterpp.data.encodings import (SIMSIN_BASELINE, SIMSIN_FOCAL, VA_BASELINE, VA_FOCAL, decode_dynamic_replica_depth,
                                       read_exr, read_npy_disparity, read_png_uint16)
 from monsterpp.data.formats import FormatError, check_pixels, read_pfm
 
-PathLike = Union[str, "os.PathLike[str]"]
 DispValid = Tuple[np.ndarray, np.ndarray]
 
 __all__ = ["depth_to_disparity_masked", "read_va_disparity", "read_simsin_disparity", "read_unrealstereo4k_disparity",

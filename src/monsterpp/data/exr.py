@@ -16,9 +16,9 @@ from typing import Callable, Iterator, Union
 
 import numpy as np
 
+from monsterpp.types import PathLike
 from monsterpp.data.formats import FormatError, check_pixels
 
-PathLike = Union[str, "os.PathLike[str]"]
 
 __all__ = ["read_exr"]
 

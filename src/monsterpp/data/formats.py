@@ -20,9 +20,9 @@ from typing import IO, Iterator, Optional, Tuple, Union
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from monsterpp.types import PathLike
 from monsterpp.errors import InputError
 
-PathLike = Union[str, "os.PathLike[str]"]
 
 __all__ = [
     "FormatError",

@@ -48,11 +48,11 @@ Predictor = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 # ----------------------------------------------------------------------------- predictors
 class ModelPredictor:
-    """A MonSter++ checkpoint as a predictor (``monsterpp.checkpoints.load_model`` + ``inference.predict``)."""
+    """A MonSter++ checkpoint as a predictor (``monsterpp.models.factory.load_model`` + ``inference.predict``)."""
 
     def __init__(self, weights: str, device: str = "cpu", iters: Optional[int] = None,
                  max_disp: Optional[int] = None) -> None:
-        from monsterpp.checkpoints import load_model  # heavy import only when a model is wanted
+        from monsterpp.models.factory import load_model  # heavy import only when a model is wanted
 
         # ``weights`` may be a file or a registered name (load_model resolves and, if needed, downloads it).
         self.device, self.iters, self.max_disp = device, iters, max_disp

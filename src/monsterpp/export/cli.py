@@ -8,7 +8,7 @@ from typing import Any
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..checkpoints import load_model
+    from ..models.factory import load_model
     from .onnx import export_onnx, verify_onnx
 
     from ..weights import resolve_weights

@@ -58,7 +58,7 @@ class ModelPredictor:
     multiple = 32
 
     def __init__(self, weights: str, device: Optional[str] = "cpu", iters: Optional[int] = None) -> None:
-        from monsterpp.checkpoints import load_model  # heavy import only when a model is wanted
+        from monsterpp.models.factory import load_model  # heavy import only when a model is wanted
 
         if not weights:
             raise InputError("--method model needs --weights PATH (an MVS checkpoint), or use --method planesweep")

@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple, Type, Union
 
+from monsterpp.types import PathLike
 from monsterpp.data.formats import atomic_write
 from monsterpp.errors import WeightsError, WeightsIntegrityError, WeightsNotFoundError
 from monsterpp.registry import Release, find_weights, weights_names
@@ -54,7 +55,6 @@ __all__ = [
     "file_sha256",
 ]
 
-PathLike = Union[str, "os.PathLike[str]"]
 
 DEFAULT_WEIGHTS_ENV = "MONSTERPP_DEFAULT_WEIGHTS"
 STATE_ENV = "MONSTERPP_CACHE"

@@ -33,11 +33,11 @@ from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from monsterpp.types import PathLike
 from monsterpp.data.formats import atomic_write
 
 from .common import CameraFormatError, qvec_to_rotmat
 
-PathLike = Union[str, "os.PathLike[str]"]
 
 __all__ = ["CAMERA_MODELS", "ColmapCamera", "ColmapImage", "ColmapPoint3D", "ColmapModel", "read_colmap_model",
            "write_colmap_model", "read_cameras_text", "read_cameras_binary", "read_images_text",

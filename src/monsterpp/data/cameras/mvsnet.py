@@ -33,11 +33,11 @@ from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from monsterpp.types import PathLike
 from monsterpp.data.formats import atomic_write
 
 from .common import CameraFormatError, check_intrinsics, check_pose
 
-PathLike = Union[str, "os.PathLike[str]"]
 
 __all__ = ["MVSNetCamera", "read_cam_txt", "write_cam_txt", "read_pair_txt", "write_pair_txt", "read_cams_folder",
            "cam_file_name", "DEPTH_NUM", "INTERVAL_SCALE"]

@@ -26,9 +26,9 @@ from typing import Any, ClassVar, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from monsterpp.types import PathLike
 from monsterpp.data.formats import FormatError, read_image
 
-PathLike = Union[str, "os.PathLike[str]"]
 Sample = Dict[str, Any]
 
 __all__ = ["DatasetLayoutError", "PairRecord", "RecordDataset", "StereoDataset", "MixtureDataset", "dense_valid", "same_shape", "Sample"]

@@ -1,0 +1,119 @@
+"""Building models: variant -> class, name -> model, file -> model.
+
+* :data:`VARIANTS`: the model class of each :attr:`MonsterConfig.variant <monsterpp.config.MonsterConfig.variant>`.
+* :func:`build_model`: a model with fresh weights from a config.
+* :func:`create_model`: a model from a registered name (:data:`monsterpp.registry.MODELS`) or a config,
+  optionally with its monocular branch initialised from official Depth Anything V2 weights.
+* :func:`load_model`: a model from a checkpoint file or a registered weights name (the one path every
+  command, predictor and script takes to a trained model).
+* :func:`convert_checkpoint`: official ``.pth`` <-> our ``.safetensors``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Optional, Union
+
+import torch
+import torch.nn as nn
+
+from ..checkpoints import (infer_config, load_depth_anything, load_state_dict_into, read_state_dict, save_model,
+                           to_official_state_dict)
+from ..config import MonsterConfig
+from ..data.formats import atomic_write
+from ..errors import CheckpointError
+from ..registry import Registry, model_config
+from ..types import PathLike
+from .monster import MonSter
+from .mvs import MonSterMVS
+from .rt import RTMonSter
+
+__all__ = ["VARIANTS", "build_model", "create_model", "load_model", "convert_checkpoint"]
+
+#: ``MonsterConfig.variant`` -> model class (each class takes the config as its one argument).
+VARIANTS: Registry[type] = Registry("model variant")
+VARIANTS.register("monster", MonSter)
+VARIANTS.register("rt", RTMonSter)
+VARIANTS.register("mvs", MonSterMVS)
+
+
+def build_model(config: MonsterConfig) -> nn.Module:
+    """A model of ``config`` (class from :data:`VARIANTS`) with freshly initialised weights."""
+    return VARIANTS.get(config.variant)(config)
+
+
+def create_model(name_or_config: Union[str, MonsterConfig] = "monsterpp_vitl", *,
+                 depth_anything: Optional[PathLike] = None, **overrides: Any) -> nn.Module:
+    """Build a model from a registry name (``monsterpp_vits`` ... ``rt_monsterpp``; :data:`monsterpp.registry.MODELS`)
+    or a config; ``overrides`` change config fields of a named model.
+
+    ``depth_anything``: optional path of an official ``depth_anything_v2_vit*.pth`` that initialises
+    the monocular branch (for training from scratch); otherwise all weights are random.
+    """
+    cfg = name_or_config if isinstance(name_or_config, MonsterConfig) else model_config(name_or_config, **overrides)
+    model = build_model(cfg)
+    if depth_anything is not None:
+        load_depth_anything(model, depth_anything)
+    return model
+
+
+def load_model(
+    path: PathLike,
+    *,
+    device: Union[str, torch.device] = "cpu",
+    max_disp: Optional[int] = None,
+    iters: Optional[int] = None,
+    config: Optional[MonsterConfig] = None,
+    **overrides: Any,
+) -> nn.Module:
+    """Load a MonSter++ / RT-MonSter++ / MonSter++ MVS model from an official ``.pth``, our
+    ``.safetensors``, or a registered name (``"default"``, ``"Mix_all_large"``, ...: see
+    :func:`monsterpp.weights.resolve_weights`, which downloads released checkpoints into the Hugging
+    Face cache on first use).
+
+    The variant, encoder size and GRU widths are read off the tensors (for our format: from the
+    embedded config, which is the only way an MVS checkpoint is recognised); ``max_disp`` and
+    ``iters`` default to the settings of the matching official release (by file name) or to
+    the values saved with our format, and can be overridden, as can other config fields
+    (``variant="mvs"`` builds the MVS model over accuracy-model weights). Parameters are float32
+    whatever the file stores (the embedded default is saved in float16). Returns the model in eval mode.
+    """
+    from ..weights import resolve_weights
+
+    path = str(resolve_weights(path))
+    sd, saved_cfg = read_state_dict(path)
+    # Files may store half precision (the embedded default does, to stay small); the models compute in
+    # float32, so widen here rather than rely on load_state_dict's implicit cast into float32 parameters.
+    sd = {k: v.float() if v.is_floating_point() and v.dtype != torch.float32 else v for k, v in sd.items()}
+    if config is None:
+        if saved_cfg is not None:
+            try:
+                config = MonsterConfig.from_dict(saved_cfg)
+            except (TypeError, ValueError) as e:
+                raise CheckpointError(f"{path}: invalid embedded config ({e})") from None
+            changes = {k: v for k, v in dict(overrides, max_disp=max_disp, iters=iters).items() if v is not None}
+            config = config.replace(**changes) if changes else config
+        else:
+            try:
+                config = infer_config(sd, path, max_disp=max_disp, iters=iters, **overrides)
+            except ValueError as e:
+                if isinstance(e, CheckpointError):
+                    raise CheckpointError(f"{path}: {e}") from None
+                raise
+    model = build_model(config)
+    load_state_dict_into(model, sd, source=path)
+    return model.to(device).eval()
+
+
+def convert_checkpoint(src: PathLike, dst: PathLike, **overrides: Any) -> Path:
+    """Official ``.pth`` -> our ``.safetensors`` (+ JSON), or ours -> official ``.pth`` when ``dst``
+    ends in ``.pth``/``.pt``."""
+    dst = Path(dst)
+    model = load_model(src, **overrides)
+    if dst.suffix in (".pth", ".pt"):
+        official = to_official_state_dict(model.state_dict(), model.config.variant)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(dst) as f:
+            torch.save(official, f)
+        return dst
+    return save_model(model, dst)
