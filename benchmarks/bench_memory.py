@@ -11,8 +11,8 @@ are run (``--iters``).
 
 Sections (``--sections``, default all):
 
-* ``ratio``: ``baseline`` (out-of-place batch norm and activations, volumes kept to the end, unfused
-  GRU gates: the path before this work) vs ``lean`` (the model changes) vs ``lean+heap`` (plus
+* ``ratio``: ``baseline`` (the model's inference options off: out-of-place batch norm, volumes kept to
+  the end, unfused GRU gates: the path before this work) vs ``lean`` (the model changes) vs ``lean+heap`` (plus
   :func:`monsterpp.hostmem.limit_heap_retention`, which a memory budget applies) at ``--size``
   (default 384x1248), per model, with the process CPU time of the forward.
 * ``sizes``: ``lean`` at three sizes (``--sizes``), working memory per megapixel.
@@ -48,13 +48,6 @@ args = json.loads(sys.argv[1])
 torch.set_num_threads(args["threads"])
 import monsterpp
 from monsterpp.inference import predict
-from monsterpp.layers import ConvGRU
-from monsterpp.layers import blocks
-from monsterpp.models.base import AccuracyParts
-if args["config"] == "baseline":
-    ConvGRU.fused = False
-    blocks.LEAN_INFERENCE = False
-    AccuracyParts.release_volumes = False
 if args["config"] == "lean+heap":  # what predict(max_memory=...) and --max-memory do
     from monsterpp.hostmem import limit_heap_retention
     assert limit_heap_retention()
@@ -64,6 +57,8 @@ if args["layout"] == "default":
 else:
     from monsterpp.testing import parity_model
     model = parity_model(args["layout"], 0)
+if args["config"] == "baseline":  # every inference option off (monsterpp.models.parts)
+    model.set_inference_options(**model.baseline_options())
 h, w = args["size"]
 if args.get("scene"):
     left, right, gt = (np.load(args["scene"])[k] for k in ("left", "right", "disp"))

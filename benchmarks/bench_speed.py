@@ -4,9 +4,9 @@ For MonSter++ (ViT-S, 32 iterations) and RT-MonSter++ at one size (default 384x1
 (default 2), each configuration runs in its own subprocess, so its peak resident memory (ru_maxrss) is
 its own:
 
-* ``baseline``: the path before the speed/memory work (``ConvGRU.fused = False``: three gate
-  convolutions; ``blocks.LEAN_INFERENCE = False``: out-of-place batch norm; volumes kept to the end),
-  float32;
+* ``baseline``: the path before the speed/memory work, the model built with every inference option
+  off (``fused_gru=False``: three gate convolutions; ``lean_inference=False``: out-of-place batch norm;
+  ``release_volumes=False``: volumes kept to the end; see :mod:`monsterpp.models.parts`), float32;
 * ``fp32``: the optimised float32 path (fused z/r gate convolution, in-place inference blocks, volumes
   released before the full-resolution refinement);
 * ``bf16``: ``predict(..., precision="bf16")`` (bf16 autocast, channels-last).
@@ -41,13 +41,10 @@ args = json.loads(sys.argv[1])
 torch.set_num_threads(args["threads"])
 import monsterpp
 from monsterpp.inference import predict
-from monsterpp.layers import ConvGRU
 from monsterpp.testing import parity_model
-from monsterpp.layers import blocks
-from monsterpp.models.base import AccuracyParts
-lean = args["config"] != "baseline"
-ConvGRU.fused = blocks.LEAN_INFERENCE = AccuracyParts.release_volumes = lean
 model = parity_model(args["layout"], 0)
+if args["config"] == "baseline":
+    model.set_inference_options(**model.baseline_options())
 h, w = args["size"]
 rng = np.random.default_rng(0)
 left = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)

@@ -74,11 +74,7 @@ def test_fast_paths_switch_off_together():
     plain = nn.Conv3d(4, 4, 3, padding=1, bias=False)
     plain.load_state_dict(conv.state_dict())
     x = torch.randn(1, 4, 6, 8, 8)
-    old = blocks.LEAN_INFERENCE
-    blocks.LEAN_INFERENCE = False
-    try:
-        with torch.inference_mode():
-            assert not blocks.lean_inference()
-            torch.testing.assert_close(conv(x), plain(x), rtol=0, atol=0)
-    finally:
-        blocks.LEAN_INFERENCE = old
+    blocks.configure_inference(conv, lean=False)
+    with torch.inference_mode():
+        assert not blocks.lean_inference(conv.lean)
+        torch.testing.assert_close(conv(x), plain(x), rtol=0, atol=0)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import zlib
-from typing import Any, Dict, Iterable, List, Sequence, Tuple
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 import torch
 
@@ -80,13 +80,15 @@ def official_layout(name: str) -> List[Tuple[str, Tuple[int, ...]]]:
     return out
 
 
-def parity_model(name: str, seed: int = 0, **overrides: Any) -> torch.nn.Module:
+def parity_model(name: str, seed: int = 0, *, options: Optional[Mapping[str, bool]] = None,
+                 **overrides: Any) -> torch.nn.Module:
     """The model :func:`monsterpp.load_model` builds from a file holding the rule's weights for layout
-    ``name`` and ``seed`` (``overrides`` such as ``max_disp`` as for ``load_model``), in eval mode."""
+    ``name`` and ``seed`` (``overrides`` such as ``max_disp`` as for ``load_model``), in eval mode.
+    ``options``: the model's inference options (:func:`monsterpp.models.factory.build_model`)."""
     from monsterpp.checkpoints import infer_config, load_state_dict_into
     from monsterpp.models.factory import build_model
 
     sd = seeded_state_dict(official_layout(name), seed)
-    model = build_model(infer_config(sd, **overrides))
+    model = build_model(infer_config(sd, **overrides), **dict(options or {}))
     load_state_dict_into(model, sd, source=f"parity weights {name} (seed {seed})")
     return model.eval()

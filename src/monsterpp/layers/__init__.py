@@ -1,5 +1,5 @@
 """Building blocks shared by every model in the package."""
 
-from .blocks import freeze_batchnorm, ConvNormAct, FeatureAttention, UpConcat, DispHead, ConvGRU, pool2x, resize_to
+from .blocks import configure_inference, freeze_batchnorm, ConvNormAct, FeatureAttention, UpConcat, DispHead, ConvGRU, pool2x, resize_to
 
-__all__ = ["freeze_batchnorm", "ConvNormAct", "FeatureAttention", "UpConcat", "DispHead", "ConvGRU", "pool2x", "resize_to"]
+__all__ = ["configure_inference", "freeze_batchnorm", "ConvNormAct", "FeatureAttention", "UpConcat", "DispHead", "ConvGRU", "pool2x", "resize_to"]

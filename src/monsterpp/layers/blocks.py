@@ -15,13 +15,40 @@ import torch.nn.functional as F
 Norm = Literal["batch", "instance", "none"]
 
 
-class ConvNormAct(nn.Module):
+def lean_inference(enabled: bool = True) -> bool:
+    """Whether an inference-only fast path may run: ``enabled`` (a block's ``lean`` switch) and no
+    autograd, no tracing and no ONNX export, where an in-place rewrite of a fresh tensor is invisible."""
+    return (enabled and not torch.is_grad_enabled() and not torch.jit.is_tracing()
+            and not torch.onnx.is_in_onnx_export())
+
+
+class LeanBlock:
+    """Mixin of the blocks with an inference-only fast path that computes the plain path's values with
+    less memory or time (:class:`ConvNormAct`, :class:`Conv3d`, the refinement's blend). Each instance's
+    ``lean`` attribute (constructor keyword, :func:`configure_inference`) allows it; ``False`` keeps the
+    ordinary modules (the "baseline" of ``benchmarks/bench_speed.py`` and ``bench_memory.py``)."""
+
+    lean: bool
+
+
+def configure_inference(module: nn.Module, *, lean: Optional[bool] = None, fused_gru: Optional[bool] = None) -> None:
+    """Set the fast-path switches of every block in ``module``: ``lean`` of each :class:`LeanBlock`,
+    ``fused`` of each :class:`ConvGRU` (``None`` leaves that switch as it is)."""
+    for m in module.modules():
+        if lean is not None and isinstance(m, LeanBlock):
+            m.lean = bool(lean)
+        if fused_gru is not None and isinstance(m, ConvGRU):
+            m.fused = bool(fused_gru)
+
+
+class ConvNormAct(LeanBlock, nn.Module):
     """Convolution (2-D or 3-D, optionally transposed) without bias, a norm and an activation.
 
     The official code uses LeakyReLU(0.01) in the matching network and plain ReLU in the
     refinement U-Net (``act="relu"``); both appear here so one block serves every place.
 
-    Shapes: ``(B, C_in, [D,] H, W) -> (B, C_out, [D',] H', W')``.
+    Shapes: ``(B, C_in, [D,] H, W) -> (B, C_out, [D',] H', W')``. ``lean``: in-place batch norm in
+    inference (:func:`_batch_norm`) and, for 3-D convolutions, :class:`Conv3d`'s oneDNN path.
     """
 
     def __init__(
@@ -38,8 +65,10 @@ class ConvNormAct(nn.Module):
         norm: Norm = "batch",
         act: Optional[str] = "leaky",
         apply_norm: bool = True,
+        lean: bool = True,
     ) -> None:
         super().__init__()
+        self.lean = lean
         if is_3d:
             conv_cls = nn.ConvTranspose3d if deconv else Conv3d
         else:
@@ -48,6 +77,7 @@ class ConvNormAct(nn.Module):
             in_channels, out_channels, kernel_size=kernel_size, stride=stride,
             padding=padding, dilation=dilation, bias=False,
         )
+        configure_inference(self.conv, lean=lean)
         # Attribute names decide the checkpoint keys: batch norm is stored as ``bn``; instance
         # norm has no parameters (affine=False) and so adds no keys.
         # ``apply_norm=False`` keeps a constructed-but-unused norm: some official layers carry
@@ -62,7 +92,7 @@ class ConvNormAct(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = self.conv(x)
         if self.norm_kind == "batch":
-            x = _batch_norm(self.bn, x)
+            x = _batch_norm(self.bn, x, self.lean)
         elif self.norm_kind == "instance":
             x = self.IN(x)
         # In place: x is this block's own fresh tensor, and neither the convolution's nor the norm's
@@ -74,18 +104,6 @@ class ConvNormAct(nn.Module):
         return x
 
 
-#: The inference-only fast paths: in-place batch norm (:func:`_batch_norm`), oneDNN 3-D convolutions
-#: (:class:`Conv3d`) and the refinement's in-place blend. ``False`` restores the ordinary modules
-#: everywhere (the "baseline" of ``benchmarks/bench_speed.py`` and ``bench_memory.py``).
-LEAN_INFERENCE = True
-
-
-def lean_inference() -> bool:
-    """No autograd and no graph capture: where an in-place rewrite of a fresh tensor is invisible."""
-    return (LEAN_INFERENCE and not torch.is_grad_enabled() and not torch.jit.is_tracing()
-            and not torch.onnx.is_in_onnx_export())
-
-
 def _autocast_on(device_type: str) -> bool:
     try:
         return torch.is_autocast_enabled(device_type)
@@ -93,7 +111,7 @@ def _autocast_on(device_type: str) -> bool:
         return torch.is_autocast_cpu_enabled() if device_type == "cpu" else torch.is_autocast_enabled()
 
 
-class Conv3d(nn.Conv3d):
+class Conv3d(LeanBlock, nn.Conv3d):
     """``nn.Conv3d`` (same parameters and state-dict keys) whose float32 CPU inference uses oneDNN.
 
     PyTorch sends a convolution to its fallback (im2col) kernel when ``N*C*D*H <= 20480`` and the kernel
@@ -101,13 +119,17 @@ class Conv3d(nn.Conv3d):
     dimensions, so every 3x3x3 convolution of the coarse hourglass levels (e.g. 16 channels x 24
     disparities x 48 rows) takes it, 7-10x slower than oneDNN on this project's CPU
     (``benchmarks/bench_speed.py``). Results agree to float32 rounding (~3e-6 here). Only with no
-    autograd, tracing or export (:func:`lean_inference`) and no autocast; the module is still called as
-    a module, so hooks see it.
+    autograd, tracing or export (:func:`lean_inference`), no autocast and ``lean`` (keyword, default
+    ``True``); the module is still called as a module, so hooks see it.
     """
+
+    def __init__(self, *args, lean: bool = True, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.lean = lean
 
     def _conv_forward(self, input: torch.Tensor, weight: torch.Tensor, bias: Optional[torch.Tensor]) -> torch.Tensor:
         if (input.device.type == "cpu" and input.dtype == torch.float32 and weight.dtype == torch.float32
-                and self.padding_mode == "zeros" and isinstance(self.padding, tuple) and lean_inference()
+                and self.padding_mode == "zeros" and isinstance(self.padding, tuple) and lean_inference(self.lean)
                 and not _autocast_on("cpu") and torch.backends.mkldnn.is_available()
                 and torch.backends.mkldnn.enabled):
             return torch.mkldnn_convolution(input.contiguous(), weight, bias, self.padding, self.stride,
@@ -115,14 +137,15 @@ class Conv3d(nn.Conv3d):
         return super()._conv_forward(input, weight, bias)
 
 
-def _batch_norm(bn: nn.modules.batchnorm._BatchNorm, x: torch.Tensor) -> torch.Tensor:
+def _batch_norm(bn: nn.modules.batchnorm._BatchNorm, x: torch.Tensor, lean: bool = True) -> torch.Tensor:
     """``bn(x)``; in inference with running statistics the same affine map ``x * a + b`` (as PyTorch's
-    eval kernel computes it, a = weight / sqrt(var + eps), b = bias - mean * a) is applied in place, so
-    that the convolution output and the normalised copy never coexist (full-resolution blocks)."""
+    eval kernel computes it, a = weight / sqrt(var + eps), b = bias - mean * a) is applied in place when
+    :func:`lean_inference` allows it (``lean``), so that the convolution output and the normalised copy
+    never coexist (full-resolution blocks)."""
     # Only where x has the statistics' precision: a bf16 copy of ``a`` would lose what the native
     # kernel (which computes in float32 for bf16 inputs) keeps.
     if (bn.training or bn.running_mean is None or bn.weight is None or x.dtype != bn.running_var.dtype
-            or not lean_inference()):
+            or not lean_inference(lean)):
         return bn(x)
     scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
     shift = bn.bias - bn.running_mean * scale
@@ -209,23 +232,23 @@ class ConvGRU(nn.Module):
     to ``Ci = sum Ci_k`` channels. Returns the new hidden state ``(B, Ch, H, W)``.
 
     The parameters are the official three gate convolutions (``convz``, ``convr``, ``convq``) and
-    the state dict keeps them. With ``ConvGRU.fused`` (the default) the forward runs the z and r
+    the state dict keeps them. With ``fused`` (keyword, default ``True``) the forward runs the z and r
     gates, which read the same input ``[h, x]``, as *one* convolution whose weight is the two
     weights stacked along the output channels, built at call time (a few MB copied per call, a
     differentiable view of the parameters, so training and weight updates need no cache
     invalidation). One wider convolution keeps oneDNN's kernels busier than two narrow ones and
-    reads the input once. The result equals the unfused cell up to float rounding. ``fused =
-    False`` runs the three convolutions as written (the benchmarks' baseline).
+    reads the input once. The result equals the unfused cell up to float rounding. ``fused=False``
+    runs the three convolutions as written (the benchmarks' baseline; :func:`configure_inference`).
     """
 
-    fused: bool = True
-
-    def __init__(self, hidden_dim: int, input_dim: int, kernel_size: int = 3) -> None:
+    def __init__(self, hidden_dim: int, input_dim: int, kernel_size: int = 3, *, fused: bool = True) -> None:
         super().__init__()
+        self.fused = bool(fused)
         pad = kernel_size // 2
         self.convz = nn.Conv2d(hidden_dim + input_dim, hidden_dim, kernel_size, padding=pad)
         self.convr = nn.Conv2d(hidden_dim + input_dim, hidden_dim, kernel_size, padding=pad)
         self.convq = nn.Conv2d(hidden_dim + input_dim, hidden_dim, kernel_size, padding=pad)
+
 
     def forward(self, h: torch.Tensor, context: Sequence[torch.Tensor], *inputs: torch.Tensor) -> torch.Tensor:
         cz, cr, cq = context

@@ -4,28 +4,32 @@ MonSter++ stereo (:class:`~monsterpp.models.MonSter`) and MonSter++ MVS
 (:class:`~monsterpp.models.MonSterMVS`) are the same network (the paper: "the network
 architecture remains identical, with the only difference in the cost volume construction").
 :class:`AccuracyParts` builds that network once; the two models differ in their ``forward``: which
-cost volume feeds the 3-D aggregation, and a small *geometry* object (:class:`IterationGeometry`)
-that says, for the quantity being iterated (disparity for stereo, the depth-hypothesis index for
-MVS), how to read the geometry encoding volume, how to align the monocular map to it, how to warp
-the other views' features by it, how to upsample it and how the final refinement sees it.
+cost volume feeds the 3-D aggregation, and a small *geometry* object
+(:class:`~monsterpp.models.parts.IterationGeometry`) that says, for the quantity being iterated
+(disparity for stereo, the depth-hypothesis index for MVS), how to read the geometry encoding volume,
+how to align the monocular map to it, how to warp the other views' features by it, how to upsample it
+and how the final refinement sees it. What RT-MonSter++ shares with them (the monocular branch, the
+context split, the mutual step, the inference options) is :class:`~monsterpp.models.parts.StereoParts`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import List, Optional, Protocol, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
 from ..config import MonsterConfig
-from ..layers import ConvNormAct, FeatureAttention, freeze_batchnorm
+from ..layers import ConvNormAct, FeatureAttention
 from ..layers.blocks import Conv3d
-from ..mono import MonoBranch
 from ..refine import DualMotionEncoder, MotionEncoder, MultiLevelUpdateBlock, ResidualRefinement
 from ..volume import Hourglass
 from .common import ContextTransfer, ConvexUpsampler, FeatureTransfer, stem
+from .parts import IterationGeometry, StereoParts
+
+__all__ = ["AccuracyParts", "Encoded", "IterationGeometry", "N_MUTUAL_ITERS", "schedule"]
 
 # Number of final iterations that run the mutual (SGA + MGR) refinement; the global alignment
 # happens at the first of them. Official schedule: the first ``iters - 7`` iterations are
@@ -34,7 +38,8 @@ N_MUTUAL_ITERS = 7
 
 
 def schedule(iters: int, mutual: int = N_MUTUAL_ITERS, always_align: bool = False) -> Tuple[int, Optional[int]]:
-    """``(number of stereo-only iterations, iteration index of the global alignment or None)``.
+    """``(number of stereo-only iterations, iteration index of the global alignment or None)``, the
+    schedule :meth:`AccuracyParts.iterate` runs.
 
     Follows the official loop exactly: with fewer than ``mutual`` iterations every iteration is
     mutual and the alignment never runs (the monocular map enters the refinement unaligned).
@@ -45,31 +50,6 @@ def schedule(iters: int, mutual: int = N_MUTUAL_ITERS, always_align: bool = Fals
     if iters >= mutual or always_align:
         return n_stereo, n_stereo
     return n_stereo, None
-
-
-class IterationGeometry(Protocol):
-    """What the refinement loop needs to know about the quantity it iterates (``state`` and the
-    monocular ``mono`` are ``(B, 1, h, w)`` maps at 1/4 resolution in that quantity's units)."""
-
-    def lookup(self, state: torch.Tensor) -> torch.Tensor:
-        """Geometry-encoding features around ``state``: ``(B, geo_dim, h, w)``."""
-
-    def align(self, mono: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """The monocular map globally aligned to ``state``, in ``state``'s units."""
-
-    def flaw(self, state: torch.Tensor) -> torch.Tensor:
-        """Feature-warping residual of the other view(s) at ``state``: ``(B, flaw_dim, h, w)``."""
-
-    def upsample(self, state: torch.Tensor, mask_feat: torch.Tensor) -> torch.Tensor:
-        """Convex upsampling to full resolution: ``(B, 1, H, W)``."""
-
-    def finish(self, mono_up: torch.Tensor, state_up: torch.Tensor) -> torch.Tensor:
-        """The final full-resolution refinement of the last estimate."""
-
-    def release(self) -> None:
-        """Drop what only ``lookup`` and ``flaw`` read (volume pyramids, matching features). The test-mode
-        loop calls it once the last iteration has read them, so that the full-resolution upsampling and
-        refinement, the peak of a forward pass, do not run beside the 1/4-resolution volumes."""
 
 
 @dataclass
@@ -96,33 +76,29 @@ class Encoded:
     match_other: torch.Tensor
 
 
-class AccuracyParts(nn.Module):
+class AccuracyParts(StereoParts):
     """The modules of MonSter++ (accuracy model) and the steps every composition of them runs.
 
     Subclasses set ``variant`` and write ``forward``. Module names follow the package's stereo
     layout, so the MVS model has exactly the stereo model's parameters (a stereo checkpoint can
     initialise it).
+
+    Inference options (keywords, :mod:`monsterpp.models.parts`): ``release_volumes`` frees the volumes
+    before the full-resolution stages in test mode (``IterationGeometry.release``; ``False`` keeps them
+    to the end), ``lean_inference`` and ``fused_gru`` as for every model. All ``True`` by default.
     """
 
     variant = "monster"
-    #: Free the volumes before the full-resolution stages in test mode (``IterationGeometry.release``);
-    #: ``False`` keeps them to the end as before (the "baseline" of ``benchmarks/bench_memory.py``).
-    release_volumes = True
+    INFERENCE_OPTIONS = StereoParts.INFERENCE_OPTIONS + ("release_volumes",)
 
-    def __init__(self, config: MonsterConfig) -> None:
-        super().__init__()
-        if config.variant != self.variant:
-            raise ValueError(f"{type(self).__name__} needs a config with variant={self.variant!r}, "
-                             f"got {config.variant!r}")
-        self.config = config
+    def __init__(self, config: MonsterConfig, *, release_volumes: bool = True, lean_inference: bool = True,
+                 fused_gru: bool = True) -> None:
+        super().__init__(config, release_volumes=release_volumes, lean_inference=lean_inference,
+                         fused_gru=fused_gru)
+
+    def _build(self, config: MonsterConfig) -> None:
         hd = config.hidden_dims
-        self.mono = MonoBranch(config.encoder)
         feat = self.mono.features
-        # The frozen Depth Anything V2 encoder and depth head keep their pretrained behaviour;
-        # the feature head is trained with the stereo network.
-        self.mono.encoder.requires_grad_(False)
-        self.mono.depth_head.requires_grad_(False)
-
         sd, fd = config.stem_dims, config.feat_dims
         match_dim = fd[0] + sd[1]  # the 1/4 matching descriptor: transferred features + stem
         self.stem2 = stem(3, sd[0])
@@ -157,11 +133,6 @@ class AccuracyParts(nn.Module):
         self.gru_sga = MultiLevelUpdateBlock(DualMotionEncoder(geo_dim, match_dim, md, width=mw), hd,
                                              config.n_gru_layers, head)
         self.refinement = ResidualRefinement(config.refine_dim)
-
-    def freeze_bn(self, mode: str = "official") -> None:
-        """BatchNorm in eval mode as the official fine-tuning recipes do (2-D only; see
-        :func:`monsterpp.layers.freeze_batchnorm`)."""
-        freeze_batchnorm(self, mode)
 
     # ------------------------------------------------------------------------------- steps
     def encode(self, image_ref: torch.Tensor, image_other: torch.Tensor) -> Encoded:
@@ -203,10 +174,7 @@ class AccuracyParts(nn.Module):
 
     def context(self, enc: Encoded) -> Tuple[List[torch.Tensor], List[List[torch.Tensor]]]:
         """GRU hidden states ``[h_4, h_8, h_16]`` and their ``(cz, cr, cq)`` context per level."""
-        ctx = self.context_transfer(enc.mono_ref, enc.stem4, enc.stem8, enc.stem16)
-        net = [torch.tanh(c) for c in ctx]
-        context = [list(conv(F.relu(c)).chunk(3, dim=1)) for c, conv in zip(ctx, self.context_zqr)]
-        return net, context
+        return self.context_split(self.context_transfer(enc.mono_ref, enc.stem4, enc.stem8, enc.stem16))
 
     def init_weights(self, enc: Encoded) -> torch.Tensor:
         """Convex-upsampling weights ``(B, 9, H, W)`` of the initial (volume regression) estimate."""
@@ -214,17 +182,18 @@ class AccuracyParts(nn.Module):
 
     def iterate(self, geometry: IterationGeometry, state: torch.Tensor, mono: torch.Tensor,
                 net: List[torch.Tensor], context: List[List[torch.Tensor]], iters: int, test_mode: bool,
-                align_at: Optional[int]
+                always_align: bool = False
                 ) -> Tuple[torch.Tensor, List[torch.Tensor], torch.Tensor, Optional[torch.Tensor]]:
-        """The refinement loop: ``iters - mutual_iters`` stereo-only GRU updates, the global alignment
-        at ``align_at``, then mutual SGA (monocular branch) + MGR (matching branch) updates.
+        """The refinement loop (:func:`schedule`): ``iters - mutual_iters`` stereo-only GRU updates, the
+        global alignment, then mutual SGA (monocular branch) + MGR (matching branch) updates
+        (:meth:`mutual_step`). ``always_align`` as for :func:`schedule`.
 
         ``state``, ``mono``: ``(B, 1, h, w)``. Returns the final full-resolution estimate
         ``(B, 1, H, W)``, every prediction in the official order (test mode: only the last), the
         final 1/4-resolution state, and the last upsampled monocular estimate ``(B, 1, H, W)``
         (``None`` when no mutual iteration ran).
         """
-        n_stereo = max(iters - self.config.mutual_iters, 0)
+        n_stereo, align_at = schedule(iters, self.config.mutual_iters, always_align)
         net_mono = list(net)
         preds: List[torch.Tensor] = []
         state_up = mono_up = None
@@ -234,26 +203,19 @@ class AccuracyParts(nn.Module):
                 mono = mono.detach()
             geo = geometry.lookup(state)
             last = itr == iters - 1
-            if itr < n_stereo:
+            mutual = itr >= n_stereo
+            if not mutual:
                 net, mask_feat, delta = self.gru_stereo(net, context, state, geo)
             else:
                 if itr == align_at:
                     mono = geometry.align(mono, state)
-                flaw_mono = geometry.flaw(mono)
-                flaw_state = geometry.flaw(state)
-                geo_mono = geometry.lookup(mono)
-                net, mask_feat, delta = self.gru_mgr(net, context, (state, geo, flaw_state),
-                                                     (mono, geo_mono, flaw_mono))
-                net_mono, mask_mono, delta_mono = self.gru_sga(net_mono, context, (mono, geo_mono, flaw_mono),
-                                                               (state, geo, flaw_state))
-                mono = mono + delta_mono
-                if test_mode and last and self.release_volumes:
-                    geometry.release()
-                if not test_mode or last:
-                    mono_up = geometry.upsample(mono, mask_mono)
-                    preds.append(mono_up)
-            if test_mode and last and itr < n_stereo and self.release_volumes:
+                net, mask_feat, delta, net_mono, mono, mask_mono = self.mutual_step(
+                    geometry, state, mono, net, net_mono, context, geo)
+            if test_mode and last and self.release_volumes:
                 geometry.release()
+            if mutual and (not test_mode or last):
+                mono_up = geometry.upsample(mono, mask_mono)
+                preds.append(mono_up)
             state = state + delta
             if test_mode and not last:
                 continue

@@ -30,16 +30,19 @@ from .rt import RTMonSter
 
 __all__ = ["VARIANTS", "build_model", "create_model", "load_model", "convert_checkpoint"]
 
-#: ``MonsterConfig.variant`` -> model class (each class takes the config as its one argument).
+#: ``MonsterConfig.variant`` -> model class (each class takes the config, then its inference options as
+#: keywords: :mod:`monsterpp.models.parts`).
 VARIANTS: Registry[type] = Registry("model variant")
 VARIANTS.register("monster", MonSter)
 VARIANTS.register("rt", RTMonSter)
 VARIANTS.register("mvs", MonSterMVS)
 
 
-def build_model(config: MonsterConfig) -> nn.Module:
-    """A model of ``config`` (class from :data:`VARIANTS`) with freshly initialised weights."""
-    return VARIANTS.get(config.variant)(config)
+def build_model(config: MonsterConfig, **options: bool) -> nn.Module:
+    """A model of ``config`` (class from :data:`VARIANTS`) with freshly initialised weights; ``options``
+    are the class's inference options (``release_volumes``, ``lean_inference``, ``fused_gru``: see
+    :mod:`monsterpp.models.parts`), all ``True`` when not given."""
+    return VARIANTS.get(config.variant)(config, **options)
 
 
 def create_model(name_or_config: Union[str, MonsterConfig] = "monsterpp_vitl", *,

@@ -7,47 +7,14 @@ from typing import Optional, Tuple, Union
 import torch
 import torch.nn.functional as F
 
-from ..mono import align_scale_shift
-from ..refine import disp_warp
 from ..volume import GeometryEncodingVolume, build_gwc_volume, disparity_regression
-from .base import N_MUTUAL_ITERS, AccuracyParts, schedule
+from .base import N_MUTUAL_ITERS, AccuracyParts, Encoded, schedule
 from .common import (StereoOutput, check_confidence_call, check_init_disp, context_upsample, downsample_disparity,
                      normalize_image, resolve_call)
 from .confidence import stereo_confidence
+from .parts import StereoGeometry, coords_grid
 
 __all__ = ["MonSter", "StereoGeometry", "schedule", "N_MUTUAL_ITERS"]
-
-
-class StereoGeometry:
-    """The refinement loop's view of a rectified pair: the iterate is the left-view disparity at
-    1/4 resolution (pixels of that resolution). See :class:`~monsterpp.models.base.IterationGeometry`."""
-
-    def __init__(self, model: "MonSter", geo_fn: GeometryEncodingVolume, coords: torch.Tensor,
-                 feat_left: torch.Tensor, feat_right: torch.Tensor, stem2: torch.Tensor,
-                 left: torch.Tensor, right: torch.Tensor) -> None:
-        self.model, self.geo_fn, self.coords = model, geo_fn, coords
-        self.feat_left, self.feat_right, self.stem2 = feat_left, feat_right, stem2
-        self.left, self.right = left, right
-
-    def lookup(self, disp: torch.Tensor) -> torch.Tensor:
-        return self.geo_fn(disp, self.coords)
-
-    def align(self, mono: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
-        # Relative inverse depth is affine in disparity: fit scale and shift directly.
-        return align_scale_shift(mono, disp)
-
-    def flaw(self, disp: torch.Tensor) -> torch.Tensor:
-        return disp_warp(self.feat_right, disp) - self.feat_left
-
-    def upsample(self, disp: torch.Tensor, mask_feat: torch.Tensor) -> torch.Tensor:
-        return self.model.upsampler(disp, mask_feat, self.stem2)  # x4: pixels of the full resolution
-
-    def release(self) -> None:
-        self.geo_fn = self.feat_left = self.feat_right = None
-
-    def finish(self, mono_up: torch.Tensor, disp_up: torch.Tensor) -> torch.Tensor:
-        # Official output: disp + leaky_relu(disp + residual) (see ResidualRefinement).
-        return disp_up + self.model.refinement(mono_up, disp_up, self.left, self.right)
 
 
 class MonSter(AccuracyParts):
@@ -70,6 +37,9 @@ class MonSter(AccuracyParts):
     times ``exp(-|disp - disp_mono| / 2 px)`` with ``disp_mono`` the aligned, mutually refined
     monocular disparity of the last iteration (:mod:`monsterpp.models.confidence`). The
     disparity is the same as without it.
+
+    Constructor: ``MonSter(config, *, release_volumes=True, lean_inference=True, fused_gru=True)``
+    (inference options, :class:`~monsterpp.models.base.AccuracyParts`).
     """
 
     variant = "monster"
@@ -88,42 +58,49 @@ class MonSter(AccuracyParts):
         # The 1/32 feature level needs at least 2x2 pixels (instance norm over one pixel is undefined).
         iters, max_disp = resolve_call(self.config, left, right, iters, max_disp, min_size=64)
         check_init_disp(init_disp, left)
-        d4 = max_disp // 4
 
         image1 = normalize_image(left)
         image2 = normalize_image(right)
         enc = self.encode(image1, image2)
-        b, _, h4, w4 = enc.match_ref.shape
-        disp_mono = F.interpolate(enc.depth_mono, size=(h4, w4), mode="bilinear", align_corners=False)
-
-        volume = build_gwc_volume(enc.match_ref, enc.match_other, d4, 8)
+        disp_mono = F.interpolate(enc.depth_mono, size=enc.match_ref.shape[-2:], mode="bilinear", align_corners=False)
         # With a warm start in test mode the regression head is skipped (its result would be unused),
         # unless the confidence needs the volume's distribution.
         classify = init_disp is None or not test_mode or return_confidence
-        geo_volume, prob = self.aggregate(volume, enc.feats_ref, classify=classify)
-        regressed = None if prob is None else disparity_regression(prob, d4)
-        vol_prob = prob if return_confidence else None  # only kept when asked for (D x H/4 x W/4 floats)
-        del prob, volume
-
+        geo_volume, regressed, vol_prob = self._volume(enc, max_disp // 4, classify, return_confidence)
         net, context = self.context(enc)
-        geo_fn = GeometryEncodingVolume(enc.match_ref.float(), enc.match_other.float(), geo_volume.float(),
-                                        num_levels=self.config.corr_levels, radius=self.config.corr_radius[0])
-        coords = torch.arange(w4, device=left.device, dtype=torch.float32).reshape(1, 1, w4, 1).expand(b, h4, w4, 1)
-        geometry = StereoGeometry(self, geo_fn, coords, enc.feats_ref[0], enc.feat_other, enc.stem2, image1, image2)
+        geometry = self._geometry(enc, geo_volume, image1, image2)
         # From here on the geometry object is the only owner of the volumes and matching features, so
         # that its release() before the full-resolution refinement frees them (test mode; in training
         # autograd keeps them for the backward pass anyway).
-        del geo_fn, geo_volume
+        del geo_volume
         if test_mode:
             enc = None
 
-        _, align_at = schedule(iters, self.config.mutual_iters)
         start = regressed if init_disp is None else downsample_disparity(init_disp, 4)
-        disp_up, disp_preds, _, disp_mono_up = self.iterate(geometry, start, disp_mono, net, context, iters,
-                                                            test_mode, align_at)
+        disp_up, disp_preds, _, disp_mono_up = self.iterate(geometry, start, disp_mono, net, context, iters, test_mode)
         if test_mode:
             if return_confidence:
                 return disp_up, stereo_confidence(vol_prob, disp_up, disp_mono_up, scale=4)
             return disp_up
         init_up = context_upsample(regressed * 4.0, self.init_weights(enc))
         return StereoOutput(disp=disp_up, init_disp=init_up, disp_preds=disp_preds, depth_mono=enc.depth_mono)
+
+    def _volume(self, enc: Encoded, d4: int, classify: bool, keep_prob: bool
+                ) -> Tuple[torch.Tensor, Optional[torch.Tensor], Optional[torch.Tensor]]:
+        """Group-wise correlation over ``d4`` disparities at 1/4, aggregated: the geometry encoding
+        volume ``(B, 8, d4, h, w)``, the regressed disparity ``(B, 1, h, w)`` (``None`` unless ``classify``)
+        and the distribution ``(B, d4, h, w)`` it came from (``None`` unless ``keep_prob``: D x h x w floats)."""
+        volume = build_gwc_volume(enc.match_ref, enc.match_other, d4, 8)
+        geo_volume, prob = self.aggregate(volume, enc.feats_ref, classify=classify)
+        regressed = None if prob is None else disparity_regression(prob, d4)
+        return geo_volume, regressed, prob if keep_prob else None
+
+    def _geometry(self, enc: Encoded, geo_volume: torch.Tensor, image1: torch.Tensor, image2: torch.Tensor
+                  ) -> StereoGeometry:
+        """The refinement's view of the pair: lookups in ``geo_volume`` and the 1/4 correlation
+        pyramid, flaws of the 1/4 features, upsampling with the 1/2 stem, images for the final step."""
+        geo_fn = GeometryEncodingVolume(enc.match_ref.float(), enc.match_other.float(), geo_volume.float(),
+                                        num_levels=self.config.corr_levels, radius=self.config.corr_radius[0])
+        b, _, h4, w4 = enc.match_ref.shape
+        coords = coords_grid(b, h4, w4, enc.match_ref.device)
+        return StereoGeometry(self, geo_fn, coords, enc.feats_ref[0], enc.feat_other, enc.stem2, image1, image2)

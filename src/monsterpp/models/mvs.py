@@ -31,7 +31,7 @@ from ..mono import align_scale_shift
 from ..volume import (GeometryEncodingVolume, disparity_regression, fill_unseen, hypothesis_mass,
                       log_depth_hypotheses, plane_sweep_variance, relative_pose, scale_intrinsics, warp_residual)
 from ..volume.homography import check_mvs_inputs
-from .base import AccuracyParts, schedule
+from .base import AccuracyParts, Encoded
 from .common import context_upsample, normalize_image
 
 __all__ = ["MonSterMVS", "MVSOutput", "MVSGeometry", "check_mvs_inputs", "CONFIDENCE_RADIUS"]
@@ -62,7 +62,7 @@ class MVSOutput:
 class MVSGeometry:
     """The refinement loop's view of posed views: the iterate is the continuous depth-hypothesis
     index ``k`` at 1/4 resolution (0 at ``d_min``, ``D - 1`` at ``d_max``, linear in log depth).
-    See :class:`~monsterpp.models.base.IterationGeometry`.
+    See :class:`~monsterpp.models.parts.IterationGeometry`.
 
     ``feat_ref (B, C, h, w)``, ``feat_src (B, S, C, h, w)``: the 1/4 features warped for the
     "flaw" residuals; ``K4``: ``(B, N, 3, 3)`` intrinsics of the 1/4 maps, ``K``: of the images;
@@ -141,9 +141,13 @@ class MonSterMVS(AccuracyParts):
     estimate). Train mode returns an :class:`MVSOutput` with every intermediate prediction
     (``return_confidence`` only applies to test mode).
     Bad inputs raise :class:`~monsterpp.errors.InputError` (see :func:`check_mvs_inputs`).
+
+    Constructor: ``MonSterMVS(config, *, release_volumes=True, lean_inference=True, fused_gru=True)``
+    (inference options, :class:`~monsterpp.models.base.AccuracyParts`).
     """
 
     variant = "mvs"
+    task = "mvs"
 
     def forward(
         self,
@@ -160,50 +164,26 @@ class MonSterMVS(AccuracyParts):
         if iters < 1:
             raise InputError(f"iters must be >= 1, got {iters}")
         b, n, _, h, w = images.shape
-        n_d = self.config.num_depths
-        # Relative poses in the caller's precision (float64 poses with large world coordinates
-        # stay exact), then float32 for the warps.
-        rel = torch.stack([relative_pose(poses[:, 0], poses[:, j]) for j in range(1, n)], 1).float()  # (B, S, 4, 4)
-        eye = torch.eye(4, device=images.device, dtype=torch.float32).expand(b, 4, 4)
-        K = intrinsics.float()
-        K4 = scale_intrinsics(K, 0.25)
-        depth_range = depth_range.float()
-
+        rel, K, K4, depth_range = self._cameras(intrinsics, poses, depth_range)
         imgs = normalize_image(images.reshape(b * n, 3, h, w)).view(b, n, 3, h, w)
         image_ref = imgs[:, 0].contiguous()
         image_src = imgs[:, 1:]
         enc = self.encode(image_ref, image_src.reshape(b * (n - 1), 3, h, w))
-        h4, w4 = enc.match_ref.shape[-2:]
-        mono = F.interpolate(enc.depth_mono, size=(h4, w4), mode="bilinear", align_corners=False)
+        mono = F.interpolate(enc.depth_mono, size=enc.match_ref.shape[-2:], mode="bilinear", align_corners=False)
 
-        hyp = log_depth_hypotheses(depth_range, n_d)                                    # (B, D)
-        match_src = enc.match_other.view(b, n - 1, -1, h4, w4)
-        # float32: the variance E[f^2] - E[f]^2 cancels, which half precision (autocast) cannot afford.
-        var, count = plane_sweep_variance(enc.match_ref.float(), match_src.float(), K4[:, 0], K4[:, 1:], eye, rel,
-                                          hyp, 8, chunk=SWEEP_CHUNK)
-        # Variance is low where the views agree; its negation reads like the stereo correlation
-        # (high = match), so both volumes have the same sign convention for the shared parts.
-        volume = -fill_unseen(var, count)                                               # (B, 8, D, h, w)
+        volume = self._sweep(enc, K4, rel, depth_range)
         geo_volume, prob = self.aggregate(volume, enc.feats_ref)
-        init_index = disparity_regression(prob, n_d)
+        init_index = disparity_regression(prob, self.config.num_depths)
         if not return_confidence:
             del prob
-
         net, context = self.context(enc)
-        # The stereo lookup's "all-pairs correlation" part becomes the raw volume itself, read along
-        # the hypothesis axis at the same index as the aggregated one.
-        geo_fn = GeometryEncodingVolume.along_hypotheses(geo_volume.float(), volume.mean(1, keepdim=True).float(),
-                                                         num_levels=self.config.corr_levels,
-                                                         radius=self.config.corr_radius[0])
-        feat_src = enc.feat_other.view(b, n - 1, -1, h4, w4)
-        geometry = MVSGeometry(self, geo_fn, enc.feats_ref[0], feat_src, K4, K, rel, depth_range, n_d,
-                               enc.stem2, image_ref, image_src)
+        geometry = self._geometry(enc, geo_volume, volume, K4, K, rel, depth_range, image_ref, image_src)
         # The geometry object alone owns the volumes from here (see MonSter.forward).
-        del geo_fn, geo_volume, volume, feat_src, match_src, var, count
+        del geo_volume, volume
         if test_mode:
             enc = None
-        _, align_at = schedule(iters, self.config.mutual_iters, always_align=True)
-        index_up, preds, index, _ = self.iterate(geometry, init_index, mono, net, context, iters, test_mode, align_at)
+        index_up, preds, index, _ = self.iterate(geometry, init_index, mono, net, context, iters, test_mode,
+                                                 always_align=True)
         depth = geometry.depth(index_up)
         if test_mode:
             if not return_confidence:
@@ -214,3 +194,43 @@ class MonSterMVS(AccuracyParts):
         init_up = context_upsample(init_index, self.init_weights(enc))
         return MVSOutput(depth=depth, init_depth=geometry.depth(init_up),
                          depth_preds=[geometry.depth(p) for p in preds], depth_mono=enc.depth_mono)
+
+    @staticmethod
+    def _cameras(intrinsics: torch.Tensor, poses: torch.Tensor, depth_range: torch.Tensor
+                 ) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Reference-to-source transforms ``(B, S, 4, 4)``, the intrinsics of the images and of the 1/4
+        maps ``(B, N, 3, 3)`` and the depth range ``(B, 2)``, all float32."""
+        # Relative poses in the caller's precision (float64 poses with large world coordinates
+        # stay exact), then float32 for the warps.
+        n = poses.shape[1]
+        rel = torch.stack([relative_pose(poses[:, 0], poses[:, j]) for j in range(1, n)], 1).float()
+        K = intrinsics.float()
+        return rel, K, scale_intrinsics(K, 0.25), depth_range.float()
+
+    def _sweep(self, enc: Encoded, K4: torch.Tensor, rel: torch.Tensor, depth_range: torch.Tensor) -> torch.Tensor:
+        """The plane-sweep cost volume ``(B, 8, D, h, w)`` over the 1/4 matching descriptors (negated
+        group-wise variance over the views, unseen cells filled)."""
+        b, _, h4, w4 = enc.match_ref.shape
+        eye = torch.eye(4, device=enc.match_ref.device, dtype=torch.float32).expand(b, 4, 4)
+        hyp = log_depth_hypotheses(depth_range, self.config.num_depths)                 # (B, D)
+        match_src = enc.match_other.view(b, rel.shape[1], -1, h4, w4)
+        # float32: the variance E[f^2] - E[f]^2 cancels, which half precision (autocast) cannot afford.
+        var, count = plane_sweep_variance(enc.match_ref.float(), match_src.float(), K4[:, 0], K4[:, 1:], eye, rel,
+                                          hyp, 8, chunk=SWEEP_CHUNK)
+        # Variance is low where the views agree; its negation reads like the stereo correlation
+        # (high = match), so both volumes have the same sign convention for the shared parts.
+        return -fill_unseen(var, count)
+
+    def _geometry(self, enc: Encoded, geo_volume: torch.Tensor, volume: torch.Tensor, K4: torch.Tensor,
+                  K: torch.Tensor, rel: torch.Tensor, depth_range: torch.Tensor, image_ref: torch.Tensor,
+                  image_src: torch.Tensor) -> MVSGeometry:
+        """The refinement's view of the posed views (:class:`MVSGeometry`)."""
+        # The stereo lookup's "all-pairs correlation" part becomes the raw volume itself, read along
+        # the hypothesis axis at the same index as the aggregated one.
+        geo_fn = GeometryEncodingVolume.along_hypotheses(geo_volume.float(), volume.mean(1, keepdim=True).float(),
+                                                         num_levels=self.config.corr_levels,
+                                                         radius=self.config.corr_radius[0])
+        b, _, h4, w4 = enc.match_ref.shape
+        feat_src = enc.feat_other.view(b, rel.shape[1], -1, h4, w4)
+        return MVSGeometry(self, geo_fn, enc.feats_ref[0], feat_src, K4, K, rel, depth_range,
+                           self.config.num_depths, enc.stem2, image_ref, image_src)

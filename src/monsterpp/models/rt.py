@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import warnings
 from collections import OrderedDict
+from dataclasses import dataclass, field
 from typing import List, Optional, Tuple, Union
 
 import torch
@@ -18,15 +19,15 @@ import torch.nn.functional as F
 
 from ..config import MonsterConfig
 from ..errors import InputError
-from ..layers import ConvNormAct, freeze_batchnorm, FeatureAttention, UpConcat
+from ..layers import ConvNormAct, FeatureAttention, UpConcat
 from ..layers.blocks import Conv3d
-from ..mono import MonoBranch, align_scale_shift
-from ..refine import CoarseToFineUpdateBlock, DualMotionEncoder, MultiLevelUpdateBlock, disp_warp
+from ..refine import CoarseToFineUpdateBlock, DualMotionEncoder, MultiLevelUpdateBlock
 from ..volume import (GeometryEncodingVolume, build_gwc_volume, build_local_gwc_volume, disparity_regression,
                       local_disparity_samples)
 from .common import (ContextTransfer, ConvexUpsampler, FeatureTransfer, StereoOutput, check_confidence_call,
                      check_init_disp, context_upsample, downsample_disparity, normalize_image, resolve_call, stem)
 from .confidence import stereo_confidence
+from .parts import StereoGeometry, StereoParts, coords_grid
 
 # Local volumes at 1/8 and 1/4: number of hypotheses and their spacing (pixels of that level).
 LOCAL_SAMPLES = (15, 13)
@@ -52,7 +53,40 @@ def rt_schedule(iters: int, test_mode: bool = False) -> Tuple[int, int, int]:
     return iters // 4, iters // 4, iters // 2
 
 
-class RTMonSter(nn.Module):
+@dataclass
+class RTEncoded:
+    """Per-forward encodings of a pair (``B`` = batch; "both views" = left then right, ``2B``).
+
+    * ``depth_mono``: left relative inverse depth ``(B, 1, H/2, W/2)``.
+    * ``monos``: it resized to each stage ``[1/16, 1/8, 1/4]``, ``(B, 1, h, w)``.
+    * ``feats``: transferred features ``[1/4, 1/8, 1/16]`` of both views ``(2B, C, h, w)``.
+    * ``stems``: CNN stems per stage ``[1/16, 1/8, 1/4]`` of both views; ``stem2``: the left 1/2 stem.
+    * ``net``, ``context``: GRU hidden states ``[h_4, h_8, h_16]`` and their ``(cz, cr, cq)`` per level.
+    """
+
+    depth_mono: torch.Tensor
+    monos: List[torch.Tensor]
+    feats: List[torch.Tensor]
+    stems: List[torch.Tensor]
+    stem2: torch.Tensor
+    net: List[torch.Tensor]
+    context: List[List[torch.Tensor]]
+
+
+@dataclass
+class RTState:
+    """What the stages hand on: GRU hidden states (matching ``net``, monocular ``net_mono``), their
+    context, every prediction so far and the latest full-resolution disparity / monocular map."""
+
+    net: List[torch.Tensor]
+    net_mono: List[torch.Tensor]
+    context: List[List[torch.Tensor]]
+    preds: List[torch.Tensor] = field(default_factory=list)
+    disp_up: Optional[torch.Tensor] = None
+    mono_up: Optional[torch.Tensor] = None
+
+
+class RTMonSter(StereoParts):
     """RT-MonSter++. Same call contract as :class:`~monsterpp.models.MonSter`.
 
     ``init_disp`` (``(B, 1, H, W)``, full-resolution pixels) replaces the 1/16 volume's regression
@@ -62,20 +96,25 @@ class RTMonSter(nn.Module):
     With ``return_confidence=True`` the volume term reads the full 1/16-resolution volume (the
     only one with a distribution over all disparities; +-1 hypothesis is +-16 px) and the
     agreement term compares with the monocular disparity after the final mutual step.
+
+    Constructor: ``RTMonSter(config, *, lean_inference=True, fused_gru=True)`` (inference options,
+    :mod:`monsterpp.models.parts`).
     """
 
-    def __init__(self, config: MonsterConfig) -> None:
-        super().__init__()
-        if config.variant != "rt":
-            raise ValueError("RTMonSter needs a config with variant='rt'")
+    variant = "rt"
+
+    def __init__(self, config: MonsterConfig, *, lean_inference: bool = True, fused_gru: bool = True) -> None:
+        super().__init__(config, lean_inference=lean_inference, fused_gru=fused_gru)
+
+    @classmethod
+    def _check_config(cls, config: MonsterConfig) -> None:
+        super()._check_config(config)
         if len(config.corr_radius) != 3:
             raise ValueError("RT-MonSter++ needs one lookup radius per stage (corr_radius of length 3)")
-        self.config = config
+
+    def _build(self, config: MonsterConfig) -> None:
         h16, h8, h4 = config.hidden_dims
-        self.mono = MonoBranch(config.encoder)
         feat = self.mono.features
-        self.mono.encoder.requires_grad_(False)
-        self.mono.depth_head.requires_grad_(False)
         self.register_buffer("pixel_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("pixel_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
@@ -109,9 +148,11 @@ class RTMonSter(nn.Module):
         self.stage_up = nn.ModuleList([UpConcat(32, 96, deconv=True, keep_concat=False),
                                        UpConcat(32, 48, deconv=True, keep_concat=False)])
         self.stage_up_head = nn.ModuleList([nn.Conv2d(96, 9, 1), nn.Conv2d(48, 9, 1)])
+        self._build_unused()
 
-        # Layers the official model constructs but never runs; kept so released checkpoints load
-        # strictly and convert back losslessly.
+    def _build_unused(self) -> None:
+        """Layers the official model constructs but never runs; kept so released checkpoints load
+        strictly and convert back losslessly."""
         self.unused = nn.Module()
         self.unused.spx = nn.Sequential(nn.ConvTranspose2d(64, 9, kernel_size=4, stride=2, padding=1))
         self.unused.spx_2 = UpConcat(24, 32, deconv=True, norm="instance")
@@ -119,25 +160,6 @@ class RTMonSter(nn.Module):
                                           nn.Conv2d(24, 24, 3, 1, 1, bias=False), nn.InstanceNorm2d(24), nn.ReLU())
         self.unused.spx_16 = nn.Sequential(ConvNormAct(192, 96, kernel_size=3, padding=1, norm="instance"),
                                            nn.Conv2d(96, 96, 3, 1, 1, bias=False), nn.InstanceNorm2d(96), nn.ReLU())
-
-    def freeze_bn(self, mode: str = "official") -> None:
-        """BatchNorm in eval mode as the official fine-tuning recipes do (2-D only; see
-        :func:`monsterpp.layers.freeze_batchnorm`)."""
-        freeze_batchnorm(self, mode)
-
-    def _mono_inputs(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
-        """Both views at half resolution, ImageNet-normalised, ``(2B, 3, W/2, W/2)``.
-
-        Fidelity note: the official model resizes to a *square* of side W/2 (both sides from the
-        width) with corners aligned; the released weights were trained with that distortion.
-        """
-        w = left.shape[-1]
-        x = F.interpolate(torch.cat((left, right), 0), size=(w // 2, w // 2), mode="bilinear", align_corners=True)
-        return ((x / 255.0) - self.pixel_mean) / self.pixel_std
-
-    def _upsample2(self, i: int, disp: torch.Tensor, mask_feat: torch.Tensor, stem_next: torch.Tensor) -> torch.Tensor:
-        weights = F.softmax(self.stage_up_head[i](self.stage_up[i](mask_feat, stem_next)).float(), 1)
-        return context_upsample(disp * 2.0, weights, factor=2)
 
     def forward(
         self,
@@ -153,10 +175,43 @@ class RTMonSter(nn.Module):
         iters, max_disp = resolve_call(self.config, left, right, iters, max_disp)
         check_init_disp(init_disp, left)
         n_iters = rt_schedule(iters, test_mode)
-        hgt, wid = left.shape[-2:]
-        b = left.shape[0]
-        size = (hgt, wid)
+        size = left.shape[-2:]
+        enc = self._encode(left, right)
+        st = RTState(net=enc.net, net_mono=list(enc.net), context=enc.context)
+        disp = regressed = vol_prob = None
+        for i in range(3):
+            geometry, geo_volume = self._stage_volume(i, enc, max_disp, disp)
+            if i == 0:
+                disp, regressed, vol_prob = self._initial_disparity(geo_volume, max_disp, init_disp, test_mode,
+                                                                    return_confidence)
+            del geo_volume
+            disp, mask_feat = self._run_stage(i, geometry, disp, enc.monos[i], st, n_iters[i], test_mode, size)
+            if i < 2:
+                disp = self._upsample2(i, disp, mask_feat, enc.stems[i + 1][:left.shape[0]])
 
+        if test_mode:
+            if return_confidence:
+                return st.disp_up, stereo_confidence(vol_prob, st.disp_up, st.mono_up, scale=16)
+            return st.disp_up
+        init_up = F.interpolate(regressed * 16, size=size, mode="bilinear", align_corners=True)
+        return StereoOutput(disp=st.disp_up, init_disp=init_up, disp_preds=st.preds, depth_mono=enc.depth_mono)
+
+    # ------------------------------------------------------------------------------ steps
+    def _mono_inputs(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        """Both views at half resolution, ImageNet-normalised, ``(2B, 3, W/2, W/2)``.
+
+        Fidelity note: the official model resizes to a *square* of side W/2 (both sides from the
+        width) with corners aligned; the released weights were trained with that distortion.
+        """
+        w = left.shape[-1]
+        x = F.interpolate(torch.cat((left, right), 0), size=(w // 2, w // 2), mode="bilinear", align_corners=True)
+        return ((x / 255.0) - self.pixel_mean) / self.pixel_std
+
+    def _encode(self, left: torch.Tensor, right: torch.Tensor) -> RTEncoded:
+        """Monocular branch, its features resampled to each level, stems, feature transfer and GRU
+        context of a pair ``(B, 3, H, W)`` in [0, 255]."""
+        b = left.shape[0]
+        hgt, wid = left.shape[-2:]
         vit_in = self._mono_inputs(left, right)
         depth_mono, mono_l, mono_r = self.mono(vit_in[:b], vit_in[b:])
         depth_mono = F.interpolate(depth_mono, size=(hgt // 2, wid // 2), mode="bilinear", align_corners=False)
@@ -164,88 +219,87 @@ class RTMonSter(nn.Module):
         levels = [(hgt // 4, wid // 4), (hgt // 8, wid // 8), (hgt // 16, wid // 16)]
         mono_feats = [F.interpolate(torch.cat((l, r), 0), size=s, mode="bilinear", align_corners=False)
                       for l, r, s in zip(mono_l[:3], mono_r[:3], levels)]
-        mono_l = [f[:b] for f in mono_feats]
         monos = [F.interpolate(depth_mono, size=s, mode="bilinear", align_corners=False) for s in levels[::-1]]
 
-        image1 = normalize_image(left)
-        image2 = normalize_image(right)
         feats = self.feature_transfer(mono_feats)  # [f4, f8, f16] for both views
-        s2 = self.stem2(torch.cat((image1, image2), 0))
+        s2 = self.stem2(torch.cat((normalize_image(left), normalize_image(right)), 0))
         s4 = self.stem4(s2)
         s8 = self.stem8(s4)
         s16 = self.stem16(s8)
-        stems = [s16, s8, s4]  # per stage, both views
-        stem2_l = s2[:b]
+        ctx = self.context_transfer([f[:b] for f in mono_feats], s4[:b], s8[:b], s16[:b])
+        net, context = self.context_split(ctx)
+        return RTEncoded(depth_mono, monos, feats, [s16, s8, s4], s2[:b], net, context)
 
-        ctx = self.context_transfer(mono_l, s4[:b], s8[:b], s16[:b])
-        net = [torch.tanh(c) for c in ctx]
-        context = [list(conv(F.relu(c)).chunk(3, dim=1)) for c, conv in zip(ctx, self.context_zqr)]
-        net_mono = list(net)
+    def _stage_volume(self, i: int, enc: RTEncoded, max_disp: int, disp: Optional[torch.Tensor]
+                      ) -> Tuple[StereoGeometry, torch.Tensor]:
+        """Stage ``i`` (0: 1/16, 1: 1/8, 2: 1/4): matching descriptors, the cost volume (global over
+        ``max_disp / 16`` disparities at 1/16; at 1/8 and 1/4 local around ``disp (B, 1, h, w)``, the
+        previous stage's estimate upsampled), its aggregation ``(B, 8, D, h, w)`` and the stage's lookup
+        geometry."""
+        b = enc.stem2.shape[0]
+        feat = torch.cat((enc.feats[2 - i], enc.stems[i]), 1)
+        feat_l, feat_r = feat[:b], feat[b:]
+        match = self.match_desc(self.match_convs[i](feat))
+        match_l, match_r = match[:b], match[b:]
+        if i == 0:
+            volume = build_gwc_volume(match_l, match_r, max_disp // 16, 8)
+        else:
+            samples = local_disparity_samples(disp, LOCAL_SAMPLES[i - 1], LOCAL_INTERVALS[i - 1])
+            volume = build_local_gwc_volume(match_l, match_r, samples, 8)
+        volume = self.volume_atts[i](self.volume_stem(volume), feat_l)
+        geo_volume = self.aggregations[i](volume)
+        geo_fn = GeometryEncodingVolume(
+            match_l.float(), match_r.float(), geo_volume.float(), num_levels=1,
+            radius=self.config.corr_radius[i], padding_mode="border",
+            fixed_center=None if i == 0 else LOCAL_SAMPLES[i - 1] // 2)
+        h, w = match_l.shape[-2:]
+        coords = coords_grid(b, h, w, match_l.device)
+        return StereoGeometry(self, geo_fn, coords, feat_l, feat_r, enc.stem2), geo_volume
 
-        disp_preds: List[torch.Tensor] = []
-        disp_next = regressed = disp_up = mono_up = vol_prob = None
-        for i in range(3):
-            feat = torch.cat((feats[2 - i], stems[i]), 1)
-            feat_l, feat_r = feat[:b], feat[b:]
-            match = self.match_desc(self.match_convs[i](feat))
-            match_l, match_r = match[:b], match[b:]
-            if i == 0:
-                d16 = max_disp // 16
-                volume = build_gwc_volume(match_l, match_r, d16, 8)
-            else:
-                samples = local_disparity_samples(disp_next, LOCAL_SAMPLES[i - 1], LOCAL_INTERVALS[i - 1])
-                volume = build_local_gwc_volume(match_l, match_r, samples, 8)
-            volume = self.volume_atts[i](self.volume_stem(volume), feat_l)
-            geo_volume = self.aggregations[i](volume)
-            if i == 0:
-                if init_disp is None or not test_mode or return_confidence:
-                    prob = F.softmax(self.classifier(geo_volume).squeeze(1).float(), dim=1)
-                    regressed = disparity_regression(prob, d16)
-                    if return_confidence:
-                        vol_prob = prob
-                disp = regressed if init_disp is None else downsample_disparity(init_disp, 16)
-            else:
-                disp = disp_next
-            geo_fn = GeometryEncodingVolume(
-                match_l.float(), match_r.float(), geo_volume.float(), num_levels=1,
-                radius=self.config.corr_radius[i], padding_mode="border",
-                fixed_center=None if i == 0 else LOCAL_SAMPLES[i - 1] // 2)
-            h, w = match_l.shape[-2:]
-            coords = torch.arange(w, device=left.device, dtype=torch.float32).reshape(1, 1, w, 1).expand(b, h, w, 1)
-
-            for itr in range(n_iters[i]):
-                disp = disp.detach()
-                geo = geo_fn(disp, coords)
-                monos[i] = align_scale_shift(monos[i], disp)
-                # The mutual (SGA + MGR) step is the last 1/4 iteration, the one test mode returns.
-                last = i == 2 and itr == n_iters[2] - 1
-                if not last:
-                    net, mask_feat, delta = self.gru_stages[i](i, net, context, disp, monos[i], geo)
-                else:
-                    flaw_mono = disp_warp(feat_r, monos[i]) - feat_l
-                    flaw_stereo = disp_warp(feat_r, disp) - feat_l
-                    geo_mono = geo_fn(monos[i], coords)
-                    net, mask_feat, delta = self.gru_mgr(net, context, (disp, geo, flaw_stereo),
-                                                         (monos[i], geo_mono, flaw_mono), update_coarse=False)
-                    net_mono, mask_mono, delta_mono = self.gru_sga(net_mono, context, (monos[i], geo_mono, flaw_mono),
-                                                                   (disp, geo, flaw_stereo), update_coarse=False)
-                    monos[i] = monos[i] + delta_mono
-                    mono_up = self.upsampler(monos[i], mask_mono, stem2_l)
-                    disp_preds.append(mono_up)
-                disp = disp + delta
-                if test_mode and not last:
-                    continue
-                if i < 2:
-                    disp_up = F.interpolate(disp * (2 ** (4 - i)), size=size, mode="bilinear", align_corners=True)
-                else:
-                    disp_up = self.upsampler(disp, mask_feat, stem2_l)
-                disp_preds.append(disp_up)
-            if i < 2:
-                disp_next = self._upsample2(i, disp, mask_feat, stems[i + 1][:b])
-
-        if test_mode:
+    def _initial_disparity(self, geo_volume: torch.Tensor, max_disp: int, init_disp: Optional[torch.Tensor],
+                           test_mode: bool, return_confidence: bool
+                           ) -> Tuple[torch.Tensor, Optional[torch.Tensor], Optional[torch.Tensor]]:
+        """The 1/16 stage's start ``(B, 1, h, w)``, the 1/16 volume's regression (``None`` when a warm
+        start in test mode makes it unused) and its distribution ``(B, D, h, w)`` for the confidence."""
+        regressed = vol_prob = None
+        if init_disp is None or not test_mode or return_confidence:
+            prob = F.softmax(self.classifier(geo_volume).squeeze(1).float(), dim=1)
+            regressed = disparity_regression(prob, max_disp // 16)
             if return_confidence:
-                return disp_up, stereo_confidence(vol_prob, disp_up, mono_up, scale=16)
-            return disp_up
-        init_up = F.interpolate(regressed * 16, size=size, mode="bilinear", align_corners=True)
-        return StereoOutput(disp=disp_up, init_disp=init_up, disp_preds=disp_preds, depth_mono=depth_mono)
+                vol_prob = prob
+        disp = regressed if init_disp is None else downsample_disparity(init_disp, 16)
+        return disp, regressed, vol_prob
+
+    def _run_stage(self, i: int, geometry: StereoGeometry, disp: torch.Tensor, mono: torch.Tensor, st: RTState,
+                   n_iters: int, test_mode: bool, size: Tuple[int, int]) -> Tuple[torch.Tensor, torch.Tensor]:
+        """The GRU iterations of stage ``i`` from ``disp`` with the monocular map ``mono`` (both
+        ``(B, 1, h, w)``), aligned to the estimate at every iteration. Updates ``st``; returns the stage's
+        disparity and its last mask features ``(B, 32, h, w)``."""
+        for itr in range(n_iters):
+            disp = disp.detach()
+            geo = geometry.lookup(disp)
+            mono = geometry.align(mono, disp)
+            # The mutual (SGA + MGR) step is the last 1/4 iteration, the one test mode returns.
+            last = i == 2 and itr == n_iters - 1
+            if not last:
+                st.net, mask_feat, delta = self.gru_stages[i](i, st.net, st.context, disp, mono, geo)
+            else:
+                st.net, mask_feat, delta, st.net_mono, mono, mask_mono = self.mutual_step(
+                    geometry, disp, mono, st.net, st.net_mono, st.context, geo, update_coarse=False)
+                st.mono_up = geometry.upsample(mono, mask_mono)
+                st.preds.append(st.mono_up)
+            disp = disp + delta
+            if test_mode and not last:
+                continue
+            if i < 2:
+                st.disp_up = F.interpolate(disp * (2 ** (4 - i)), size=size, mode="bilinear", align_corners=True)
+            else:
+                st.disp_up = geometry.upsample(disp, mask_feat)
+            st.preds.append(st.disp_up)
+        return disp, mask_feat
+
+    def _upsample2(self, i: int, disp: torch.Tensor, mask_feat: torch.Tensor, stem_next: torch.Tensor) -> torch.Tensor:
+        """Stage ``i``'s disparity ``(B, 1, h, w)`` to the next level ``(B, 1, 2h, 2w)`` (pixels of that
+        level) by convex upsampling from its mask features and the next level's left stem."""
+        weights = F.softmax(self.stage_up_head[i](self.stage_up[i](mask_feat, stem_next)).float(), 1)
+        return context_upsample(disp * 2.0, weights, factor=2)

@@ -7,7 +7,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from ..layers import ConvNormAct, UpConcat
-from ..layers.blocks import lean_inference
+from ..layers.blocks import LeanBlock, lean_inference
 from .warp import disp_warp
 
 
@@ -69,7 +69,7 @@ class RefinementUNet(nn.Module):
         return self.deconv1b(x, rem0)
 
 
-class ResidualRefinement(nn.Module):
+class ResidualRefinement(LeanBlock, nn.Module):
     """Full-resolution correction from photometric warping errors of both disparities.
 
     ``channels`` sets every width (official 32; the input encoders use half of it).
@@ -81,10 +81,13 @@ class ResidualRefinement(nn.Module):
     Fidelity note: the official model *adds* this output to ``disp_stereo`` once more, so the
     final disparity is ``disp_stereo + leaky_relu(disp_stereo + r)``; the released weights have
     learned to compensate. :class:`~monsterpp.models.MonSter` reproduces that sum.
+
+    ``lean`` (default ``True``): the final blend in place in inference (:func:`lean_inference`).
     """
 
-    def __init__(self, channels: int = 32) -> None:
+    def __init__(self, channels: int = 32, *, lean: bool = True) -> None:
         super().__init__()
+        self.lean = lean
         half = channels // 2
         self.conv1_mono = _cbl(6, half)
         self.conv1_stereo = _cbl(6, half)
@@ -121,7 +124,7 @@ class ResidualRefinement(nn.Module):
         x = self.RefinementBlock(x)
         low = self.LFE(F.adaptive_avg_pool2d(x, 1))
         motif = self.LMC(x)
-        if not lean_inference():
+        if not lean_inference(self.lean):
             x = (1 - motif) * low + motif * x
         else:  # the same blend with one full-resolution temporary instead of three (inference peak)
             x = torch.rsub(motif, 1).mul_(low).addcmul_(motif, x)
