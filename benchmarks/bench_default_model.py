@@ -84,7 +84,8 @@ def main() -> int:
     torch.set_num_threads(args.threads)
 
     import monsterpp
-    from monsterpp.eval.evaluate import SGBMPredictor, _dense
+    from monsterpp.eval.evaluate import _dense
+    from monsterpp.methods import SGBMPredictor
     from monsterpp.inference import predict
 
     weights = args.weights or _default_weights()

@@ -39,10 +39,11 @@ def main() -> int:
                    help="WxH:max_disp:ndisp per scene")
     args = p.parse_args()
     from monsterpp.eval import evaluate as EV
+    from monsterpp.methods import SGBMPredictor
 
-    settings = [("192, no pad", lambda: EV.SGBMPredictor(192, pad_left=False)),
-                ("ndisp, no pad", lambda: EV.SGBMPredictor(None, pad_left=False)),
-                ("ndisp + pad", lambda: EV.SGBMPredictor(None))]
+    settings = [("192, no pad", lambda: SGBMPredictor(192, pad_left=False)),
+                ("ndisp, no pad", lambda: SGBMPredictor(None, pad_left=False)),
+                ("ndisp + pad", lambda: SGBMPredictor(None))]
     print(f"{'scene':<22} " + "  ".join(f"{n:>22}" for n, _ in settings))
     print(f"{'':<22} " + "  ".join(f"{'invalid-all / bad2-all':>22}" for _ in settings))
     for spec in args.sizes:

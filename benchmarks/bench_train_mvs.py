@@ -41,7 +41,7 @@ def main() -> int:
     import numpy as np
     import torch
 
-    from monsterpp.train.cli import build_config
+    from monsterpp.train.recipes import build_config
     from monsterpp.train.data import build_val_datasets
     from monsterpp.train.mvs import score_depth
     from monsterpp.train.trainer import Trainer
@@ -79,7 +79,10 @@ def main() -> int:
 
     shutil.rmtree(args.run_dir, ignore_errors=True)
     t0 = time.perf_counter()
-    res = Trainer(cfg, args.run_dir).fit()
+    from monsterpp.cli import log_to_stderr
+
+    with log_to_stderr("monsterpp.train", "monsterpp train: ", stream=sys.stdout):  # the trainer's progress lines
+        res = Trainer(cfg, args.run_dir).fit()
     wall = time.perf_counter() - t0
     with open(os.path.join(args.run_dir, "metrics.jsonl")) as f:
         rows = [json.loads(line) for line in f]

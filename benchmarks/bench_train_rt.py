@@ -35,7 +35,7 @@ def main() -> int:
 
     import torch
 
-    from monsterpp.train.cli import build_config
+    from monsterpp.train.recipes import build_config
     from monsterpp.train.trainer import Trainer
 
     if args.threads:
@@ -53,7 +53,10 @@ def main() -> int:
           f"(frozen mono parts random too); {args.steps} steps, batch {args.batch_size}, crop "
           f"{cfg['augment']['crop_size']}, lr {cfg['optim']['lr']}", flush=True)
     t0 = time.perf_counter()
-    res = Trainer(cfg, args.run_dir).fit()
+    from monsterpp.cli import log_to_stderr
+
+    with log_to_stderr("monsterpp.train", "monsterpp train: ", stream=sys.stdout):  # the trainer's progress lines
+        res = Trainer(cfg, args.run_dir).fit()
     wall = time.perf_counter() - t0
     with open(os.path.join(args.run_dir, "metrics.jsonl")) as f:
         rows = [json.loads(line) for line in f]

@@ -23,7 +23,7 @@ import tempfile
 import numpy as np
 
 from monsterpp.cli import main as cli_main
-from monsterpp.mvs import predictors
+from monsterpp.methods import MVS_METHODS
 from monsterpp.mvs.synthetic import SceneOracle, surface_distance, write_synthetic_colmap
 
 
@@ -61,7 +61,7 @@ def main() -> int:
 def run(a: argparse.Namespace, root: str) -> int:
     info = write_synthetic_colmap(root, a.views, a.height, a.width, seed=a.seed, binary=a.binary)
     oracle = SceneOracle(a.views, a.height, a.width, seed=a.seed)
-    predictors.register_method("oracle", lambda o: oracle)
+    MVS_METHODS.register("oracle", lambda o: oracle, replace=True)
     out = os.path.join(root, "out")
     argv = ["mvs", "--colmap", info["colmap"], "--images", info["images"], "--out", out, "--fuse", "--no-progress",
             "--num-views", str(a.num_views), "--method", a.method] + (["--weights", a.weights] if a.weights else [])

@@ -130,8 +130,11 @@ def validate_files(paths: List[str], cfg: Dict[str, Any], iters: int = 6) -> Dic
 
 def _train(cfg: Dict[str, Any], run_dir: str, stop_after: Optional[int] = None,
            deadline: Optional[float] = None) -> Dict[str, Any]:
+    from monsterpp.cli import log_to_stderr
     from monsterpp.train.trainer import Trainer
-    return Trainer(cfg, run_dir, stop_after=stop_after, deadline=deadline).fit()
+
+    with log_to_stderr("monsterpp.train", "monsterpp train: ", stream=sys.stdout):  # the trainer's progress lines
+        return Trainer(cfg, run_dir, stop_after=stop_after, deadline=deadline).fit()
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -155,7 +158,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.join:
         print(f"train_default_gpu: joined {join(args.join)}")
         return 0
-    from monsterpp.train.cli import build_config
+    from monsterpp.train.recipes import build_config
     if args.validate:  # KEY=VALUE items after the weights are overrides, which nargs="+" collected too
         weights = [w for w in args.validate if "=" not in w]
         overrides = args.overrides + [w for w in args.validate if "=" in w]

@@ -27,6 +27,9 @@ def ply_points(path: str) -> np.ndarray:
 class ContractModel(torch.nn.Module):
     """A stand-in for the MVS model with the forward contract; its depth comes from ``fn``."""
 
+    task = "mvs"  # what MonSterMVS declares
+    supports_confidence = True
+
     def __init__(self, fn):
         super().__init__()
         self.fn = fn

@@ -23,7 +23,7 @@ from _helpers_io import REPO_ROOT, SAMPLE_DIR, FakeStereoModel, expected_fake_di
 from monsterpp.app import ModelCache, estimate, sample_pair
 from monsterpp.data.formats import read_image, read_kitti_disparity, read_pfm
 from monsterpp.errors import InputError
-from monsterpp.inference import write_glb
+from monsterpp.data.pointclouds import write_glb
 from monsterpp.viz import colorize_disparity
 
 CHROMIUM = "/usr/bin/chromium"
@@ -99,6 +99,8 @@ def test_estimate_writes_every_file_and_a_scaled_cloud(tmp_path):
 
 class _ConfidentFake(FakeStereoModel):
     """The stand-in with a confidence output, as the real models have (``return_confidence``)."""
+
+    supports_confidence = True
 
     def forward(self, left, right, iters=None, test_mode=True, max_disp=None, return_confidence=False):
         disp = super().forward(left, right, iters=iters, test_mode=test_mode, max_disp=max_disp)

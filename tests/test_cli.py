@@ -18,9 +18,15 @@ from monsterpp.errors import CheckpointError
 from monsterpp.viz import colorize_disparity
 
 
+class FakeLoader(tuple):
+    """``(weights path, recorded load calls)``; :attr:`load` is the loader to give ``cli.main``."""
+
+    load = None
+
+
 @pytest.fixture
 def fake_loader(monkeypatch, tmp_path):
-    """Replace the CLI's model loader; returns (weights path, list of recorded load calls)."""
+    """A fake model loader for the command line; unpacks to (weights path, list of recorded load calls)."""
     weights = tmp_path / "fake_weights.pth"
     weights.write_bytes(b"never read by the fake loader")
     calls = []
@@ -29,13 +35,14 @@ def fake_loader(monkeypatch, tmp_path):
         calls.append(dict(path=path, device=device, max_disp=max_disp))
         return FakeStereoModel(iters=4)
 
-    monkeypatch.setattr(cli, "_load_model", load)
     monkeypatch.delenv(cli.WEIGHTS_ENV, raising=False)
-    return str(weights), calls
+    fake = FakeLoader((str(weights), calls))
+    fake.load = load
+    return fake
 
 
-def run_cli(capsys, *argv):
-    rc = cli.main([str(a) for a in argv])
+def run_cli(capsys, load, *argv):
+    rc = cli.main([str(a) for a in argv], load_model=load)
     out, err = capsys.readouterr()
     return rc, out, err
 
@@ -65,7 +72,7 @@ def test_no_weights_uses_the_embedded_default(capsys, monkeypatch, fake_loader, 
     monkeypatch.setenv("MONSTERPP_DEFAULT_WEIGHTS", str(default))
     monkeypatch.setenv("MONSTERPP_CACHE", str(tmp_path / "state"))  # the licence-shown marker
     left = os.path.join(SAMPLE_DIR, "left.png")
-    rc, out, err = run_cli(capsys, "predict", "--left", left, "--right", left, "--out", tmp_path / "o")
+    rc, out, err = run_cli(capsys, fake_loader.load, "predict", "--left", left, "--right", left, "--out", tmp_path / "o")
     assert rc == 0 and [c["path"] for c in calls] == [str(default)]
     assert "Apache License 2.0" in err  # the default's licence, shown the first time
 
@@ -74,7 +81,7 @@ def test_missing_default_weights_say_which_file(capsys, monkeypatch, tmp_path):
     monkeypatch.delenv(cli.WEIGHTS_ENV, raising=False)
     monkeypatch.setenv("MONSTERPP_DEFAULT_WEIGHTS", str(tmp_path / "monsterpp_tiny.safetensors"))
     left = os.path.join(SAMPLE_DIR, "left.png")
-    rc, _, err = run_cli(capsys, "predict", "--left", left, "--right", left, "--out", tmp_path / "o")
+    rc, _, err = run_cli(capsys, None, "predict", "--left", left, "--right", left, "--out", tmp_path / "o")
     assert rc == 2
     assert assert_one_error_line(err) == (
         f"monsterpp: error: the default weights file is missing: {tmp_path / 'monsterpp_tiny.safetensors'} "
@@ -87,7 +94,7 @@ def test_missing_default_weights_say_which_file(capsys, monkeypatch, tmp_path):
 def test_missing_weights_file(capsys, monkeypatch, tmp_path):
     monkeypatch.setenv(cli.WEIGHTS_ENV, str(tmp_path / "Mix_all_large.pth"))
     left = os.path.join(SAMPLE_DIR, "left.png")
-    rc, _, err = run_cli(capsys, "predict", "--left", left, "--right", left, "--out", tmp_path / "o")
+    rc, _, err = run_cli(capsys, None, "predict", "--left", left, "--right", left, "--out", tmp_path / "o")
     line = assert_one_error_line(err)
     assert rc == 2
     assert line.startswith(f"monsterpp: error: checkpoint not found: {tmp_path / 'Mix_all_large.pth'} (no such file); ")
@@ -99,7 +106,7 @@ def test_garbage_checkpoint_through_the_real_loader_is_one_line(capsys, monkeypa
     bad = tmp_path / "Mix_all_large.pth"
     bad.write_bytes(b"this is not a checkpoint")
     left = os.path.join(SAMPLE_DIR, "left.png")
-    rc, _, err = run_cli(capsys, "predict", "--weights", bad, "--left", left, "--right", left, "--out", tmp_path)
+    rc, _, err = run_cli(capsys, None, "predict", "--weights", bad, "--left", left, "--right", left, "--out", tmp_path)
     line = assert_one_error_line(err)
     assert rc == 2 and str(bad) in line
 
@@ -110,9 +117,8 @@ def test_checkpoint_error_from_loader_names_the_file(capsys, monkeypatch, fake_l
     def refuse(path, **kw):
         raise CheckpointError("unexpected key 'foo.weight'")
 
-    monkeypatch.setattr(cli, "_load_model", refuse)
     left = os.path.join(SAMPLE_DIR, "left.png")
-    rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--left", left, "--right", left, "--out", tmp_path)
+    rc, _, err = run_cli(capsys, refuse, "predict", "--weights", weights, "--left", left, "--right", left, "--out", tmp_path)
     assert rc == 2
     assert assert_one_error_line(err) == (
         f"monsterpp: error: checkpoint {weights} does not fit: unexpected key 'foo.weight'"
@@ -125,17 +131,17 @@ def test_unexpected_errors_keep_their_traceback(monkeypatch, fake_loader, tmp_pa
     def bug(path, **kw):
         raise RuntimeError("a bug, not a user error")
 
-    monkeypatch.setattr(cli, "_load_model", bug)
     left = os.path.join(SAMPLE_DIR, "left.png")
     with pytest.raises(RuntimeError, match="a bug"):
-        cli.main(["predict", "--weights", weights, "--left", left, "--right", left, "--out", str(tmp_path)])
+        cli.main(["predict", "--weights", weights, "--left", left, "--right", left, "--out", str(tmp_path)],
+                 load_model=bug)
 
 
 def test_mismatched_pair_sizes(capsys, fake_loader, tmp_path):
     weights, _ = fake_loader
     write_image(tmp_path / "l.png", random_rgb(40, 50))
     write_image(tmp_path / "r.png", random_rgb(40, 52))
-    rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "l.png",
+    rc, _, err = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, "--left", tmp_path / "l.png",
                          "--right", tmp_path / "r.png", "--out", tmp_path / "o")
     assert rc == 2
     assert assert_one_error_line(err) == (
@@ -148,7 +154,7 @@ def test_unreadable_image(capsys, fake_loader, tmp_path):
     weights, _ = fake_loader
     write_image(tmp_path / "l.png", random_rgb(8, 8))
     (tmp_path / "r.png").write_bytes(b"\x89PNG broken")
-    rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "l.png",
+    rc, _, err = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, "--left", tmp_path / "l.png",
                          "--right", tmp_path / "r.png", "--out", tmp_path / "o")
     assert rc == 2
     assert assert_one_error_line(err).startswith(f"monsterpp: error: cannot read image {tmp_path / 'r.png'}: ")
@@ -181,7 +187,7 @@ def test_input_resolution_errors(capsys, fake_loader, tmp_path, argv, message):
         if torch.cuda.is_available():
             pytest.skip("this machine has CUDA")
         message = "monsterpp: error: --device cuda:0 was requested, but this PyTorch build sees no CUDA GPU"
-    rc, _, err = run_cli(capsys, "predict", "--weights", weights, *argv)
+    rc, _, err = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, *argv)
     assert rc == 2
     assert assert_one_error_line(err) == message.format(d=d)
     assert calls == []  # inputs are checked before any model is loaded
@@ -201,7 +207,7 @@ def test_predict_writes_pfm_png_and_colour(capsys, fake_loader, tmp_path):
     write_image(tmp_path / "scene.png", left)
     write_image(tmp_path / "scene_r.png", random_rgb(45, 70, seed=6))
     out = tmp_path / "out"
-    rc, stdout, _ = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "scene.png",
+    rc, stdout, _ = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, "--left", tmp_path / "scene.png",
                             "--right", tmp_path / "scene_r.png", "--out", out, "--iters", 6, "--max-disp", 128,
                             "--device", "cpu", "--save-npy")
     assert rc == 0
@@ -221,7 +227,7 @@ def test_predict_writes_pfm_png_and_colour(capsys, fake_loader, tmp_path):
 def test_predict_env_weights_and_no_color(capsys, fake_loader, monkeypatch, tmp_path):
     weights, calls = fake_loader
     monkeypatch.setenv(cli.WEIGHTS_ENV, weights)
-    rc, _, _ = run_cli(capsys, "predict", "--left", os.path.join(SAMPLE_DIR, "left.png"),
+    rc, _, _ = run_cli(capsys, fake_loader.load, "predict", "--left", os.path.join(SAMPLE_DIR, "left.png"),
                        "--right", os.path.join(SAMPLE_DIR, "right.png"), "--out", tmp_path / "o", "--no-color")
     assert rc == 0 and calls[0]["path"] == weights and calls[0]["max_disp"] is None
     assert sorted(os.listdir(tmp_path / "o")) == ["left.pfm", "left.png"]
@@ -233,7 +239,7 @@ def test_folders_are_paired_by_file_name(capsys, fake_loader, tmp_path):
     lefts = {}
     for i, name in enumerate(["000010_10.png", "000002_10.png"]):
         lefts[name] = make_pair(tmp_path / "image_2" / name, tmp_path / "image_3" / name, seed=i)
-    rc, stdout, _ = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "image_2",
+    rc, stdout, _ = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, "--left", tmp_path / "image_2",
                             "--right", tmp_path / "image_3", "--out", tmp_path / "o", "--no-color")
     assert rc == 0 and "wrote 2 disparity maps" in stdout
     for name, left in lefts.items():
@@ -244,7 +250,7 @@ def test_folders_are_paired_by_file_name(capsys, fake_loader, tmp_path):
 def test_folders_with_different_names_are_refused(capsys, fake_loader, tmp_path):
     weights, _ = fake_loader
     make_pair(tmp_path / "L" / "a.png", tmp_path / "R" / "b.png")
-    rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "L",
+    rc, _, err = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, "--left", tmp_path / "L",
                          "--right", tmp_path / "R", "--out", tmp_path / "o")
     assert rc == 2
     assert assert_one_error_line(err) == (
@@ -258,7 +264,7 @@ def test_globs_keep_scene_folders_so_outputs_do_not_collide(capsys, fake_loader,
     lefts = {}
     for i, scene in enumerate(["Adirondack", "Jadeplant"]):  # the Middlebury layout: SCENE/im0.png, im1.png
         lefts[scene] = make_pair(tmp_path / scene / "im0.png", tmp_path / scene / "im1.png", seed=10 + i)
-    rc, _, _ = run_cli(capsys, "predict", "--weights", weights, "--left", f"{tmp_path}/*/im0.png",
+    rc, _, _ = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, "--left", f"{tmp_path}/*/im0.png",
                        "--right", f"{tmp_path}/*/im1.png", "--out", tmp_path / "o")
     assert rc == 0
     for scene, left in lefts.items():
@@ -270,7 +276,7 @@ def test_two_left_images_with_one_output_name_are_refused(capsys, fake_loader, t
     weights, _ = fake_loader
     make_pair(tmp_path / "L" / "x.png", tmp_path / "R" / "1.png")
     make_pair(tmp_path / "L" / "x.jpg", tmp_path / "R" / "2.png")
-    rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--left", tmp_path / "L",
+    rc, _, err = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, "--left", tmp_path / "L",
                          "--right", f"{tmp_path}/R/*", "--out", tmp_path / "o")
     assert rc == 2 and "would both be written as 'x'; rename one of them" in assert_one_error_line(err)
 
@@ -280,7 +286,7 @@ def test_subcommand_modules_register_and_placeholders(capsys, monkeypatch):
     seen = {}
     plugin = types.ModuleType("fake_monsterpp_plugin")
 
-    def run_evaluate(args):
+    def run_evaluate(args, ctx):
         seen["split"] = args.split
         return 0
 
@@ -291,32 +297,24 @@ def test_subcommand_modules_register_and_placeholders(capsys, monkeypatch):
 
     plugin.add_parser = add_parser
     monkeypatch.setitem(sys.modules, "fake_monsterpp_plugin", plugin)
-    monkeypatch.setattr(cli, "SUBCOMMAND_MODULES", {
-        "evaluate": "fake_monsterpp_plugin",
-        "export": "monsterpp.no_such_subpackage.cli",
-        "train": "monsterpp_fake_train_cli_needing_dep",
-    })
 
-    real_import = cli.importlib.import_module
+    def needs_a_missing_dependency():
+        err = ModuleNotFoundError("No module named 'onnxruntime'")
+        err.name = "onnxruntime"
+        raise err
 
-    def fake_import(name):
-        if name == "monsterpp_fake_train_cli_needing_dep":
-            err = ModuleNotFoundError("No module named 'onnxruntime'")
-            err.name = "onnxruntime"
-            raise err
-        return real_import(name)
+    subcommands = {"evaluate": "fake_monsterpp_plugin", "export": "monsterpp.no_such_subpackage.cli",
+                   "train": needs_a_missing_dependency}
+    assert cli.main(["evaluate", "--split", "test"], subcommands=subcommands) == 0 and seen["split"] == "test"
 
-    monkeypatch.setattr(cli.importlib, "import_module", fake_import)
-    assert cli.main(["evaluate", "--split", "test"]) == 0 and seen["split"] == "test"
-
-    rc = cli.main(["train", "--anything"])
+    rc = cli.main(["train", "--anything"], subcommands=subcommands)
     assert rc == 2
     assert assert_one_error_line(capsys.readouterr().err) == (
         "monsterpp: error: monsterpp train needs the Python module 'onnxruntime', which is not installed; "
         "install the extras with: pip install -e '.[dev,export,eval,train,video,app]'"
     )
     with pytest.raises(SystemExit):  # a subcommand whose module does not exist is simply not there
-        cli.main(["export"])
+        cli.main(["export"], subcommands=subcommands)
     assert "invalid choice: 'export'" in capsys.readouterr().err
 
 
@@ -335,14 +333,14 @@ def test_console_entry_point_runs_without_traceback(tmp_path):
 def test_predict_with_a_real_random_weight_rt_checkpoint(capsys, monkeypatch, tmp_path):
     """The real loader and model behind the CLI: an official-layout RT-MonSter++ file, random weights."""
     import torch
-    from parity_weights import official_state_dict  # the lead's deterministic official-layout weights
+    from parity_weights import official_state_dict  # the deterministic official-layout weights
 
     monkeypatch.delenv(cli.WEIGHTS_ENV, raising=False)
     torch.save(official_state_dict("rt_vits", 0), tmp_path / "Zero_shot.pth")
     for side in ("left", "right"):  # a crop that needs padding on both axes
         img = np.asarray(Image.open(os.path.join(SAMPLE_DIR, f"{side}.png")))[:70, :100]
         write_image(tmp_path / f"{side}.png", np.ascontiguousarray(img))
-    rc, _, err = run_cli(capsys, "predict", "--weights", tmp_path / "Zero_shot.pth", "--left", tmp_path / "left.png",
+    rc, _, err = run_cli(capsys, None, "predict", "--weights", tmp_path / "Zero_shot.pth", "--left", tmp_path / "left.png",
                          "--right", tmp_path / "right.png", "--out", tmp_path / "o", "--iters", 4, "--device", "cpu")
     assert rc == 0, err
     disp = read_pfm(tmp_path / "o" / "left.pfm")

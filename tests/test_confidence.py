@@ -99,6 +99,8 @@ class SADMatcher(torch.nn.Module):
     soft-argmin over a softmax of box-filtered absolute differences, and :func:`volume_mass` of that
     distribution as confidence (the models' volume factor, on a volume we understand)."""
 
+    supports_confidence = True
+
     def __init__(self, max_disp: int = 24) -> None:
         super().__init__()
         self.config = SimpleNamespace(iters=1, max_disp=max_disp)

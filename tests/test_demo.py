@@ -31,8 +31,8 @@ def clean_env(monkeypatch, tmp_path):
     return tmp_path
 
 
-def run_cli(capsys, *argv):
-    rc = cli.main([str(a) for a in argv])
+def run_cli(capsys, *argv, load=None):
+    rc = cli.main([str(a) for a in argv], load_model=load)
     out, err = capsys.readouterr()
     return rc, out, err
 
@@ -98,10 +98,10 @@ def test_demo_with_a_random_weight_tiny_model(capsys, clean_env, monkeypatch):
 def test_demo_defaults_to_the_sample_pair(capsys, clean_env, monkeypatch):
     tmp = clean_env
     fake = FakeStereoModel(iters=4)
-    monkeypatch.setattr(cli, "_load_model", lambda path, **kw: fake)
     weights = tmp / "fake.safetensors"
     weights.write_bytes(b"read by the fake loader only")
-    rc, out, err = run_cli(capsys, "demo", "--weights", weights, "--out", tmp / "demo", "--device", "cpu")
+    rc, out, err = run_cli(capsys, "demo", "--weights", weights, "--out", tmp / "demo", "--device", "cpu",
+                           load=lambda path, **kw: fake)
     assert rc == 0, err
     left = read_image(os.path.join(SAMPLE_DIR, "left.png"))
     gt = read_pfm(os.path.join(SAMPLE_DIR, "disp_gt.pfm"))

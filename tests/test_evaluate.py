@@ -15,6 +15,7 @@ from monsterpp.data import datasets as D
 from monsterpp.data.formats import read_kitti_disparity, read_pfm
 from monsterpp.eval import evaluate as EV
 from monsterpp.eval import metrics as M
+from monsterpp.methods import STEREO_METHODS, SGBMPredictor
 import _datasets_factory as F
 
 
@@ -30,11 +31,11 @@ class Oracle:
 
 
 def _run(capsys, predictor, argv):
-    EV.register_method("fake", lambda opts: predictor)
+    STEREO_METHODS.register("fake", lambda opts: predictor)
     try:
         rc = main(["evaluate", "--method", "fake", "--no-progress"] + argv)
     finally:
-        EV.METHODS.pop("fake", None)
+        STEREO_METHODS.unregister("fake")
     return rc, capsys.readouterr().out
 
 
@@ -109,7 +110,7 @@ def test_sgbm_cli_subprocess_matches_in_process(tmp_path):
                           capture_output=True, text=True, env=env, timeout=120)
     assert proc.returncode == 0, proc.stderr
     got = json.loads(out.read_text())["metrics"]
-    sgbm, acc, ds = EV.SGBMPredictor(16), M.ETH3DAccumulator(), D.ETH3D(root)
+    sgbm, acc, ds = SGBMPredictor(16), M.ETH3DAccumulator(), D.ETH3D(root)
     for i in range(len(ds)):
         s = ds[i]
         acc.update(sgbm(s["left"], s["right"]), np.where(s["valid"], s["disp"], np.inf), s["nocc"])

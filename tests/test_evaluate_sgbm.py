@@ -10,6 +10,7 @@ from monsterpp.cli import main
 from monsterpp.data.formats import write_image, write_pfm
 from monsterpp.data.scenes import render_stereo_pair
 from monsterpp.eval import evaluate as EV
+from monsterpp.methods import SGBMPredictor, load_method
 
 
 def _middlebury2014_scene(root, h=160, w=320, max_disp=40.0, ndisp=48, seed=11):
@@ -31,21 +32,21 @@ def test_sgbm_uses_ndisp_and_pads_the_left_border(tmp_path):
     r = _middlebury2014_scene(str(tmp_path))
     assert r["disp"].max() < 48
     # before: OpenCV's 192-disparity search, no padding: the left 192 of 320 columns get no estimate
-    before = EV.evaluate(EV.SGBMPredictor(192, pad_left=False), "mb2014", str(tmp_path), progress=False)["metrics"]
-    after = EV.evaluate(EV.load_method("sgbm", {}), "mb2014", str(tmp_path), progress=False)["metrics"]
+    before = EV.evaluate(SGBMPredictor(192, pad_left=False), "mb2014", str(tmp_path), progress=False)["metrics"]
+    after = EV.evaluate(load_method("sgbm", {}), "mb2014", str(tmp_path), progress=False)["metrics"]
     assert before["invalid-all"] > 55.0
     assert after["invalid-all"] < 10.0
     assert after["bad2-all"] < before["bad2-all"] - 40.0
     # what each did: 48 disparities from calib.txt, and padding removes the dead band
-    sgbm = EV.SGBMPredictor()
+    sgbm = SGBMPredictor()
     est = sgbm(r["left"], r["right"], ndisp=48)
     assert list(sgbm._matchers) == [48]
-    unpadded = EV.SGBMPredictor(pad_left=False)(r["left"], r["right"], ndisp=48)
+    unpadded = SGBMPredictor(pad_left=False)(r["left"], r["right"], ndisp=48)
     assert np.isinf(unpadded[:, :48]).all() and np.isfinite(est[:, 8:48]).mean() > 0.8
     # an explicit range (--max-disp) wins over the calibration
-    explicit = EV.SGBMPredictor(33)
+    explicit = SGBMPredictor(33)
     explicit(r["left"], r["right"], ndisp=48)
-    assert list(explicit._matchers) == [48] and EV.SGBMPredictor(50).num_disparities == 64
+    assert list(explicit._matchers) == [48] and SGBMPredictor(50).num_disparities == 64
 
 
 def test_sgbm_cli_and_short_dataset_names(tmp_path, capsys):

@@ -135,19 +135,22 @@ def test_an_existing_file_wins_over_a_name(env, monkeypatch):
 
 
 # --------------------------------------------------------------------------- download and the cache
-def test_first_download_then_cache_reuse_and_licence_once(fake_hub, env, capsys):
-    path = hub.resolve_weights("tiny_test")  # case-insensitive, without .pth
+def test_first_download_then_cache_reuse_and_licence_once(fake_hub, env, caplog):
+    with caplog.at_level("WARNING", logger="monsterpp"):
+        path = hub.resolve_weights("tiny_test")  # case-insensitive, without .pth
     assert path.read_bytes() == CONTENT
     assert str(path).startswith(str(env / "hf" / "hub")) and path.name == FILE
     assert [m for m, _, _ in fake_hub.requests()] == ["HEAD", "GET"]
-    err = capsys.readouterr().err
+    err = caplog.text  # the licence is a warning of the monsterpp logger
     assert "Tiny_test" in err and "MonSter-plusplus Model License v1.0 (NON-COMMERCIAL)" in err
     assert registry.OFFICIAL_LICENCE.url in err
 
-    again = hub.resolve_weights("Tiny_test.pth")
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="monsterpp"):
+        again = hub.resolve_weights("Tiny_test.pth")
     assert again == path
     assert len(fake_hub.requests()) == 2  # no second GET, not even a HEAD
-    assert capsys.readouterr().err == ""  # the licence is shown once per file
+    assert caplog.text == ""  # the licence is shown once per file
     assert (env / "hf" / "monsterpp" / "licence-shown" / "Tiny_test").is_file()
 
 
@@ -171,7 +174,7 @@ def test_offline_without_cache_says_what_to_do(fake_hub, monkeypatch):
         hub.resolve_weights("Tiny_test")
     msg = str(e.value)
     assert "HF_HUB_OFFLINE is set" in msg and "not in the Hugging Face cache" in msg
-    assert f"{fake_hub.url}/{REPO}/resolve/main/{FILE}" in msg and "--weights PATH" in msg
+    assert f"{fake_hub.url}/{REPO}/resolve/main/{FILE}" in msg and "`weights` PATH" in msg
     assert fake_hub.requests() == []
 
 
@@ -182,7 +185,7 @@ def test_unreachable_hub_without_cache_says_what_to_do(env, monkeypatch):
     monkeypatch.setenv("HF_ENDPOINT", f"http://127.0.0.1:{port}")
     register(monkeypatch)
     with pytest.raises(WeightsError, match=r"could not download test-org/test-weights/Tiny_test.pth from "
-                                           r"http://127.0.0.1:\d+ .*check the connection and run again.*--weights PATH"):
+                                           r"http://127.0.0.1:\d+ .*check the connection and run again.*`weights` PATH"):
         hub.resolve_weights("Tiny_test")
 
 
@@ -281,12 +284,13 @@ def tiny_fp16(tmp_path_factory):
     return path, model
 
 
-def test_default_resolves_to_the_embedded_file_without_network(env, monkeypatch, tiny_fp16, capsys):
+def test_default_resolves_to_the_embedded_file_without_network(env, monkeypatch, tiny_fp16, caplog):
     path, original = tiny_fp16
     monkeypatch.setenv(hub.DEFAULT_WEIGHTS_ENV, str(path))
     monkeypatch.setenv("HF_ENDPOINT", "http://192.0.2.1")  # would fail the socket guard if contacted
-    assert hub.resolve_weights("default") == path
-    assert "Apache License 2.0" in capsys.readouterr().err
+    with caplog.at_level("WARNING", logger="monsterpp"):
+        assert hub.resolve_weights("default") == path
+    assert "Apache License 2.0" in caplog.text
     model = monsterpp.load_model("default")  # the one entry point takes names
     assert model.config == original.config
     loaded, saved = model.state_dict(), original.state_dict()
@@ -330,7 +334,7 @@ def test_load_model_downloads_a_registered_checkpoint(fake_hub, env, monkeypatch
     sha = fake_hub.add(REPO, "tiny_model.safetensors", data)
     entry = registry.Release("tiny_model.safetensors", original.config, "random", repo_id=REPO, sha256=sha)
     monkeypatch.setitem(registry.WEIGHTS, "tiny_model", entry)
-    from monsterpp.eval.evaluate import load_method  # monsterpp evaluate --weights NAME -> load_model(NAME)
+    from monsterpp.methods import load_method  # monsterpp evaluate --weights NAME -> load_model(NAME)
 
     predictor = load_method("model", {"weights": "Tiny_Model", "device": "cpu"})
     assert predictor.model.config == original.config and not predictor.model.training
@@ -340,8 +344,8 @@ def test_load_model_downloads_a_registered_checkpoint(fake_hub, env, monkeypatch
 
 
 # ------------------------------------------------------------------------------------ command line
-def run_cli(capsys, *argv):
-    rc = cli.main([str(a) for a in argv])
+def run_cli(capsys, *argv, load=None):
+    rc = cli.main([str(a) for a in argv], load_model=load)
     out, err = capsys.readouterr()
     return rc, out, err
 
@@ -379,14 +383,29 @@ def test_predict_takes_names_and_works_offline_once_cached(fake_hub, env, capsys
         seen.append(path)
         raise monsterpp.CheckpointError("stop here")
 
-    monkeypatch.setattr(cli, "_load_model", load)
     left = os.path.join(os.path.dirname(__file__), "..", "assets", "sample", "left.png")
     rc, _, err = run_cli(capsys, "predict", "--weights", "Tiny_test", "--left", left, "--right", left,
-                         "--out", env / "o")
+                         "--out", env / "o", load=load)
     assert rc == 2 and seen and open(seen[0], "rb").read() == CONTENT
     assert err.strip().splitlines()[-1] == f"monsterpp: error: checkpoint {seen[0]} does not fit: stop here"
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     register(monkeypatch, sha256=None)  # still cached: offline use works
     rc, _, _ = run_cli(capsys, "predict", "--weights", "Tiny_test", "--left", left, "--right", left,
-                       "--out", env / "o")
+                       "--out", env / "o", load=load)
     assert rc == 2 and len(seen) == 2 and seen[1] == seen[0]
+
+
+def test_command_line_names_the_flag_when_a_name_cannot_be_had(fake_hub, env, capsys, monkeypatch):
+    """Offline and not cached, or the hub unreachable: the library names `weights`, the command line --weights."""
+    left = os.path.join(os.path.dirname(__file__), "..", "assets", "sample", "left.png")
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    rc, _, err = run_cli(capsys, "predict", "--weights", "Tiny_test", "--left", left, "--right", left,
+                         "--out", env / "o")
+    line = err.strip().splitlines()[-1]
+    assert rc == 2 and "HF_HUB_OFFLINE is set" in line and "--weights PATH" in line and "`" not in line
+    monkeypatch.delenv("HF_HUB_OFFLINE")
+    fake_hub.close()
+    rc, _, err = run_cli(capsys, "predict", "--weights", "Tiny_test", "--left", left, "--right", left,
+                         "--out", env / "o")
+    line = err.strip().splitlines()[-1]
+    assert rc == 2 and "check the connection and run again" in line and "--weights PATH" in line

@@ -12,12 +12,13 @@ import torch
 from _helpers_io import FakeStereoModel, expected_fake_disparity, random_rgb
 from monsterpp.data.formats import write_image
 from monsterpp.errors import InputError
+from monsterpp.data.pointclouds import write_ply
 from monsterpp.inference import (
     InputPadder,
     disparity_to_depth,
     disparity_to_pointcloud,
     predict,
-    write_ply,
+
 )
 
 

@@ -21,7 +21,7 @@ import _mvs_helpers as H
 from monsterpp.cli import main
 from monsterpp.data import cameras as C
 from monsterpp.data.formats import read_pfm, write_image
-from monsterpp.mvs import predictors as P
+from monsterpp import methods as P
 from monsterpp.mvs.outputs import read_depth_png
 from monsterpp.data.scenes import Camera
 from monsterpp.mvs.synthetic import SceneOracle, surface_distance, write_synthetic_colmap
@@ -39,9 +39,9 @@ def scene(tmp_path_factory):
 
 @pytest.fixture
 def oracle(scene):
-    P.register_method("oracle", lambda o: scene["oracle"])
+    P.MVS_METHODS.register("oracle", lambda o: scene["oracle"])
     yield scene["oracle"]
-    P.METHODS.pop("oracle", None)
+    P.MVS_METHODS.unregister("oracle")
 
 
 def _truth(oracle, K, pose, h, w):
@@ -50,8 +50,8 @@ def _truth(oracle, K, pose, h, w):
     return np.where(np.isfinite(d), d, 0.0)
 
 
-def _run(capsys, argv):
-    rc = main(["mvs", "--no-progress"] + argv)
+def _run(capsys, argv, load=None):
+    rc = main(["mvs", "--no-progress"] + argv, load_model=load)
     cap = capsys.readouterr()
     return rc, cap.out, cap.err
 
@@ -122,24 +122,21 @@ def test_mvsnet_folder_with_pair_txt(scene, oracle, tmp_path, capsys):
     assert depth.shape == (64, 96) and (depth > 0).mean() > 0.99
 
 
-def test_model_path_through_the_contract(scene, tmp_path, capsys, monkeypatch):
-    import monsterpp.models.factory as ck
-
+def test_model_path_through_the_contract(scene, tmp_path, capsys):
     fake = H.ContractModel(scene["oracle"])
-    monkeypatch.setattr(ck, "load_model", lambda path, device="cpu", **kw: fake)
     weights = tmp_path / "mvs.safetensors"
     weights.write_bytes(b"stand-in")
     out = str(tmp_path / "out")
     rc, _, err = _run(capsys, ["--colmap", scene["colmap"], "--images", scene["images"], "--weights", str(weights),
-                               "--ref", "000", "--iters", "7", "--num-views", "3", "--out", out, "--device", "cpu"])
+                               "--ref", "000", "--iters", "7", "--num-views", "3", "--out", out, "--device", "cpu"],
+                      load=lambda path, device="cpu", **kw: fake)
     assert rc == 0, err
     (call,) = fake.calls
     assert call["shape"] == (1, 3, 3, 64, 96) and call["iters"] == 7 and call["test_mode"] and call["return_confidence"]
     assert read_pfm(os.path.join(out, "000.pfm")).shape == (64, 96)
     # a stereo checkpoint is named, not run
-    monkeypatch.setattr(ck, "load_model", lambda path, device="cpu", **kw: H.StereoLike())
     rc, _, err = _run(capsys, ["--colmap", scene["colmap"], "--images", scene["images"], "--weights", str(weights),
-                               "--out", out])
+                               "--out", out], load=lambda path, device="cpu", **kw: H.StereoLike())
     assert rc == 2 and "holds a stereo model" in err and "monsterpp predict" in err
 
 
@@ -192,10 +189,10 @@ FLIP = np.diag([-1.0, 1.0, -1.0])   # 180 degrees about y: looking down -z
 
 @pytest.fixture
 def const_method():
-    P.register_method("const", lambda o: (lambda im, K, Pz, r: (torch.full_like(im[:, 0, :1], 3.0),
+    P.MVS_METHODS.register("const", lambda o: (lambda im, K, Pz, r: (torch.full_like(im[:, 0, :1], 3.0),
                                                                   torch.ones_like(im[:, 0, :1]))))
     yield
-    P.METHODS.pop("const", None)
+    P.MVS_METHODS.unregister("const")
 
 
 def test_sources_behind_the_reference_are_named(tmp_path, capsys, const_method):
@@ -260,11 +257,11 @@ def test_bad_input_is_named(tmp_path, capsys, const_method, monkeypatch, case, m
 
 
 def test_a_method_returning_the_wrong_shape_is_named(tmp_path, capsys):
-    P.register_method("small", lambda o: (lambda im, K, Pz, r: (torch.ones(1, 1, 8, 8), torch.ones(1, 1, 8, 8))))
+    P.MVS_METHODS.register("small", lambda o: (lambda im, K, Pz, r: (torch.ones(1, 1, 8, 8), torch.ones(1, 1, 8, 8))))
     try:
         sparse, images = _toy_colmap(str(tmp_path), [_pose(np.eye(3), [0.3, 0, 0])])
         rc, _, err = _run(capsys, ["--colmap", sparse, "--images", images, "--method", "small", "--depth-range", "1",
                                    "10", "--out", str(tmp_path / "o")])
     finally:
-        P.METHODS.pop("small", None)
+        P.MVS_METHODS.unregister("small")
     assert rc == 2 and "returned depth of shape (1, 1, 8, 8) for views of 64x64" in err

@@ -210,7 +210,7 @@ def test_kitti_eigen_bad_inputs(tmp_path, kitti_root):
 
 
 def test_dgp_converter_command_line(tmp_path, capsys):
-    from monsterpp.data.datasets.ddad_dgp import main as dgp_main
+    from monsterpp.cli.ddad_dgp import main as dgp_main
 
     js = _dgp_scene(str(tmp_path / "dgp"))
     assert dgp_main([js, str(tmp_path / "npz"), "--splits", "val", "--cameras", "CAMERA_01"]) == 0

@@ -14,7 +14,7 @@ import torch
 import _mvs_factory as F
 import _mvs_helpers as H
 from monsterpp.cli import main
-from monsterpp.mvs import predictors as P
+from monsterpp import methods as P
 
 LN11, LN15 = math.log(1.1), math.log(1.5)
 
@@ -39,11 +39,11 @@ class Tagged:
 
 
 def _run(capsys, predictor, argv):
-    P.register_method("fake", lambda o: predictor)
+    P.MVS_METHODS.register("fake", lambda o: predictor)
     try:
         rc = main(["evaluate", "--method", "fake", "--no-progress"] + argv)
     finally:
-        P.METHODS.pop("fake", None)
+        P.MVS_METHODS.unregister("fake")
     cap = capsys.readouterr()
     return rc, cap.out, cap.err
 
@@ -128,15 +128,12 @@ def test_kitti_eigen_caps_skip_and_mean(kitti_root, tmp_path, capsys):
     assert all(s["shape"] == (1, 3, 3, 352, 1216) and s["range"] == [1.0, 60.0] for s in fake.seen)
 
 
-def test_kitti_eigen_through_the_model_contract(kitti_root, tmp_path, capsys, monkeypatch):
-    import monsterpp.models.factory as ck
-
+def test_kitti_eigen_through_the_model_contract(kitti_root, tmp_path, capsys):
     fake = H.ContractModel(Tagged(2, {5: 11.0, 7: 60.0, 9: 1.0}))
-    monkeypatch.setattr(ck, "load_model", lambda path, device="cpu", **kw: fake)
     w = tmp_path / "w.safetensors"
     w.write_bytes(b"x")
     rc = main(["evaluate", "--dataset", "kitti_eigen", "--root", kitti_root, "--weights", str(w), "--no-progress",
-               "--iters", "4", "--out", str(tmp_path / "r.json")])
+               "--iters", "4", "--out", str(tmp_path / "r.json")], load_model=lambda path, device="cpu", **kw: fake)
     assert rc == 0
     assert json.loads((tmp_path / "r.json").read_text())["metrics"]["abs_rel"] == pytest.approx(0.3)
     assert len(fake.calls) == 3 and all(c["iters"] == 4 and c["return_confidence"] for c in fake.calls)

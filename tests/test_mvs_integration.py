@@ -22,7 +22,7 @@ from monsterpp import create_model, save_model
 from monsterpp.cli import main
 from monsterpp.data.formats import read_pfm
 from monsterpp.mvs.synthetic import write_synthetic_colmap
-from monsterpp.train.cli import build_config
+from monsterpp.train.recipes import build_config
 from monsterpp.train.trainer import Trainer
 
 

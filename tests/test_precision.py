@@ -64,14 +64,15 @@ def test_cli_precision_reaches_predict(capsys, monkeypatch, tmp_path):
             seen.append((torch.is_autocast_enabled("cpu"), left.is_contiguous(memory_format=torch.channels_last)))
             return super().forward(left, right, **kw)
 
-    monkeypatch.setattr(cli, "_load_model", lambda path, *, device, max_disp: Recorder(iters=4))
+    load = lambda path, *, device, max_disp: Recorder(iters=4)  # noqa: E731
     weights = tmp_path / "w.pth"
     weights.write_bytes(b"unused")
     left = random_rgb(40, 70, 0)
     write_image(tmp_path / "l.png", left)
     for precision in ("bf16", "fp32"):
         rc = cli.main(["predict", "--weights", str(weights), "--left", str(tmp_path / "l.png"), "--right",
-                       str(tmp_path / "l.png"), "--out", str(tmp_path / precision), "--precision", precision])
+                       str(tmp_path / "l.png"), "--out", str(tmp_path / precision), "--precision", precision],
+                      load_model=load)
         assert rc == 0
         assert read_pfm(tmp_path / precision / "l.pfm").dtype == np.float32
     assert seen == [(True, True), (False, False)]
@@ -83,19 +84,19 @@ def test_cli_precision_reaches_predict(capsys, monkeypatch, tmp_path):
 
 
 @pytest.mark.parametrize("hidden,inputs", [(16, (8, 4)), (24, (12,))])
-def test_fused_gru_equals_three_convolutions(hidden, inputs, monkeypatch):
+def test_fused_gru_equals_three_convolutions(hidden, inputs):
     torch.manual_seed(0)
     gru = ConvGRU(hidden, sum(inputs))
     h = torch.randn(2, hidden, 9, 13)
     ctx = [torch.randn(2, hidden, 9, 13) for _ in range(3)]
     xs = [torch.randn(2, c, 9, 13) for c in inputs]
     fused = gru(h, ctx, *xs)
-    monkeypatch.setattr(ConvGRU, "fused", False)
+    gru.fused = False
     plain = gru(h, ctx, *xs)
     torch.testing.assert_close(fused, plain, rtol=0, atol=1e-5)
     # Same parameters and state-dict keys either way, and gradients reach all three convolutions.
     assert sorted(gru.state_dict()) == sorted(f"conv{g}.{p}" for g in "zrq" for p in ("weight", "bias"))
-    monkeypatch.setattr(ConvGRU, "fused", True)
+    gru.fused = True
     gru(h, ctx, *xs).square().sum().backward()
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in gru.parameters())
 
@@ -148,9 +149,9 @@ def test_cli_shows_the_slow_bf16_warning_as_one_line(capsys):
     with warnings.catch_warnings():  # restores warnings.showwarning afterwards
         warnings.simplefilter("always")
         warnings.showwarning = lambda message, category, *a, **k: passed_on.append((category, str(message)))
-        cli._plain_warnings()
-        warnings.warn("bf16 is slow here", SlowPrecisionWarning)
-        warnings.warn("something else", UserWarning)
+        with cli.plain_warnings():
+            warnings.warn("bf16 is slow here", SlowPrecisionWarning)
+            warnings.warn("something else", UserWarning)
     assert capsys.readouterr().err == "monsterpp: warning: bf16 is slow here\n"
     assert passed_on == [(UserWarning, "something else")]  # other warnings keep the handler they had
 

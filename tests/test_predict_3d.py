@@ -19,6 +19,8 @@ MIDDLEBURY = ("cam0=[100 0 34.5; 0 100 19.5; 0 0 1]\ncam1=[100 0 36.5; 0 100 19.
 class ConfidenceFake(FakeStereoModel):
     """:class:`FakeStereoModel` plus the confidence contract: confidence = red channel / 255."""
 
+    supports_confidence = True
+
     def forward(self, left, right, iters=None, test_mode=True, max_disp=None, return_confidence=False):
         disp = super().forward(left, right, iters=iters, test_mode=test_mode, max_disp=max_disp)
         return (disp, left[:, :1] / 255.0) if return_confidence else disp
@@ -34,12 +36,19 @@ def fake(monkeypatch, tmp_path):
         models.append(ConfidenceFake(iters=4))
         return models[-1]
 
-    monkeypatch.setattr(cli, "_load_model", load)
-    return str(weights), models
+    fake = FakeLoader((str(weights), models))
+    fake.load = load
+    return fake
 
 
-def run(capsys, *argv):
-    rc = cli.main([str(a) for a in argv])
+class FakeLoader(tuple):
+    """``(weights path, models made)``; :attr:`load` is the loader to give ``cli.main``."""
+
+    load = None
+
+
+def run(capsys, load, *argv):
+    rc = cli.main([str(a) for a in argv], load_model=load)
     out, err = capsys.readouterr()
     return rc, out, err
 
@@ -74,7 +83,7 @@ def pair(tmp_path):
 def test_confidence_files_and_unchanged_disparity(capsys, fake, pair, tmp_path):
     lp, rp, left = pair
     out = tmp_path / "out"
-    rc, _, err = run(capsys, "predict", "--weights", fake[0], "--left", lp, "--right", rp, "--out", out, "--confidence")
+    rc, _, err = run(capsys, fake.load, "predict", "--weights", fake[0], "--left", lp, "--right", rp, "--out", out, "--confidence")
     assert rc == 0, err
     np.testing.assert_array_equal(read_pfm(out / "l.pfm"), expected_fake_disparity(left))
     conf = left[..., 0].astype(np.float64) / 255.0
@@ -90,7 +99,7 @@ def test_calib_writes_metric_depth_and_a_coloured_ply(capsys, fake, pair, tmp_pa
     calib = tmp_path / "calib.txt"
     calib.write_text(MIDDLEBURY)
     out = tmp_path / "out"
-    rc, _, err = run(capsys, "predict", "--weights", fake[0], "--left", lp, "--right", rp, "--out", out,
+    rc, _, err = run(capsys, fake.load, "predict", "--weights", fake[0], "--left", lp, "--right", rp, "--out", out,
                      "--calib", calib, "--max-depth", "1.6")
     assert rc == 0, err
     d = expected_fake_disparity(left).astype(np.float64)
@@ -113,7 +122,7 @@ def test_calib_writes_metric_depth_and_a_coloured_ply(capsys, fake, pair, tmp_pa
 def test_focal_baseline_and_min_confidence(capsys, fake, pair, tmp_path):
     lp, rp, left = pair
     out = tmp_path / "out"
-    rc, _, err = run(capsys, "predict", "--weights", fake[0], "--left", lp, "--right", rp, "--out", out,
+    rc, _, err = run(capsys, fake.load, "predict", "--weights", fake[0], "--left", lp, "--right", rp, "--out", out,
                      "--focal", "50", "--baseline", "0.1", "--min-confidence", "0.5", "--no-ply")
     assert rc == 0, err
     z = 50 * 0.1 / expected_fake_disparity(left).astype(np.float64)
@@ -141,7 +150,7 @@ def test_option_errors_are_one_line(capsys, fake, pair, tmp_path, extra, message
     names = {"CALIB": tmp_path / "calib.txt", "BAD": tmp_path / "bad.txt", "RAW": tmp_path / "raw.json"}
     extra = [str(names.get(a, a)) for a in extra]
     lp, rp, _ = pair
-    rc, _, err = run(capsys, "predict", "--weights", fake[0], "--left", lp, "--right", rp, "--out", tmp_path / "o", *extra)
+    rc, _, err = run(capsys, fake.load, "predict", "--weights", fake[0], "--left", lp, "--right", rp, "--out", tmp_path / "o", *extra)
     assert rc == 2
     import re
     assert re.search(message, one_error(err)), err
@@ -163,7 +172,7 @@ def test_rectify_writes_both_frames(capsys, fake, tmp_path):
     write_image(lp, rig["left"])
     write_image(rp, rig["right"])
     out = tmp_path / "out"
-    rc, _, err = run(capsys, "predict", "--weights", fake[0], "--left", lp, "--right", rp, "--out", out,
+    rc, _, err = run(capsys, fake.load, "predict", "--weights", fake[0], "--left", lp, "--right", rp, "--out", out,
                      "--rectify", yml, "--confidence")
     assert rc == 0, err
     assert "preflight" not in err                                # the rectified pair passes the check
@@ -195,10 +204,10 @@ def test_preflight_stops_a_swapped_pair_before_the_forward_pass(capsys, fake, tm
     write_image(lp, r["left"])
     write_image(rp, r["right"])
     out = tmp_path / "out"
-    rc, _, err = run(capsys, "predict", "--weights", fake[0], "--left", rp, "--right", lp, "--out", out, "--preflight")
+    rc, _, err = run(capsys, fake.load, "predict", "--weights", fake[0], "--left", rp, "--right", lp, "--out", out, "--preflight")
     assert rc == 2
     line = one_error(err)
     assert "preflight: r looks unusable" in line and "views look swapped" in line and "exchange --left and --right" in line
     assert fake[1][0].calls == [] and os.listdir(out) == []
-    rc, _, err = run(capsys, "predict", "--weights", fake[0], "--left", lp, "--right", rp, "--out", out, "--preflight")
+    rc, _, err = run(capsys, fake.load, "predict", "--weights", fake[0], "--left", lp, "--right", rp, "--out", out, "--preflight")
     assert rc == 0 and err == "" and os.path.isfile(out / "l.pfm")

@@ -10,7 +10,7 @@ from monsterpp.data.calib import StereoCalibration
 from monsterpp.data.formats import FormatError
 from monsterpp.data.scenes import render_stereo_pair
 from monsterpp.errors import InputError
-from monsterpp.eval.evaluate import SGBMPredictor
+from monsterpp.methods import SGBMPredictor
 
 
 @pytest.fixture(scope="module")

@@ -15,6 +15,7 @@ from monsterpp.data import datasets as D
 from monsterpp.eval import evaluate as EV
 from monsterpp.eval.metrics import StereoAccumulator
 from monsterpp.eval.regions import RegionAccumulator, canny_edges, parse_regions
+from monsterpp.methods import STEREO_METHODS
 from test_evaluate import Oracle, _run
 
 
@@ -140,7 +141,7 @@ def test_drivingstereo_suite_and_json_roots(tmp_path, capsys):
 def test_suite_argument_errors(tmp_path, capsys):
     bad = tmp_path / "r.yaml"
     bad.write_text("- just\n- a list\n")
-    EV.register_method("fake", lambda opts: (lambda l, r: l[..., 0].astype(np.float32)))
+    STEREO_METHODS.register("fake", lambda opts: (lambda l, r: l[..., 0].astype(np.float32)))
     try:
         assert main(["evaluate", "--method", "fake", "--suite", "zero-shot"]) == 2
         assert "--roots" in capsys.readouterr().err
@@ -149,4 +150,4 @@ def test_suite_argument_errors(tmp_path, capsys):
         assert main(["evaluate", "--method", "fake"]) == 2
         assert "--dataset and --root" in capsys.readouterr().err
     finally:
-        EV.METHODS.pop("fake", None)
+        STEREO_METHODS.unregister("fake")

@@ -80,7 +80,7 @@ def test_cpu_run_is_sized_exported_in_parts_and_rejoins(script, tmp_path, capsys
 
 def test_validate_scores_match_predict_on_the_same_scenes(script, capsys):
     from monsterpp.inference import predict
-    from monsterpp.train.cli import build_config
+    from monsterpp.train.recipes import build_config
     from monsterpp.train.data import build_val_datasets
     vset = {"dataset": "synthetic_rich", "root": ".", "repeat": 1, "sparse": None, "name": "tiny_val",
             "threshold": 3.0, "max_disp": None, "max_samples": 0,

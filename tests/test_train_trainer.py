@@ -12,7 +12,7 @@ import torch
 import torch.nn as nn
 
 from _train_helpers import PY, TINY, subprocess_env
-from monsterpp.train.cli import build_config
+from monsterpp.train.recipes import build_config
 from monsterpp.train.config import ConfigError
 from monsterpp.train.trainer import (Trainer, build_optimizer, build_scheduler, find_checkpoints, freeze_batchnorm,
                                      latest_checkpoint, load_checkpoint, save_checkpoint)
@@ -148,9 +148,12 @@ def test_resume_skips_corrupt_newest_and_removes_stale_temporaries(uninterrupted
     assert not os.path.exists(stale)
 
 
-def test_run_dir_with_checkpoints_needs_resume(uninterrupted):
-    with pytest.raises(ConfigError, match="--resume"):
+def test_run_dir_with_checkpoints_needs_resume(uninterrupted, capsys):
+    with pytest.raises(ConfigError, match="pass `resume` to continue that run or choose another `run_dir`"):
         Trainer(_cfg(), uninterrupted).fit()
+    from monsterpp.cli import main
+    assert main(["train", "--config", "synthetic_rt", "--run-dir", uninterrupted] + TINY) == 2
+    assert "pass --resume to continue that run or choose another --run-dir" in capsys.readouterr().err
 
 
 def test_optimizer_groups_and_one_cycle_schedule():

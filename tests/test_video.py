@@ -61,12 +61,19 @@ def fake_loader(monkeypatch, tmp_path):
         models.append(WarmFake())
         return models[-1]
 
-    monkeypatch.setattr(cli, "_load_model", load)
-    return str(weights), models
+    fake = FakeLoader((str(weights), models))
+    fake.load = load
+    return fake
 
 
-def run_cli(capsys, *argv):
-    rc = cli.main([str(a) for a in argv])
+class FakeLoader(tuple):
+    """``(weights path, models made)``; :attr:`load` is the loader to give ``cli.main``."""
+
+    load = None
+
+
+def run_cli(capsys, load, *argv):
+    rc = cli.main([str(a) for a in argv], load_model=load)
     out, err = capsys.readouterr()
     return rc, out, err
 
@@ -84,7 +91,7 @@ def test_video_round_trip_keeps_frames_size_and_one_colour_scale(capsys, fake_lo
     # Lossless inputs keep the disparity smooth, so the output's own H.264 loss stays small and known.
     left = write_video(tmp_path / "cam_left.mkv", frames, codec="ffv1")
     right = write_video(tmp_path / "cam_right.mkv", smooth_frames(seed=1), codec="ffv1")
-    rc, out, err = run_cli(capsys, "predict", "--weights", weights, "--video", left, right,
+    rc, out, err = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, "--video", left, right,
                            "--out", tmp_path / "out", "--save-frames")
     assert rc == 0, err
     pfms = [read_pfm(tmp_path / "out" / "cam_left_frames" / f"{t:06d}.pfm") for t in range(T)]
@@ -126,7 +133,7 @@ def test_image_sequences_with_warm_start_and_a_given_range(capsys, fake_loader, 
     for t, f in enumerate(frames):
         write_image(tmp_path / "L" / f"{t:04d}.png", f)
         write_image(tmp_path / "R" / f"{t:04d}.png", f)
-    rc, out, err = run_cli(capsys, "predict", "--weights", weights, "--video", tmp_path / "L", tmp_path / "R",
+    rc, out, err = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, "--video", tmp_path / "L", tmp_path / "R",
                            "--out", tmp_path / "out", "--warm-start", "--disp-range", "0", "100", "--fps", "5")
     assert rc == 0, err
     inits = models[0].inits
@@ -182,11 +189,11 @@ def test_mismatched_videos_fail_before_loading_the_model(capsys, fake_loader, tm
         ((tmp_path / "missing.mp4", five), "video not found: .*missing.mp4"),
     ]
     for paths, message in cases:
-        rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--video", *paths, "--out", tmp_path / "o")
+        rc, _, err = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, "--video", *paths, "--out", tmp_path / "o")
         assert rc == 2
         line = one_error(err)
         assert re.search(message, line), (message, line)
-    rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--video", odd, "--side-by-side")
+    rc, _, err = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, "--video", odd, "--side-by-side")
     assert rc == 2 and "129 pixels wide" in one_error(err) and "must be even" in err
     assert models == []  # every problem was found before a model was loaded
     assert not (tmp_path / "o").exists()
@@ -201,9 +208,9 @@ def test_option_combinations_are_checked(capsys, fake_loader, tmp_path):
         (("--video", five, five, "--save-npy"), "apply to image pairs"),
         ((), "needs --left and --right"),
     ]:
-        rc, _, err = run_cli(capsys, "predict", "--weights", weights, *argv)
+        rc, _, err = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, *argv)
         assert rc == 2 and message in one_error(err), err
-    rc, _, err = run_cli(capsys, "predict", "--weights", weights, "--video", five, five, "--disp-range", "5", "5")
+    rc, _, err = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, "--video", five, five, "--disp-range", "5", "5")
     assert rc == 2 and "MIN < MAX, got 5.0 5.0" in one_error(err)
 
 

@@ -1,23 +1,25 @@
-"""``monsterpp demo``: run a model on the shipped sample pair and show what it does.
+"""The demo: a model on the shipped sample pair (or another pair), and what it shows.
 
-With no arguments it runs the embedded default model (no network) on ``assets/sample/`` and writes into
-``out/demo/``: ``disparity.pfm`` (float32), ``disparity.png`` (16-bit, KITTI convention),
-``disparity_color.png``, ``side_by_side.png`` (left image, prediction, ground truth and error, labelled) and
-``metrics.json``, and prints EPE and bad-1/2/3 against the sample's ground truth. ``--weights`` takes any
-file or registered name; ``--left/--right/--gt`` run it on another pair.
+:func:`run_demo` writes into an output folder ``disparity.pfm`` (float32), ``disparity.png`` (16-bit,
+KITTI convention), ``disparity_color.png``, ``side_by_side.png`` (left image, prediction, ground truth
+and error, labelled) and, with a ground truth, ``metrics.json`` (EPE and bad-1/2/3). ``monsterpp demo``
+(:mod:`monsterpp.cli.demo`) runs it with the embedded default model on ``assets/sample/``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
-__all__ = ["add_parser", "run", "sample_dir", "disparity_metrics"]
+from monsterpp.errors import InputError
+from monsterpp.types import PathLike
+
+__all__ = ["sample_dir", "disparity_metrics", "demo_inputs", "load_demo_pair", "run_demo", "DemoResult"]
 
 ERROR_RANGE_PX = 4.0  # the error panel's colour scale: 0 px blue to 4 px and more red
 
@@ -39,98 +41,99 @@ def disparity_metrics(pred: np.ndarray, gt: np.ndarray) -> Dict[str, float]:
     return out
 
 
-def _inputs(args: argparse.Namespace) -> Dict[str, Optional[str]]:
-    given = [args.left, args.right]
-    if any(given) and not all(given):
-        raise ValueError("--left and --right go together (with --gt optionally)")
-    if args.left:
-        return {"left": args.left, "right": args.right, "gt": args.gt}
-    if args.gt:
-        raise ValueError("--gt needs --left and --right as well")
+def demo_inputs(left: Optional[str] = None, right: Optional[str] = None, gt: Optional[str] = None
+                ) -> Dict[str, Optional[str]]:
+    """The files of the demo: ``left``/``right`` (and optionally ``gt``) when given, else the sample pair."""
+    if (left or right) and not (left and right):
+        raise InputError("`left` and `right` go together (with `gt` optionally)")
+    if left:
+        return {"left": left, "right": right, "gt": gt}
+    if gt:
+        raise InputError("`gt` needs `left` and `right` as well")
     root = sample_dir()
     files = {k: str(root / f) for k, f in (("left", "left.png"), ("right", "right.png"), ("gt", "disp_gt.pfm"))}
     missing = [f for f in files.values() if not os.path.isfile(f)]
     if missing:
         raise FileNotFoundError(f"the sample pair is not here ({missing[0]} is missing; it ships with the source "
-                                "repository, assets/sample/); pass --left L --right R [--gt GT.pfm] instead")
+                                "repository, assets/sample/); pass `left` L `right` R [`gt` GT.pfm] instead")
     return files
 
 
-def run(args: argparse.Namespace) -> int:
-    from monsterpp.cli import _resolve_device, load_cli_model
-    from monsterpp.data.formats import atomic_write, read_image, read_pfm, write_image, write_kitti_disparity, write_pfm
-    from monsterpp.errors import InputError
-    from monsterpp.inference import predict
-    from monsterpp.viz import colorize_disparity, labelled_grid, turbo
+@dataclass
+class DemoResult:
+    """What :func:`run_demo` did: the ``disparity`` ``(H, W)``, its ``metrics`` against the ground truth
+    (``None`` without one), the image size ``(H, W)``, the files ``written`` (names inside ``out``)."""
 
-    files = _inputs(args)
-    device = _resolve_device(args.device)
+    disparity: np.ndarray
+    metrics: Optional[Dict[str, float]]
+    size: Any
+    out: Path
+    written: List[str] = field(default_factory=list)
+
+
+def _panels(left: np.ndarray, disp: np.ndarray, gt: Optional[np.ndarray], label: str):
+    """The side-by-side picture's panels, the colour disparity and the metrics (``None`` without GT)."""
+    from monsterpp.viz import colorize_disparity, turbo
+
+    panels = [("left image", left)]
+    if gt is None:
+        color = colorize_disparity(disp)
+        return panels + [(f"prediction ({label})", color)], color, None
+    valid = np.isfinite(gt) & (gt > 0)
+    # Prediction and ground truth share one colour scale (the GT's range) so that colours compare.
+    lo, hi = float(gt[valid].min()), float(gt[valid].max())
+    color = colorize_disparity(disp, min_disp=lo, max_disp=hi)
+    metrics = disparity_metrics(disp, gt)
+    err = np.where(valid, np.abs(disp - gt) / ERROR_RANGE_PX, np.nan)
+    err_rgb = turbo(np.nan_to_num(err))
+    err_rgb[~valid] = 0
+    panels += [(f"prediction ({label}): EPE {metrics['epe']:.2f} px", color),
+               (f"ground truth ({lo:.0f} to {hi:.0f} px)", colorize_disparity(gt, valid=valid, min_disp=lo, max_disp=hi)),
+               (f"|error|: bad-3 {metrics['bad3']:.1f}%, blue 0 to red {ERROR_RANGE_PX:.0f}+ px", err_rgb)]
+    return panels, color, metrics
+
+
+def load_demo_pair(files: Dict[str, Optional[str]]) -> Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
+    """``(left, right, gt or None)`` of :func:`demo_inputs`' files, read and checked."""
+    from monsterpp.data.formats import read_image, read_pfm
+
     left, right = read_image(files["left"]), read_image(files["right"])
     gt = read_pfm(files["gt"]) if files["gt"] else None
     if gt is not None and gt.shape != left.shape[:2]:
-        raise InputError(f"--gt {files['gt']} is {gt.shape[1]}x{gt.shape[0]} but the left image is "
+        raise InputError(f"`gt` {files['gt']} is {gt.shape[1]}x{gt.shape[0]} but the left image is "
                          f"{left.shape[1]}x{left.shape[0]}")
-    model = load_cli_model(args.weights, device=device, max_disp=args.max_disp)
-    disp = predict(model, left, right, iters=args.iters, max_disp=args.max_disp, device=device,
-                   precision=args.precision)
+    return left, right, gt
 
-    out = Path(args.out)
+
+def run_demo(model: Any, files: Dict[str, Optional[str]], out: PathLike, *, weights: str = "default",
+             iters: Optional[int] = None, max_disp: Optional[int] = None, device: Any = None,
+             precision: str = "fp32", pair: Optional[Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]] = None
+             ) -> DemoResult:
+    """Run ``model`` on ``files`` (:func:`demo_inputs`; ``pair``: their images if already read with
+    :func:`load_demo_pair`) and write the demo's files into ``out``.
+
+    ``weights`` labels the prediction (its file name) and is recorded in ``metrics.json``."""
+    from monsterpp.data.formats import atomic_write, write_image, write_kitti_disparity, write_pfm
+    from monsterpp.inference import predict
+    from monsterpp.viz import labelled_grid
+
+    left, right, gt = pair if pair is not None else load_demo_pair(files)
+    disp = predict(model, left, right, iters=iters, max_disp=max_disp, device=device, precision=precision)
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_pfm(out / "disparity.pfm", disp)
     write_kitti_disparity(out / "disparity.png", disp)
-    cfg = getattr(model, "config", None)
-    what = args.weights or os.environ.get("MONSTERPP_WEIGHTS") or "default"
-    short = os.path.basename(what) or what  # labels have room for a file name, not a path
-    panels = [("left image", left)]
-    if gt is not None:
-        valid = np.isfinite(gt) & (gt > 0)
-        # Prediction and ground truth share one colour scale (the GT's range) so that colours compare.
-        lo, hi = float(gt[valid].min()), float(gt[valid].max())
-        color = colorize_disparity(disp, min_disp=lo, max_disp=hi)
-        metrics = disparity_metrics(disp, gt)
-        err = np.where(valid, np.abs(disp - gt) / ERROR_RANGE_PX, np.nan)
-        err_rgb = turbo(np.nan_to_num(err))
-        err_rgb[~valid] = 0
-        panels += [(f"prediction ({short}): EPE {metrics['epe']:.2f} px", color),
-                   (f"ground truth ({lo:.0f} to {hi:.0f} px)", colorize_disparity(gt, valid=valid, min_disp=lo, max_disp=hi)),
-                   (f"|error|: bad-3 {metrics['bad3']:.1f}%, blue 0 to red {ERROR_RANGE_PX:.0f}+ px", err_rgb)]
-    else:
-        color = colorize_disparity(disp)
-        metrics = None
-        panels.append((f"prediction ({short})", color))
+    short = os.path.basename(weights) or weights  # labels have room for a file name, not a path
+    panels, color, metrics = _panels(left, disp, gt, short)
     write_image(out / "disparity_color.png", color)
     write_image(out / "side_by_side.png", labelled_grid(panels, columns=2))
     written = ["disparity.pfm", "disparity.png", "disparity_color.png", "side_by_side.png"]
     if metrics is not None:
-        record: Dict[str, Any] = {"weights": what, "left": files["left"], "right": files["right"], "gt": files["gt"],
-                                  "iters": args.iters or (cfg.iters if cfg is not None else None),
+        cfg = getattr(model, "config", None)
+        record: Dict[str, Any] = {"weights": weights, "left": files["left"], "right": files["right"], "gt": files["gt"],
+                                  "iters": iters or (cfg.iters if cfg is not None else None),
                                   "model": cfg.to_dict() if hasattr(cfg, "to_dict") else None, **metrics}
         with atomic_write(out / "metrics.json") as f:
             f.write((json.dumps(record, indent=1) + "\n").encode())
         written.append("metrics.json")
-        print(f"monsterpp demo: {what} on {files['left']} ({left.shape[1]}x{left.shape[0]}): "
-              f"EPE {metrics['epe']:.2f} px, bad-1 {metrics['bad1']:.1f}%, bad-2 {metrics['bad2']:.1f}%, "
-              f"bad-3 {metrics['bad3']:.1f}%")
-    print(f"monsterpp demo: wrote {', '.join(written)} to {out}")
-    return 0
-
-
-def add_parser(subparsers: Any) -> None:
-    from monsterpp.cli import WEIGHTS_ENV, WEIGHTS_HELP, _positive_int, add_precision_argument
-
-    p = subparsers.add_parser(
-        "demo", help="run the default model (or --weights) on the shipped sample pair",
-        description="Estimate disparity for the sample pair in assets/sample/ (or --left/--right), write the "
-                    "disparity (PFM, 16-bit PNG), its colour image and a labelled side-by-side picture into --out, "
-                    "and print EPE and bad-1/2/3 against the ground truth. Needs no network with the default model.")
-    p.add_argument("--weights", metavar="W",
-                   help=f"{WEIGHTS_HELP}; default: ${WEIGHTS_ENV}, else the embedded default model")
-    p.add_argument("--out", default=os.path.join("out", "demo"), metavar="DIR", help="output folder (default: out/demo)")
-    p.add_argument("--left", metavar="L", help="left image (default: the sample's)")
-    p.add_argument("--right", metavar="R", help="right image (default: the sample's)")
-    p.add_argument("--gt", metavar="GT", help="ground-truth disparity PFM for --left (default: the sample's)")
-    p.add_argument("--iters", type=_positive_int, metavar="N", help="refinement iterations (default: the model's)")
-    p.add_argument("--max-disp", type=_positive_int, metavar="D", help="maximum disparity (default: the model's)")
-    p.add_argument("--device", default="auto", help="auto (default: cuda if available), cpu, cuda, cuda:N")
-    add_precision_argument(p)
-    p.set_defaults(func=run)
+    return DemoResult(disp, metrics, left.shape[:2], out, written)

@@ -2,34 +2,35 @@
 
 The model contract (see ``monsterpp.models.factory.load_model``): ``model(left, right, iters=None,
 test_mode=True, max_disp=None)`` takes float32 RGB tensors ``(B, 3, H, W)`` in ``[0, 255]`` with H and W
-multiples of 32 and returns left-view disparity ``(B, 1, H, W)`` in pixels; with ``return_confidence=True``
-it returns ``(disparity, confidence)``, both ``(B, 1, H, W)`` (:mod:`monsterpp.models.confidence`).
-Everything a user would otherwise redo per script (reading files, dtype and layout checks, padding,
-devices, no-grad) is here.
+multiples of 32 and returns left-view disparity ``(B, 1, H, W)`` in pixels; a model that declares
+``supports_confidence = True`` also takes ``return_confidence=True`` and then returns ``(disparity,
+confidence)``, both ``(B, 1, H, W)`` (:mod:`monsterpp.models.confidence`). Everything a user would
+otherwise redo per script (reading files, dtype and layout checks, padding, devices, no-grad) is here.
+
+:func:`predict` is a pipeline of three steps, each usable on its own, so that another execution
+back-end or input source replaces one of them: :func:`prepare_pair` (read, check, move, pad) ->
+:func:`run_network` with a runner (:class:`TorchRunner`: the model's forward; one pass or row strips)
+-> :func:`finish_outputs` (check, crop, numpy).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
-from typing import Any, List, Optional, Sequence, Tuple, Union
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, Iterator, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from monsterpp.data.formats import PathLike, atomic_write, read_image
+from monsterpp.data.formats import read_image
 from monsterpp import tiling
 from monsterpp.errors import InputError
 from monsterpp.precision import autocast, channels_last_, check_precision, warn_if_emulated
 
-__all__ = [
-    "InputPadder",
-    "predict",
-    "disparity_to_depth",
-    "disparity_to_pointcloud",
-    "write_ply",
-    "write_glb",
-]
+__all__ = ["InputPadder", "predict", "PreparedPair", "prepare_pair", "TorchRunner", "run_network", "finish_outputs",
+           "disparity_to_depth", "disparity_to_pointcloud"]
 
 ImageInput = Union[np.ndarray, torch.Tensor, str, "os.PathLike[str]"]
 
@@ -166,20 +167,48 @@ def predict(
     """
     precision = check_precision(precision)
     confidence = confidence or lr_check
-    if confidence:
-        import inspect
-
-        try:
-            params = inspect.signature(model.forward).parameters
-        except (TypeError, ValueError):
-            params = {}
-        if "return_confidence" not in params:
-            raise InputError(f"{type(model).__name__} does not compute a confidence (its forward has no "
-                             "return_confidence keyword); use a MonSter++ or RT-MonSter++ model")
+    if confidence and not getattr(model, "supports_confidence", False):
+        raise InputError(f"{type(model).__name__} does not compute a confidence (it does not declare "
+                         "supports_confidence); use a MonSter++ or RT-MonSter++ model")
     if iters is not None and int(iters) < 1:
         raise InputError(f"iters must be at least 1, got {iters}")
     if max_disp is not None and int(max_disp) < 1:
         raise InputError(f"max_disp must be at least 1, got {max_disp}")
+    pair = prepare_pair(model, left, right, device=device, init_disp=init_disp, precision=precision)
+    rows, overlap = tiling.resolve_strips(model, pair.left.shape, max_memory, strip_rows, strip_overlap)
+    if max_memory is not None:
+        from monsterpp.hostmem import limit_heap_retention
+
+        limit_heap_retention()  # a memory budget asked for: freed maps go back to the OS at once
+    runner = TorchRunner(model, iters=iters, max_disp=max_disp, confidence=confidence, lr_check=lr_check)
+    with _eval_mode(model), torch.inference_mode(), autocast(pair.device, precision):
+        out, conf = run_network(runner, pair, rows, overlap)
+    return finish_outputs(pair, out, conf)
+
+
+# ------------------------------------------------------------------------------ the pipeline's steps
+@dataclass
+class PreparedPair:
+    """A pair ready for the network: ``left``, ``right`` float32 ``(B, 3, H', W')`` in [0, 255] on
+    ``device``, padded by ``padder`` to multiples of 32; ``init_disp`` ``(B, 1, H', W')`` or ``None``;
+    ``batched``: whether the caller passed a batch (the result keeps the batch axis then)."""
+
+    left: torch.Tensor
+    right: torch.Tensor
+    init_disp: Optional[torch.Tensor]
+    padder: InputPadder
+    batched: bool
+    device: torch.device
+
+
+def prepare_pair(model: torch.nn.Module, left: ImageInput, right: ImageInput, *,
+                 device: Optional[Union[str, torch.device]] = None,
+                 init_disp: Optional[Union[np.ndarray, torch.Tensor]] = None,
+                 precision: str = "fp32") -> PreparedPair:
+    """Step 1 of :func:`predict`: read and check the views, move the model and them to the device, pad.
+
+    Under ``precision="bf16"`` the model's 2-D convolution weights and the views are made
+    channels-last, the layout of oneDNN's fast bf16 kernels."""
     lt, batched = _to_batch(left, "left")
     rt, _ = _to_batch(right, "right")
     if lt.shape != rt.shape:
@@ -196,52 +225,76 @@ def predict(
     target = _model_device(model)
     padder = InputPadder(lt.shape, divis_by=32)
     lt, rt = padder.pad_tensors(lt.to(target), rt.to(target))
-    extra = {}
+    init = None
     if init_disp is not None:
-        (extra["init_disp"],) = padder.pad_tensors(_init_batch(init_disp, lt.shape[0], padder).to(target))
-
+        (init,) = padder.pad_tensors(_init_batch(init_disp, lt.shape[0], padder).to(target))
     if precision == "bf16":
         warn_if_emulated(target, precision)
-        # oneDNN picks its fast bf16 kernels when weights (and so every activation after the first
-        # convolution) are channels-last.
         channels_last_(model)
         lt, rt = (t.contiguous(memory_format=torch.channels_last) for t in (lt, rt))
-    rows, strip_overlap = tiling.resolve_strips(model, lt.shape, max_memory, strip_rows, strip_overlap)
-    if max_memory is not None:
-        from monsterpp.hostmem import limit_heap_retention
+    return PreparedPair(lt, rt, init, padder, batched, target)
 
-        limit_heap_retention()  # a memory budget asked for: freed maps go back to the OS at once
 
-    def run(left_t: torch.Tensor, right_t: torch.Tensor, init: Optional[torch.Tensor]):
-        kw = {} if init is None else {"init_disp": init}
-        if not confidence:
-            return model(left_t, right_t, iters=iters, test_mode=True, max_disp=max_disp, **kw), None
-        out, conf = model(left_t, right_t, iters=iters, test_mode=True, max_disp=max_disp, return_confidence=True,
-                          **kw)
-        if lr_check:
-            conf = conf * _lr_factor(model, left_t, right_t, out, iters=iters, max_disp=max_disp)
+class TorchRunner:
+    """Step 2 of :func:`predict`, the network itself: the model's test-mode forward on a padded batch.
+
+    ``runner(left, right, init_disp) -> (disparity, confidence or None)``, all ``(B, 1, H, W)`` at the
+    padded size (``init_disp`` may be ``None``). With ``confidence`` the model's own confidence comes
+    back; ``lr_check`` multiplies it by a left-right consistency factor from a second pass on the
+    mirrored, swapped pair. Another execution back-end replaces this object."""
+
+    def __init__(self, model: torch.nn.Module, *, iters: Optional[int] = None, max_disp: Optional[int] = None,
+                 confidence: bool = False, lr_check: bool = False) -> None:
+        self.model, self.iters, self.max_disp = model, iters, max_disp
+        self.confidence, self.lr_check = confidence or lr_check, lr_check
+
+    def __call__(self, left: torch.Tensor, right: torch.Tensor, init: Optional[torch.Tensor]
+                 ) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
+        kw: Dict[str, Any] = {} if init is None else {"init_disp": init}
+        call = dict(iters=self.iters, test_mode=True, max_disp=self.max_disp)
+        if not self.confidence:
+            return self.model(left, right, **call, **kw), None
+        out, conf = self.model(left, right, return_confidence=True, **call, **kw)
+        if self.lr_check:
+            conf = conf * _lr_factor(self.model, left, right, out, iters=self.iters, max_disp=self.max_disp)
         return out, conf
 
-    was_training = model.training
-    model.eval()  # BatchNorm/dropout in training mode would make results depend on the batch
-    try:
-        with torch.inference_mode(), autocast(target, precision):
-            if rows is None:
-                out, conf = run(lt, rt, extra.get("init_disp"))
-            else:
-                out, conf = tiling.predict_in_strips(run, lt, rt, rows, strip_overlap, extra.get("init_disp"))
-    finally:
-        model.train(was_training)
-    expected = (lt.shape[0], 1) + padder.padded_shape
+
+def run_network(runner: Callable[..., Tuple[torch.Tensor, Optional[torch.Tensor]]], pair: PreparedPair,
+                rows: Optional[int] = None, overlap: int = tiling.DEFAULT_OVERLAP
+                ) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
+    """Step 2 around the runner: one whole-image pass (``rows=None``) or overlapping row strips of
+    ``rows`` rows (:func:`monsterpp.tiling.predict_in_strips`). Returns ``(B, 1, H', W')`` maps."""
+    if rows is None:
+        return runner(pair.left, pair.right, pair.init_disp)
+    return tiling.predict_in_strips(runner, pair.left, pair.right, rows, overlap, pair.init_disp)
+
+
+def finish_outputs(pair: PreparedPair, out: Any, conf: Any) -> Union[np.ndarray, Tuple[np.ndarray, np.ndarray]]:
+    """Step 3 of :func:`predict`: check what the network returned, crop the padding, float32 numpy
+    ``(H, W)`` (or ``(B, H, W)`` for a batch), with the confidence when there is one."""
+    expected = (pair.left.shape[0], 1) + pair.padder.padded_shape
     for what, t in (("disparity", out), ("confidence", conf)):
         if (t is not None or what == "disparity") and (not isinstance(t, torch.Tensor) or tuple(t.shape) != expected):
             got = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__
             raise InputError(f"the model returned {got}, expected {what} of shape {expected} (B, 1, H, W)")
-    disp = padder.unpad(out)[:, 0].float().cpu().numpy()
+    disp = pair.padder.unpad(out)[:, 0].float().cpu().numpy()
     if conf is None:
-        return disp if batched else disp[0]
-    c = padder.unpad(conf)[:, 0].float().cpu().numpy()
-    return (disp, c) if batched else (disp[0], c[0])
+        return disp if pair.batched else disp[0]
+    c = pair.padder.unpad(conf)[:, 0].float().cpu().numpy()
+    return (disp, c) if pair.batched else (disp[0], c[0])
+
+
+@contextlib.contextmanager
+def _eval_mode(model: torch.nn.Module) -> Iterator[None]:
+    """Eval mode for the call (BatchNorm/dropout in training mode would make results depend on the
+    batch), restored afterwards."""
+    was_training = model.training
+    model.eval()
+    try:
+        yield
+    finally:
+        model.train(was_training)
 
 
 def _lr_factor(model: torch.nn.Module, left: torch.Tensor, right: torch.Tensor, disp_left: torch.Tensor,
@@ -351,79 +404,3 @@ def disparity_to_pointcloud(
             )
         colors = image[v, u]
     return points, colors
-
-
-def write_ply(
-    path: PathLike, points: np.ndarray, colors: Optional[np.ndarray] = None, *, binary: bool = True
-) -> None:
-    """Write points ``(N, 3)`` (and uint8 colours ``(N, 3)``) as a PLY vertex list, binary little-endian or ascii."""
-    pts = np.asarray(points, dtype=np.float32)
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise InputError(f"points must be (N, 3), got shape {tuple(pts.shape)}")
-    fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
-    if colors is not None:
-        colors = np.asarray(colors)
-        if colors.shape != pts.shape or colors.dtype != np.uint8:
-            raise InputError(f"colors must be uint8 of shape {pts.shape}, got {colors.dtype} {tuple(colors.shape)}")
-        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
-    header = ["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0", f"element vertex {len(pts)}"]
-    header += [f"property {'float' if t == '<f4' else 'uchar'} {n}" for n, t in fields]
-    header += ["end_header", ""]
-    with atomic_write(path) as f:
-        f.write("\n".join(header).encode("ascii"))
-        if binary:
-            rows = np.empty(len(pts), dtype=fields)
-            for i, axis in enumerate("xyz"):
-                rows[axis] = pts[:, i]
-            if colors is not None:
-                for i, channel in enumerate(("red", "green", "blue")):
-                    rows[channel] = colors[:, i]
-            f.write(rows.tobytes())
-        elif len(pts):
-            table = pts.astype(np.float64) if colors is None else np.column_stack([pts, colors])
-            np.savetxt(f, table, fmt=["%.9g"] * 3 + ["%d"] * (table.shape[1] - 3))
-
-
-def write_glb(path: PathLike, points: np.ndarray, colors: Optional[np.ndarray] = None) -> None:
-    """Write points ``(N, 3)`` (and uint8 colours ``(N, 3)``) as a binary glTF 2.0 point cloud (one mesh,
-    primitive mode POINTS), the 3-D format web viewers load (Gradio's ``Model3D``, three.js, Babylon.js).
-
-    Coordinates are written as given; glTF's frame is y up and z towards the viewer, so pass OpenCV
-    camera points (y down, z forward) as ``points * (1, -1, -1)`` to see them upright.
-    """
-    import json
-    import struct
-
-    pts = np.ascontiguousarray(points, dtype="<f4")
-    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
-        raise InputError(f"points must be (N, 3) with N >= 1, got shape {tuple(pts.shape)}")
-    if not np.isfinite(pts).all():
-        raise InputError("points must be finite to be written as glTF (drop far or invalid pixels first)")
-    n = len(pts)
-    blobs = [pts.tobytes()]
-    attributes = {"POSITION": 0}
-    accessors = [{"bufferView": 0, "componentType": 5126, "count": n, "type": "VEC3",
-                  "min": pts.min(0).tolist(), "max": pts.max(0).tolist()}]
-    views = [{"buffer": 0, "byteOffset": 0, "byteLength": len(blobs[0]), "target": 34962}]
-    if colors is not None:
-        colors = np.asarray(colors)
-        if colors.shape != pts.shape or colors.dtype != np.uint8:
-            raise InputError(f"colors must be uint8 of shape {pts.shape}, got {colors.dtype} {tuple(colors.shape)}")
-        # Vertex attributes must be 4-byte aligned, so RGB travels as normalised RGBA bytes.
-        rgba = np.concatenate([colors, np.full((n, 1), 255, np.uint8)], axis=1)
-        blobs.append(rgba.tobytes())
-        attributes["COLOR_0"] = 1
-        accessors.append({"bufferView": 1, "componentType": 5121, "normalized": True, "count": n, "type": "VEC4"})
-        views.append({"buffer": 0, "byteOffset": len(blobs[0]), "byteLength": len(blobs[1]), "target": 34962})
-    binary = b"".join(blobs)
-    binary += b"\0" * (-len(binary) % 4)
-    doc = {"asset": {"version": "2.0", "generator": "monsterpp"}, "scene": 0, "scenes": [{"nodes": [0]}],
-           "nodes": [{"mesh": 0}], "meshes": [{"primitives": [{"attributes": attributes, "mode": 0}]}],
-           "accessors": accessors, "bufferViews": views, "buffers": [{"byteLength": len(binary)}]}
-    text = json.dumps(doc, separators=(",", ":")).encode("utf-8")
-    text += b" " * (-len(text) % 4)
-    total = 12 + 8 + len(text) + 8 + len(binary)
-    with atomic_write(path) as f:
-        f.write(struct.pack("<III", 0x46546C67, 2, total))  # "glTF", version 2
-        f.write(struct.pack("<II", len(text), 0x4E4F534A) + text)  # JSON chunk
-        f.write(struct.pack("<II", len(binary), 0x004E4942) + binary)  # BIN chunk

@@ -36,7 +36,7 @@ class Registry(MutableMapping, Generic[T]):
     ``normalize`` maps a name as typed to its key (e.g. ``str.lower``), so lookups forgive case or
     suffixes; ``aliases`` of an entry resolve to it. A missing name raises ``error`` (a
     :class:`~monsterpp.errors.MonsterError` subclass, :class:`~monsterpp.errors.UnknownNameError` by
-    default) with the message ``unknown KIND 'NAME' (did you mean 'X'?); known: A, B, ...``.
+    default) with the message ``unknown KIND 'NAME'; known: A, B, ... (did you mean 'X'?)``.
 
     It is also a mutable mapping of the normalised keys (``in``, ``[]``, iteration, ``len``), so tests
     can add a stand-in entry with ``monkeypatch.setitem``.
@@ -82,6 +82,13 @@ class Registry(MutableMapping, Generic[T]):
             return key
         return self._aliases.get(key)
 
+    def key(self, name: str) -> str:
+        """The registered key that ``name`` (or an alias) stands for; the registry's error if none."""
+        key = self._resolve(name)
+        if key is None:
+            raise self.unknown(name)
+        return key
+
     def find(self, name: str) -> Optional[T]:
         """The entry called ``name`` (or one of its aliases), or ``None``."""
         key = self._resolve(name)
@@ -102,7 +109,7 @@ class Registry(MutableMapping, Generic[T]):
         names = self.names()
         close = difflib.get_close_matches(str(name), names, n=1) if isinstance(name, str) else []
         hint = f" (did you mean {close[0]!r}?)" if close else ""
-        return self._error(f"unknown {self.kind} {name!r}{hint}; known: {', '.join(names)}{extra}")
+        return self._error(f"unknown {self.kind} {name!r}; known: {', '.join(names)}{extra}{hint}")
 
     def names(self) -> List[str]:
         """The registered keys, sorted."""

@@ -1,8 +1,8 @@
 """A browser app for trying the models: ``monsterpp app`` (Gradio).
 
 Upload a rectified pair (or take the shipped sample), pick the weights and iterations, and see the
-disparity, the per-pixel confidence (when this version's ``predict`` offers one) and a 3-D point cloud;
-every result can be downloaded (PFM, 16-bit PNG, colour PNG, PLY, GLB).
+disparity, the per-pixel confidence (for models that declare ``supports_confidence``) and a 3-D point
+cloud; every result can be downloaded (PFM, 16-bit PNG, colour PNG, PLY, GLB).
 
 :func:`estimate` is the whole computation, plain Python without Gradio, so it is tested directly;
 :func:`build_app` only lays it out. Gradio is imported by :func:`build_app` alone.
@@ -10,7 +10,6 @@ every result can be downloaded (PFM, 16-bit PNG, colour PNG, PLY, GLB).
 
 from __future__ import annotations
 
-import inspect
 import os
 import shutil
 import tempfile
@@ -71,22 +70,6 @@ class ModelCache:
             return self._model
 
 
-def _confidence_supported(model: Any = None) -> bool:
-    """Whether a confidence map can be shown: this version's ``predict`` returns one
-    (``predict(..., confidence=True)``) and, when ``model`` is given, its ``forward`` computes one
-    (``return_confidence``; plug-in models and stand-ins may not)."""
-    from monsterpp.inference import predict
-
-    if "confidence" not in inspect.signature(predict).parameters:
-        return False
-    if model is None:
-        return True
-    try:
-        return "return_confidence" in inspect.signature(model.forward).parameters
-    except (TypeError, ValueError):
-        return False
-
-
 @dataclass
 class AppResult:
     """What one run produced: the colour disparity (uint8 ``(H, W, 3)``), the disparity itself (float32
@@ -127,7 +110,8 @@ def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, 
     Pixels with less than 1 px of disparity (farther than ``focal_px * baseline``) are left out of it.
     """
     from monsterpp.data.formats import write_image, write_kitti_disparity, write_pfm
-    from monsterpp.inference import disparity_to_pointcloud, predict, write_glb, write_ply
+    from monsterpp.data.pointclouds import write_glb, write_ply
+    from monsterpp.inference import disparity_to_pointcloud, predict
     from monsterpp.viz import colorize_disparity, turbo
 
     lrgb, rrgb = _as_rgb(left, "left"), _as_rgb(right, "right")
@@ -136,9 +120,8 @@ def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, 
                          f"{rrgb.shape[0]}x{rrgb.shape[1]} (HxW); a rectified pair has views of one size")
     iters = int(iters) if iters else None
     confidence = None
-    if _confidence_supported(model):
-        out = predict(model, lrgb, rrgb, iters=iters, confidence=True)
-        disp, confidence = out if isinstance(out, tuple) else (out, None)
+    if getattr(model, "supports_confidence", False):
+        disp, confidence = predict(model, lrgb, rrgb, iters=iters, confidence=True)
     else:
         disp = predict(model, lrgb, rrgb, iters=iters)
     disp = np.asarray(disp, dtype=np.float32)
@@ -189,7 +172,6 @@ def build_app(weights: Optional[str] = None, *, device: Any = "cpu", cache: Opti
     cache = cache or ModelCache(device)
     default_weights = weights or os.environ.get("MONSTERPP_WEIGHTS", "")
     sample = sample_pair()
-    with_confidence = _confidence_supported()
 
     workdir = tempfile.mkdtemp(prefix="monsterpp_app_")
     runs = [0]
@@ -204,10 +186,7 @@ def build_app(weights: Optional[str] = None, *, device: Any = "cpu", cache: Opti
                            out_dir=os.path.join(workdir, str(runs[0])))
         except (InputError, OSError, ValueError) as e:
             raise gr.Error(str(e), print_exception=False) from None
-        outputs = [res.color, res.glb, res.files, res.summary]
-        if with_confidence:
-            outputs.insert(1, res.confidence_image)
-        return outputs
+        return [res.color, res.confidence_image, res.glb, res.files, res.summary]
 
     with gr.Blocks(title="MonSter++ stereo") as demo:
         gr.Markdown("## MonSter++ stereo\nUpload a rectified stereo pair (left and right views of the same "
@@ -235,15 +214,11 @@ def build_app(weights: Optional[str] = None, *, device: Any = "cpu", cache: Opti
         with gr.Row():
             disp_img = gr.Image(label="disparity (near = red, far = blue)", format="png", interactive=False,
                                 elem_id="disparity_image")
-            outputs = [disp_img]
-            if with_confidence:
-                outputs.append(gr.Image(label="confidence (high = red)", format="png", interactive=False,
-                                        elem_id="confidence_image"))
+            conf_img = gr.Image(label="confidence (high = red; models that compute one)", format="png",
+                                interactive=False, elem_id="confidence_image")
         cloud = gr.Model3D(label="point cloud (drag to turn)", display_mode="point_cloud",
                            elem_id="point_cloud", height=420)
         files = gr.File(label="downloads", file_count="multiple", interactive=False, elem_id="downloads")
-        outputs += [cloud, files, status]
-        go.click(run, inputs=[left, right, spec, iters, focal, baseline], outputs=outputs)
-        if not with_confidence:
-            gr.Markdown("*Confidence maps appear here once this version's `predict` provides them.*")
+        go.click(run, inputs=[left, right, spec, iters, focal, baseline],
+                 outputs=[disp_img, conf_img, cloud, files, status])
     return demo

@@ -3,8 +3,8 @@
 * :mod:`monsterpp.camera.rectify`: :class:`~monsterpp.camera.rectify.StereoRectifier` (OpenCV
   conventions) and the mapping of results back onto the raw left image.
 * :mod:`monsterpp.camera.preflight`: :func:`~monsterpp.camera.preflight.check_pair`.
-* :mod:`monsterpp.camera.outputs`: confidence, depth and point-cloud files, and the ``monsterpp
-  predict`` options that write them.
+* :mod:`monsterpp.camera.outputs`: confidence, depth and point-cloud files of a ``predict`` run
+  (:class:`~monsterpp.camera.outputs.ExtraOptions`).
 
 Calibration files are read by :mod:`monsterpp.data.calib`. Submodules import OpenCV only when used.
 """

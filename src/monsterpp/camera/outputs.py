@@ -1,9 +1,10 @@
-"""The confidence, depth, point-cloud and raw-camera options of ``monsterpp predict``.
+"""Confidence, depth, point-cloud and raw-camera outputs of a ``predict`` run over files.
 
-:func:`add_arguments` adds the options to the ``predict`` parser; :meth:`PredictExtras.from_args`
-returns ``None`` when none of them is given, so ``predict`` then runs exactly as before. Otherwise
-:meth:`PredictExtras.run` handles one pair: (rectify) -> (preflight) -> model -> extra files, and
-returns the disparity that ``predict`` writes as usual (``NAME.pfm``, ``NAME.png``, ``NAME_color.png``).
+:class:`ExtraOptions` says what to write; :meth:`PredictExtras.from_options` returns ``None`` when it
+asks for nothing, so the run then writes the disparity only. Otherwise :meth:`PredictExtras.run`
+handles one pair: (rectify) -> (preflight) -> model -> extra files, and returns the disparity that is
+written as usual (``NAME.pfm``, ``NAME.png``, ``NAME_color.png``). Preflight warnings go to the
+``monsterpp`` logger.
 
 Extra files, beside the disparity (``NAME`` = the output name of the pair):
 
@@ -20,76 +21,78 @@ Extra files, beside the disparity (``NAME`` = the output name of the pair):
 
 from __future__ import annotations
 
-import argparse
+import logging
 import os
-import sys
+from dataclasses import dataclass, fields
 from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
 from monsterpp.errors import InputError
-from monsterpp.argtypes import finite_float as _finite_float, positive_float as _positive_float
-from monsterpp.argtypes import unit_float as _unit_float
 
-__all__ = ["add_arguments", "PredictExtras", "write_confidence", "write_depth", "depth_valid_mask"]
+__all__ = ["ExtraOptions", "PredictExtras", "write_confidence", "write_depth", "depth_valid_mask"]
+
+log = logging.getLogger("monsterpp")
 
 MAX_DEPTH_PNG_MM = 65535
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Add the confidence / depth / raw-camera options to the ``predict`` parser."""
-    g = p.add_argument_group("confidence, metric depth and point clouds")
-    g.add_argument("--confidence", action="store_true",
-                   help="also write NAME_conf.png (16-bit, 0..65535) and NAME_conf.pfm (float, 0..1)")
-    g.add_argument("--lr-check", action="store_true",
-                   help="multiply the confidence by a left-right consistency check (a second forward pass)")
-    g.add_argument("--calib", metavar="FILE",
-                   help="calibration of the rectified pair: Middlebury calib.txt, KITTI calib_cam_to_cam.txt "
-                        "(P_rect_02/03) or calib.txt (P2/P3), OpenCV stereo YAML/XML/JSON (P1 P2 or Q); "
-                        "writes NAME_depth.pfm (m), NAME_depth.png (mm) and NAME.ply")
-    g.add_argument("--calib-unit", choices=("m", "cm", "mm"),
-                   help="length unit of the calibration file's baseline/T (default: mm for Middlebury, else m)")
-    g.add_argument("--focal", type=_positive_float, metavar="PX", help="focal length in pixels (instead of --calib)")
-    g.add_argument("--baseline", type=_positive_float, metavar="M", help="baseline in metres (with --focal)")
-    g.add_argument("--doffs", type=_finite_float, metavar="PX", default=None,
-                   help="cx_right - cx_left in pixels (with --focal; default 0): depth = f B / (d + doffs)")
-    g.add_argument("--max-depth", type=_positive_float, metavar="M", help="drop depth and points beyond M metres")
-    g.add_argument("--min-confidence", type=_unit_float, metavar="C",
-                   help="drop depth and points whose confidence is below C (computes the confidence)")
-    g.add_argument("--no-ply", action="store_true", help="do not write the point cloud NAME.ply")
-    r = p.add_argument_group("raw (unrectified) cameras")
-    r.add_argument("--rectify", metavar="CALIB",
-                   help="OpenCV stereo calibration of the raw cameras (K1 D1 K2 D2 R T, YAML/XML/JSON): rectify "
-                        "each pair first, write results in the rectified frame and mapped onto the original "
-                        "left image (NAME_orig.*); implies --preflight and the depth outputs")
-    r.add_argument("--rectify-alpha", type=_unit_float, default=None, metavar="A",
-                   help="cv2.stereoRectify free scaling: 0 (default) crops to valid pixels, 1 keeps all")
-    r.add_argument("--preflight", action="store_true",
-                   help="check each pair before the forward pass (swapped views, vertical misalignment, "
-                        "disparity range, exposure) and stop with the problems found")
-    r.add_argument("--no-preflight", action="store_true", help="skip the check that --rectify turns on")
+@dataclass(frozen=True)
+class ExtraOptions:
+    """What a ``predict`` run writes beside the disparity (module docstring); the defaults write nothing.
 
+    Field names are the ``monsterpp predict`` options' (``focal`` is ``--focal``, ``no_ply`` is
+    ``--no-ply``), and errors name them in backticks.
 
-_NEW_FLAGS = ("confidence", "lr_check", "calib", "focal", "baseline", "doffs", "max_depth", "min_confidence",
-              "rectify", "preflight", "calib_unit", "no_ply", "no_preflight", "rectify_alpha")
+    * ``confidence``: write ``NAME_conf.png/.pfm``; ``lr_check``: multiply it by a left-right check
+      (a second forward pass).
+    * ``calib``: calibration file of the rectified pair (Middlebury ``calib.txt``, KITTI, OpenCV
+      YAML/XML/JSON), ``calib_unit`` its baseline's unit; or ``focal`` (px), ``baseline`` (m) and
+      ``doffs`` (px): depth and point-cloud outputs.
+    * ``max_depth`` (m), ``min_confidence``: drop depth and points beyond / below; ``no_ply``: no
+      point cloud.
+    * ``rectify``: OpenCV calibration of raw cameras (rectify first, outputs also mapped back onto the
+      original left image), ``rectify_alpha`` its free scaling; ``preflight`` / ``no_preflight``: run
+      or skip the pair checks (``rectify`` runs them unless ``no_preflight``).
+    """
+
+    confidence: bool = False
+    lr_check: bool = False
+    calib: Optional[str] = None
+    calib_unit: Optional[str] = None
+    focal: Optional[float] = None
+    baseline: Optional[float] = None
+    doffs: Optional[float] = None
+    max_depth: Optional[float] = None
+    min_confidence: Optional[float] = None
+    no_ply: bool = False
+    rectify: Optional[str] = None
+    rectify_alpha: Optional[float] = None
+    preflight: bool = False
+    no_preflight: bool = False
+
+    @property
+    def requested(self) -> bool:
+        """Whether any field differs from its default (else ``predict`` writes the disparity only)."""
+        return any(getattr(self, f.name) not in (None, False) for f in fields(self))
 
 
 class PredictExtras:
-    """One ``predict`` run's extra work (module docstring). Build with :meth:`from_args`."""
+    """One ``predict`` run's extra work (module docstring). Build with :meth:`from_options`."""
 
-    def __init__(self, args: argparse.Namespace) -> None:
+    def __init__(self, options: ExtraOptions) -> None:
         from monsterpp.data.calib import calibration_from_focal_baseline, read_stereo_calibration
 
-        self.args = args
+        self.options = args = options
         if args.preflight and args.no_preflight:
-            raise InputError("--preflight and --no-preflight contradict each other; give one")
+            raise InputError("`preflight` and `no_preflight` contradict each other; give one")
         manual = args.focal is not None or args.baseline is not None or args.doffs is not None
         if manual and (args.focal is None or args.baseline is None):
-            raise InputError("--focal and --baseline go together (and --doffs needs them): give both, or --calib FILE")
-        given = [f for f, on in (("--calib", args.calib), ("--focal/--baseline", manual), ("--rectify", args.rectify))
+            raise InputError("`focal` and `baseline` go together (and `doffs` needs them): give both, or `calib` FILE")
+        given = [f for f, on in (("`calib`", args.calib), ("`focal`/`baseline`", manual), ("`rectify`", args.rectify))
                  if on]
         if len(given) > 1:
-            raise InputError(f"{' and '.join(given)} both give the geometry; give one (--rectify's calibration "
+            raise InputError(f"{' and '.join(given)} both give the geometry; give one (`rectify`'s calibration "
                              "already holds the rectified one)")
         self.calib = None
         self.raw = None
@@ -97,24 +100,24 @@ class PredictExtras:
             self.calib = read_stereo_calibration(args.calib, unit=args.calib_unit)
             if not self.calib.has_rectified:
                 raise InputError(f"{args.calib} holds raw camera parameters (K1, D1, K2, D2, R, T) but no rectified "
-                                 "projections (P1/P2 or Q): pass it as --rectify to rectify the pair first")
+                                 "projections (P1/P2 or Q): pass it as `rectify` to rectify the pair first")
         elif manual:
             self.calib = calibration_from_focal_baseline(args.focal, args.baseline, args.doffs or 0.0)
         elif args.rectify:
             self.raw = read_stereo_calibration(args.rectify, unit=args.calib_unit)
             if not self.raw.has_raw:
                 raise InputError(f"{args.rectify} has no raw cameras (K1, D1, K2, D2, R, T); for an already "
-                                 "rectified pair pass it as --calib")
+                                 "rectified pair pass it as `calib`")
         elif args.calib_unit:
-            raise InputError("--calib-unit applies to --calib or --rectify files")
+            raise InputError("`calib_unit` applies to `calib` or `rectify` files")
         if args.rectify_alpha is not None and not args.rectify:
-            raise InputError("--rectify-alpha applies to --rectify CALIB")
+            raise InputError("`rectify_alpha` applies to `rectify` CALIB")
         self.geometry = self.calib is not None or self.raw is not None
-        for flag, value in (("--max-depth", args.max_depth), ("--min-confidence", args.min_confidence),
-                            ("--no-ply", args.no_ply or None)):
+        for flag, value in (("`max_depth`", args.max_depth), ("`min_confidence`", args.min_confidence),
+                            ("`no_ply`", args.no_ply or None)):
             if value is not None and not self.geometry:
-                raise InputError(f"{flag} applies to depth and point clouds: it needs --calib FILE, "
-                                 "--focal/--baseline or --rectify CALIB")
+                raise InputError(f"{flag} applies to depth and point clouds: it needs `calib` FILE, "
+                                 "`focal`/`baseline` or `rectify` CALIB")
         self.need_conf = bool(args.confidence or args.lr_check or args.min_confidence is not None)
         self.preflight = bool(args.preflight or (args.rectify and not args.no_preflight))
         self._rectifiers: Dict[Tuple[int, int], Any] = {}
@@ -122,11 +125,9 @@ class PredictExtras:
         self.model: Any = None
 
     @classmethod
-    def from_args(cls, args: argparse.Namespace) -> Optional["PredictExtras"]:
-        """``None`` when none of this module's options is set (``predict`` then behaves as before)."""
-        if not any(getattr(args, f, None) not in (None, False) for f in _NEW_FLAGS):
-            return None
-        return cls(args)
+    def from_options(cls, options: ExtraOptions) -> Optional["PredictExtras"]:
+        """``None`` when ``options`` asks for nothing (``predict`` then writes the disparity only)."""
+        return cls(options) if options.requested else None
 
     @property
     def suffixes(self) -> Tuple[str, ...]:
@@ -151,7 +152,7 @@ class PredictExtras:
         key = (width, height)
         if key not in self._rectifiers:
             self._rectifiers[key] = StereoRectifier(self.raw, width, height,
-                                                     alpha=self.args.rectify_alpha or 0.0)
+                                                     alpha=self.options.rectify_alpha or 0.0)
         return self._rectifiers[key]
 
     def run(self, name: str, left_path: str, right_path: str, stem: str, **predict_kw: Any) -> np.ndarray:
@@ -175,21 +176,21 @@ class PredictExtras:
 
             report = check_pair(left, right, max_disp=self.max_disp)
             for issue in report.warnings:
-                print(f"monsterpp: preflight warning: {name}: {issue}", file=sys.stderr)
+                log.warning("preflight warning: %s: %s", name, issue)
             report.raise_if_unusable(name)
-        out = predict(self.model, left, right, confidence=self.need_conf, lr_check=self.args.lr_check, **predict_kw)
+        out = predict(self.model, left, right, confidence=self.need_conf, lr_check=self.options.lr_check, **predict_kw)
         disp, conf = out if self.need_conf else (out, None)
-        if self.args.confidence or self.args.lr_check:
+        if self.options.confidence or self.options.lr_check:
             write_confidence(stem + "_conf", conf)
         calib = self.calib if rect is None else rect.rectified
         if calib is not None:
             calib = calib.for_size(disp.shape[1], disp.shape[0])
             depth = calib.depth(disp)
-            keep = depth_valid_mask(depth, conf, self.args.max_depth, self.args.min_confidence)
+            keep = depth_valid_mask(depth, conf, self.options.max_depth, self.options.min_confidence)
             if rect is not None:
                 keep &= rect.valid_left  # no depth for the black border of the rectified view
             write_depth(stem + "_depth", np.where(keep, depth, 0.0))
-            if not self.args.no_ply:
+            if not self.options.no_ply:
                 self._write_ply(stem + ".ply", disp, calib, left, keep, rect)
         if rect is not None:
             from monsterpp.data.formats import write_kitti_disparity, write_pfm
@@ -198,13 +199,14 @@ class PredictExtras:
             write_pfm(stem + "_orig.pfm", disp_o)
             write_kitti_disparity(stem + "_orig.png", np.where(np.isfinite(disp_o), disp_o, 0.0), np.isfinite(disp_o))
             write_depth(stem + "_depth_orig", rect.depth_to_original(np.where(keep, depth, 0.0)))
-            if conf is not None and (self.args.confidence or self.args.lr_check):
+            if conf is not None and (self.options.confidence or self.options.lr_check):
                 write_confidence(stem + "_conf_orig", np.nan_to_num(rect.to_original(conf, invalid=0.0)))
         return disp
 
     def _write_ply(self, path: str, disp: np.ndarray, calib: Any, image: np.ndarray, keep: np.ndarray,
                    rect: Any) -> None:
-        from monsterpp.inference import disparity_to_pointcloud, write_ply
+        from monsterpp.data.pointclouds import write_ply
+        from monsterpp.inference import disparity_to_pointcloud
 
         pts, colors = disparity_to_pointcloud(disp, calib.K, float(calib.baseline), image, doffs=calib.doffs,
                                               valid=keep)

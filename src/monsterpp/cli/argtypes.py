@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["positive_int", "positive_float", "finite_float", "unit_float"]
+__all__ = ["positive_int", "positive_float", "finite_float", "unit_float", "memory_size"]
 
 
 def _number(text: str, kind: type, what: str):
@@ -42,3 +42,14 @@ def unit_float(text: str) -> float:
     if not 0.0 <= v <= 1.0:
         raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {v}")
     return v
+
+
+def memory_size(text: str) -> int:
+    """A memory budget such as ``8G`` or ``512M`` (:func:`monsterpp.tiling.parse_memory`) in bytes."""
+    from monsterpp.errors import InputError
+    from monsterpp.tiling import parse_memory
+
+    try:
+        return parse_memory(text)
+    except InputError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None

@@ -2,9 +2,8 @@
 
 A *predictor* is any callable ``(left, right) -> disp``: uint8 (H, W, 3) RGB
 views in, float32 (H, W) left disparity out, ``inf`` where it makes no
-estimate. :class:`ModelPredictor` wraps a MonSter++ checkpoint (padding to a
-multiple of 32, centred and replicated, through :func:`monsterpp.inference.predict`),
-:class:`SGBMPredictor` wraps OpenCV's StereoSGBM, and tests pass fakes.
+estimate (:mod:`monsterpp.methods`: a MonSter++ checkpoint, OpenCV's StereoSGBM,
+or a plug-in; tests pass fakes).
 
 Protocols (``protocol=``):
 
@@ -25,7 +24,6 @@ paper's weather table reports >3 px "All").
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import os
@@ -38,113 +36,13 @@ import numpy as np
 from monsterpp.data import datasets as dsets
 from monsterpp.data.formats import atomic_write
 from monsterpp.eval import metrics as M
+from monsterpp.registry import Registry
 
-__all__ = ["Predictor", "ModelPredictor", "SGBMPredictor", "METHODS", "register_method", "load_method",
-           "BENCHMARKS", "BENCHMARK_ALIASES", "REGION_PRESETS", "resolve_benchmark", "evaluate", "format_table",
-           "write_json"]
+__all__ = ["Predictor", "BENCHMARKS", "BENCHMARK_ALIASES", "REGION_PRESETS", "resolve_benchmark", "evaluate",
+           "format_table", "write_json"]
 
+#: A stereo predictor: ``(left, right) -> disparity`` (:mod:`monsterpp.methods`).
 Predictor = Callable[[np.ndarray, np.ndarray], np.ndarray]
-
-
-# ----------------------------------------------------------------------------- predictors
-class ModelPredictor:
-    """A MonSter++ checkpoint as a predictor (``monsterpp.models.factory.load_model`` + ``inference.predict``)."""
-
-    def __init__(self, weights: str, device: str = "cpu", iters: Optional[int] = None,
-                 max_disp: Optional[int] = None) -> None:
-        from monsterpp.models.factory import load_model  # heavy import only when a model is wanted
-
-        # ``weights`` may be a file or a registered name (load_model resolves and, if needed, downloads it).
-        self.device, self.iters, self.max_disp = device, iters, max_disp
-        self.model = load_model(weights, device=device, max_disp=max_disp)
-
-    def __call__(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        from monsterpp.inference import predict
-
-        return predict(self.model, left, right, iters=self.iters, max_disp=self.max_disp, device=self.device)
-
-
-class SGBMPredictor:
-    """OpenCV semi-global block matching (``cv2.StereoSGBM``, 3-way mode) as a baseline.
-
-    Search range: ``num_disparities`` when given (``--max-disp``), else the sample's calibration
-    ``ndisp`` (Middlebury / ETH3D ``calib.txt``, passed by :func:`evaluate` as ``ndisp=``), else 192;
-    rounded up to a multiple of 16 (an OpenCV requirement).
-
-    ``pad_left`` (default): both views are padded on the left by the search range (replicated edge)
-    before matching and the result cropped back, as classical pipelines do. OpenCV cannot search the
-    first ``numDisparities`` columns and marks them invalid; without the padding a 192-px range
-    leaves a 192-px band of a 741-px Middlebury image without any estimate. Pixels SGBM rejects
-    (uniqueness, left-right check, speckles) come back as ``inf`` = no estimate.
-    """
-
-    #: :func:`evaluate` passes the sample's calibration ``ndisp`` to predictors that declare this.
-    uses_ndisp = True
-    DEFAULT_RANGE = 192
-
-    def __init__(self, num_disparities: Optional[int] = None, block_size: int = 5, pad_left: bool = True) -> None:
-        try:
-            import cv2
-        except ImportError:
-            raise ImportError("--method sgbm needs OpenCV: pip install 'monsterpp[eval]' "
-                              "(opencv-python-headless)") from None
-        self._cv2 = cv2
-        self.num_disparities = None if num_disparities is None else self._round16(num_disparities)
-        self.block_size, self.pad_left = block_size, pad_left
-        self._matchers: Dict[int, Any] = {}
-
-    @staticmethod
-    def _round16(n: int) -> int:
-        return int(math.ceil(max(int(n), 16) / 16.0) * 16)
-
-    def matcher(self, n: int) -> Any:
-        """The ``cv2.StereoSGBM`` for a search range of ``n`` (a multiple of 16), built once."""
-        if n not in self._matchers:
-            bs = self.block_size
-            self._matchers[n] = self._cv2.StereoSGBM_create(
-                minDisparity=0, numDisparities=n, blockSize=bs,
-                P1=8 * 3 * bs * bs, P2=32 * 3 * bs * bs, disp12MaxDiff=1, uniquenessRatio=10,
-                speckleWindowSize=100, speckleRange=2, mode=self._cv2.STEREO_SGBM_MODE_SGBM_3WAY)
-        return self._matchers[n]
-
-    def __call__(self, left: np.ndarray, right: np.ndarray, ndisp: Optional[int] = None) -> np.ndarray:
-        cv2 = self._cv2
-        n = self.num_disparities or (self._round16(ndisp) if ndisp else self.DEFAULT_RANGE)
-        views = [cv2.cvtColor(left, cv2.COLOR_RGB2BGR), cv2.cvtColor(right, cv2.COLOR_RGB2BGR)]
-        if self.pad_left:
-            views = [cv2.copyMakeBorder(v, 0, 0, n, 0, cv2.BORDER_REPLICATE) for v in views]
-        raw = self.matcher(n).compute(views[0], views[1])
-        if self.pad_left:
-            raw = raw[:, n:]
-        disp = raw.astype(np.float32) / 16.0  # fixed point with 4 fractional bits
-        disp[raw < 0] = np.inf  # (minDisparity - 1) * 16 marks rejected pixels
-        return disp
-
-
-# name -> factory(options) -> predictor; options: weights, device, iters, max_disp
-METHODS: Dict[str, Callable[[Dict[str, Any]], Predictor]] = {
-    "model": lambda o: ModelPredictor(o["weights"], o.get("device", "cpu"), o.get("iters"), o.get("max_disp")),
-    "sgbm": lambda o: SGBMPredictor(o.get("max_disp")),
-}
-
-
-def register_method(name: str, factory: Callable[[Dict[str, Any]], Predictor]) -> None:
-    """Make ``--method name`` available; ``factory(options)`` returns a predictor."""
-    METHODS[name] = factory
-
-
-def load_method(spec: str, options: Dict[str, Any]) -> Predictor:
-    """A predictor from a registered name or ``package.module:attr`` (a predictor, or a class built with no args)."""
-    if spec in METHODS:
-        if spec == "model" and not options.get("weights"):
-            raise ValueError("--method model needs --weights PATH or a registered name such as default or "
-                             "Mix_all_large (or use --method sgbm, which needs none)")
-        return METHODS[spec](options)
-    if ":" not in spec:
-        raise ValueError(f"unknown --method {spec!r}; use one of {', '.join(sorted(METHODS))} or module:callable")
-    mod, attr = spec.split(":", 1)
-    obj = getattr(importlib.import_module(mod), attr)
-    return obj() if isinstance(obj, type) else obj
 
 
 # ----------------------------------------------------------------------------- protocols
@@ -216,7 +114,7 @@ def _midd_ds(root: str, split: Optional[str], proto: str) -> Any:
 _MIDD_KEYS = [f"{m}-{r}" for r in ("nonocc", "all") for m in ("bad0.5", "bad1", "bad2", "bad4", "invalid", "avgerr", "rms")]
 _ETH_KEYS = [f"{m}-{r}" for r in ("nocc", "all") for m in ("bad0.5", "bad1", "bad2", "bad4", "avgerr", "rms", "A90", "coverage")]
 
-BENCHMARKS: Dict[str, Benchmark] = {
+_BENCHMARK_TABLE: Dict[str, Benchmark] = {
     "sceneflow": Benchmark(
         lambda root, split, proto: dsets.SceneFlow(root, "TEST", "finalpass", subset="raft400" if split == "raft400" else None),
         {"official": lambda: _Scorer(M.StereoAccumulator.sceneflow(), lambda a, p, s: a.update(p, s["disp"], s["valid"], s["meta"]["name"]))},
@@ -278,16 +176,24 @@ BENCHMARK_ALIASES: Dict[str, str] = {
 }
 
 
+
+
+def _benchmark_key(name: str) -> str:
+    return "".join(c for c in name.lower() if c not in "-_ ")
+
+
+#: The stereo benchmarks (:class:`Benchmark`), by name and short alias (case, '-', '_' and spaces ignored).
+BENCHMARKS: Registry[Benchmark] = Registry("benchmark", normalize=_benchmark_key)
+for _name, _bench in _BENCHMARK_TABLE.items():
+    BENCHMARKS.register(_name, _bench, aliases=tuple(a for a, t in BENCHMARK_ALIASES.items() if t == _name and a != _name))
+
+
 def resolve_benchmark(name: str) -> str:
     """The benchmark key of ``BENCHMARKS`` for a name or short alias (``kitti15``, ``mb2014``, ``sf``, ...)."""
     if name in BENCHMARKS:
-        return name
-    key = "".join(c for c in name.lower() if c not in "-_ ")
-    if key in BENCHMARK_ALIASES:
-        return BENCHMARK_ALIASES[key]
-    short = sorted(k for k in BENCHMARK_ALIASES if k not in BENCHMARKS)
-    raise ValueError(f"unknown benchmark {name!r}; known: {', '.join(sorted(BENCHMARKS))} "
-                     f"(short names: {', '.join(short)})")
+        return BENCHMARKS.key(name)
+    short = sorted(k for k in BENCHMARK_ALIASES if k not in _BENCHMARK_TABLE)
+    raise BENCHMARKS.unknown(name, f" (short names: {', '.join(short)})")
 
 
 # ----------------------------------------------------------------------------- harness

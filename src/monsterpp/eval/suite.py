@@ -34,13 +34,15 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 from monsterpp.data.datasets.base import DatasetLayoutError
 
+from monsterpp.registry import Registry
+
 from .evaluate import Predictor, evaluate
 
 __all__ = ["SUITES", "read_roots", "run_suite", "format_suite"]
 
 # (column, benchmark, roots key, split, protocol, metric)
 Column = Tuple[str, str, str, Optional[str], str, str]
-SUITES: Dict[str, Dict[str, Any]] = {
+_SUITE_TABLE: Dict[str, Dict[str, Any]] = {
     "zero-shot": {
         "title": "Zero-shot generalization (paper Tab. zero-all layout)",
         "columns": [("KITTI-12 (>3px)", "kitti2012", "kitti2012", "training", "monster", "bad3"),
@@ -54,6 +56,12 @@ SUITES: Dict[str, Dict[str, Any]] = {
                     for w in ("sunny", "cloudy", "rainy", "foggy")],
     },
 }
+
+
+#: The paper tables ``run_suite`` reproduces, by name.
+SUITES: Registry[Dict[str, Any]] = Registry("suite")
+for _name, _suite in _SUITE_TABLE.items():
+    SUITES.register(_name, _suite)
 
 
 def read_roots(path: str) -> Dict[str, str]:
@@ -90,10 +98,9 @@ def run_suite(predictor: Predictor, suite: str, roots: Mapping[str, str], max_sa
     """Run every column of ``suite`` whose root exists. Returns ``{"suite", "title", "columns":
     [{"column", "benchmark", "split", "protocol", "metric", "value" | None, "note"?, "result"?}],
     "avg", "avg_over"}``."""
-    if suite not in SUITES:
-        raise ValueError(f"unknown suite {suite!r}; known: {', '.join(SUITES)}")
+    spec = SUITES.get(suite)
     cols: List[Dict[str, Any]] = []
-    for label, bench, key, split, proto, metric in SUITES[suite]["columns"]:
+    for label, bench, key, split, proto, metric in spec["columns"]:
         col: Dict[str, Any] = {"column": label, "benchmark": bench, "split": split, "protocol": proto,
                                "metric": metric, "value": None}
         root = roots.get(key)
@@ -113,7 +120,7 @@ def run_suite(predictor: Predictor, suite: str, roots: Mapping[str, str], max_sa
                 col["value"] = res["metrics"].get(metric)
         cols.append(col)
     done = [c["value"] for c in cols if c["value"] is not None and math.isfinite(c["value"])]
-    return {"suite": suite, "title": SUITES[suite]["title"], "columns": cols,
+    return {"suite": suite, "title": spec["title"], "columns": cols,
             "avg": sum(done) / len(done) if done else None, "avg_over": len(done)}
 
 

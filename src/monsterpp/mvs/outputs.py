@@ -21,7 +21,7 @@ from PIL import Image
 from monsterpp.data.cameras import backproject, write_cam_txt
 from monsterpp.data.formats import atomic_write, write_image, write_pfm
 from monsterpp.errors import InputError
-from monsterpp.inference import write_ply
+from monsterpp.data.pointclouds import write_ply
 from monsterpp.viz import turbo
 
 __all__ = ["write_depth_png", "read_depth_png", "colorize_depth", "write_view_outputs", "OUTPUT_SUFFIXES"]

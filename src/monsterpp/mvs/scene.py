@@ -17,12 +17,10 @@ from PIL import Image, UnidentifiedImageError
 from monsterpp.data.cameras import (ColmapModel, View, colmap_views, depth_range_from_points, read_cams_folder,
                                     read_colmap_model, read_pair_txt, select_source_views)
 from monsterpp.data.formats import FormatError
+from monsterpp.data.inputs import IMAGE_EXTENSIONS
 from monsterpp.errors import InputError
 
 __all__ = ["MVSScene", "load_colmap_scene", "load_mvsnet_scene", "image_size", "check_depth_range"]
-
-IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".webp")
-
 
 def image_size(path: str) -> Tuple[int, int]:
     """``(width, height)`` from the image header (no decoding)."""
@@ -62,18 +60,18 @@ class MVSScene:
             if len(hits) == 1:
                 return hits[0]
             if len(hits) > 1:
-                raise InputError(f"--ref {name} matches {len(hits)} images in {self.where}; give the full name, "
+                raise InputError(f"`ref` {name} matches {len(hits)} images in {self.where}; give the full name, "
                                  f"e.g. {self.views[hits[0]].name}")
         some = ", ".join(v.name for v in self.views[:5])
-        raise InputError(f"--ref {name}: no such image in {self.where} (it has {len(self.views)}: {some}"
+        raise InputError(f"`ref` {name}: no such image in {self.where} (it has {len(self.views)}: {some}"
                          f"{', ...' if len(self.views) > 5 else ''})")
 
     def depth_range(self, i: int, override: Optional[Sequence[float]] = None) -> Tuple[float, float]:
-        """Depth range of view ``i``: ``override`` (``--depth-range``), else the camera file's, else the
+        """Depth range of view ``i``: ``override`` (``depth_range``), else the camera file's, else the
         COLMAP points' (percentiles with margin, see :mod:`monsterpp.data.cameras.selection`)."""
         v = self.views[i]
         if override is not None:
-            return check_depth_range(override, "--depth-range")
+            return check_depth_range(override, "`depth_range`")
         if v.depth_range is not None:
             return check_depth_range(v.depth_range, f"{self.where}: {v.name}")
         if self.model is not None:
@@ -81,7 +79,7 @@ class MVSScene:
             if rng is not None:
                 return check_depth_range(rng, f"{self.where}: depth range of {v.name} from its 3-D points")
         raise InputError(f"no depth range for {v.name}: {self.where} has no 3-D points it sees (points3D) and no "
-                         "depth line; pass --depth-range MIN MAX in the units of the poses")
+                         "depth line; pass `depth_range` MIN MAX in the units of the poses")
 
     def sources(self, i: int, num: int, depth_range: Tuple[float, float]) -> List[Tuple[int, float]]:
         """Automatic source views of view ``i`` (pair.txt, shared COLMAP points, or the poses)."""
@@ -90,12 +88,12 @@ class MVSScene:
 
 def _check_images(views: List[View], images_dir: str, where: str, sizes_known: bool) -> List[str]:
     if not os.path.isdir(images_dir):
-        raise FileNotFoundError(f"--images {images_dir}: no such folder")
+        raise FileNotFoundError(f"`images` {images_dir}: no such folder")
     paths = [os.path.join(images_dir, v.name) for v in views]
     missing = [v.name for v, p in zip(views, paths) if not os.path.isfile(p)]
     if missing:
         raise InputError(f"{len(missing)} of the {len(views)} images that {where} lists are missing from {images_dir}, "
-                         f"e.g. {', '.join(missing[:3])}; pass the folder the model was made from (--images)")
+                         f"e.g. {', '.join(missing[:3])}; pass the folder the model was made from (`images`)")
     for v, p in zip(views, paths):
         w, h = image_size(p)
         if sizes_known and (w, h) != (v.width, v.height):
@@ -132,7 +130,7 @@ def load_mvsnet_scene(cams_dir: str, images_dir: str, pair_path: Optional[str] =
     from ``pair_path`` or, if it exists, ``pair.txt`` beside or inside ``cams_dir``."""
     cams = read_cams_folder(cams_dir)
     if not os.path.isdir(images_dir):
-        raise FileNotFoundError(f"--images {images_dir}: no such folder")
+        raise FileNotFoundError(f"`images` {images_dir}: no such folder")
     views = []
     missing = []
     for idx, cam in sorted(cams.items()):

@@ -1,8 +1,9 @@
-"""``python -m monsterpp.train`` / ``torchrun --nproc_per_node N -m monsterpp.train --config ...``."""
+"""``python -m monsterpp.train`` / ``torchrun --nproc_per_node N -m monsterpp.train --config ...``: an entry
+point into the command line (:func:`monsterpp.cli.train.main`)."""
 
 import sys
 
-from .cli import main
-
 if __name__ == "__main__":
+    from monsterpp.cli.train import main
+
     sys.exit(main())

@@ -12,8 +12,8 @@ from __future__ import annotations
 import contextlib
 import glob
 import os
+import logging
 import random
-import sys
 from typing import Any, Dict, List, Mapping, Optional
 
 import numpy as np
@@ -22,6 +22,8 @@ import torch
 from monsterpp.data.formats import atomic_write
 
 from .config import ConfigError
+
+log = logging.getLogger("monsterpp.train")
 
 __all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "save_checkpoint", "load_checkpoint", "find_checkpoints",
            "latest_checkpoint", "rng_state", "set_rng_state", "remove_stale_temporaries"]
@@ -86,7 +88,7 @@ def latest_checkpoint(run_dir: str) -> Optional[str]:
             load_checkpoint(path)
             return path
         except ConfigError as e:
-            print(f"monsterpp train: warning: skipping {e}", file=sys.stderr, flush=True)
+            log.warning("warning: skipping %s", e)
     return None
 
 

@@ -9,6 +9,7 @@ the samples already consumed) sees exactly what an uninterrupted run would have 
 
 from __future__ import annotations
 
+import logging
 import os
 import random
 from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Sequence, Tuple
@@ -19,6 +20,8 @@ from torch.utils.data import Dataset, DistributedSampler
 
 from .config import ConfigError
 from .recipes import UNAVAILABLE_DATASETS
+
+log = logging.getLogger("monsterpp.train")
 
 __all__ = ["build_part", "build_train_dataset", "build_val_datasets", "TrainDataset", "ValDataset",
            "ResumableSampler", "to_tensors", "seed_worker", "is_mvs"]
@@ -48,7 +51,7 @@ def _parts(specs: Sequence[Mapping[str, Any]], data_root: str, skip_unavailable:
             ds = build_part(spec, data_root)
         except (ConfigError, FileNotFoundError) as e:
             if skip_unavailable:
-                print(f"monsterpp train: skipping {spec.get('dataset')!r}: {str(e).splitlines()[0]}", flush=True)
+                log.info("skipping %r: %s", spec.get("dataset"), str(e).splitlines()[0])
                 continue
             raise
         out.append((ds, int(spec.get("repeat", 1)), spec))

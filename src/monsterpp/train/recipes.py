@@ -27,11 +27,16 @@ datasets provide them). Epochs are converted to steps from the split sizes (see 
 
 from __future__ import annotations
 
-from typing import Any, Dict, List, Optional, Tuple
+import json
+import os
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-from .config import DEFAULTS, ConfigError, merge
+from monsterpp.registry import Registry
 
-__all__ = ["RECIPES", "recipe", "recipe_names", "part", "UNAVAILABLE_DATASETS"]
+from .config import DEFAULTS, ConfigError, apply_overrides, flatten, merge
+
+__all__ = ["RECIPES", "recipe", "recipe_names", "part", "UNAVAILABLE_DATASETS", "build_config", "expand_short_keys",
+           "run_config"]
 
 #: Datasets of the official mixtures that monsterpp.data.datasets has no loader for: none any more
 #: (kept so that code testing membership still works).
@@ -108,7 +113,7 @@ def _r(base: Dict[str, Any], **sections: Any) -> Dict[str, Any]:
     return merge(base, sections, strict=False)
 
 
-RECIPES: Dict[str, Dict[str, Any]] = {
+_PAPER_RECIPES: Dict[str, Dict[str, Any]] = {
     # ---------------------------------------------------------------- MonSter++ (ViT-L)
     "sceneflow": _r(_MONSTER,
         description="MonSter++ pretraining on Scene Flow (official train_sceneflow.yaml; the paper's text says "
@@ -203,6 +208,11 @@ RECIPES: Dict[str, Dict[str, Any]] = {
         val={"every": 2000, "datasets": _VAL_ZERO_SHOT}, ckpt={"every": 2000}),
 }
 
+#: Training recipes by name: overrides of :data:`~monsterpp.train.config.DEFAULTS` (``recipe(name)`` merges them).
+RECIPES: Registry[Dict[str, Any]] = Registry("recipe", error=ConfigError)
+for _name, _recipe in _PAPER_RECIPES.items():
+    RECIPES.register(_name, _recipe)
+
 
 def _synthetic(model: Dict[str, Any], iters: int, val_iters: int, description: str) -> Dict[str, Any]:
     return {
@@ -275,17 +285,12 @@ RECIPES["mvs_synthetic"] = {
 
 
 def recipe_names() -> List[str]:
-    return sorted(RECIPES)
+    return RECIPES.names()
 
 
 def recipe(name: str) -> Dict[str, Any]:
     """The full configuration of recipe ``name``: ``merge(DEFAULTS, RECIPES[name])``."""
-    if name not in RECIPES:
-        import difflib
-        close = difflib.get_close_matches(name, RECIPES, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise ConfigError(f"unknown recipe {name!r}{hint}; known: {', '.join(recipe_names())}")
-    cfg = merge(DEFAULTS, RECIPES[name])
+    cfg = merge(DEFAULTS, RECIPES.get(name))
     cfg["recipe"] = name
     return cfg
 
@@ -368,3 +373,51 @@ RECIPES["tiny_gpu"] = _r(_TINY,
     train={"batch_size": 8, "max_steps": 2000, "seed": 2030, "device": "cuda", "threads": 0},
     val={"every": 0, "at_end": True},
     ckpt={"every": 0, "keep": 1})
+
+
+# ------------------------------------------------------------------------ a run's configuration
+def expand_short_keys(items: Sequence[str]) -> List[str]:
+    """``max_steps=2`` -> ``train.max_steps=2`` where the last component names exactly one key."""
+    keys = list(flatten(DEFAULTS).keys())
+    out = []
+    for item in items:
+        k, sep, v = item.partition("=")
+        if sep and "." not in k and k not in DEFAULTS:
+            hits = [full for full in keys if full.rsplit(".", 1)[-1] == k]
+            if len(hits) == 1:
+                item = f"{hits[0]}={v}"
+            elif len(hits) > 1:
+                raise ConfigError(f"override key {k!r} is ambiguous: {', '.join(hits)}")
+        out.append(item)
+    return out
+
+
+def build_config(name: Optional[str], overrides: Sequence[str] = (), base: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
+    """Recipe ``name`` (or ``base``, e.g. a saved config) with ``key=value`` overrides applied
+    (dotted keys, or a last component that names one key: ``max_steps=2``)."""
+    if base is not None:
+        cfg = merge(DEFAULTS, base)
+    elif name:
+        cfg = recipe(name)
+    else:
+        raise ConfigError("`config` NAME is required (see monsterpp train --list)")
+    return apply_overrides(cfg, expand_short_keys(overrides))
+
+
+def run_config(name: Optional[str], overrides: Sequence[str], run_dir: str, *, resume: bool = False,
+               resume_from: Optional[str] = None) -> Dict[str, Any]:
+    """A run's config. Resuming starts from the *saved* config (``run_dir/config.json`` or the training
+    checkpoint ``resume_from``'s) and applies ``overrides`` on top, so repeating the original command
+    with ``resume`` (a preemptible job) continues the same run."""
+    saved = None
+    if resume_from:
+        from .trainer import load_checkpoint
+        saved = load_checkpoint(resume_from)["config"]
+    elif resume and os.path.isfile(os.path.join(run_dir, "config.json")):
+        with open(os.path.join(run_dir, "config.json")) as f:
+            saved = json.load(f)
+    if saved is not None and name and saved.get("recipe") not in (name, "", None):
+        raise ConfigError(f"the run to resume used recipe {saved.get('recipe')!r}, not {name!r}")
+    if saved is None and resume and not name:
+        raise ConfigError(f"`resume` without `config` needs a run dir holding a run ({run_dir}/config.json)")
+    return build_config(name, list(overrides), base=saved)

@@ -20,7 +20,7 @@ cache uses as the blob name) and the size ``huggingface_hub`` checked while down
 is removed from the cache and a :class:`~monsterpp.errors.WeightsIntegrityError` says so. Hashing a 1.5 GB
 file takes seconds, so a verified file gets a small record (size, modification time, sha256) and is only
 hashed again if those change. The licence is printed to stderr the first time each file is used on this
-machine (a marker per file).
+machine (a marker per file), as a warning of the ``monsterpp`` logger.
 """
 
 from __future__ import annotations
@@ -28,9 +28,9 @@ from __future__ import annotations
 import hashlib
 import importlib
 import json
+import logging
 import os
 import re
-import sys
 import time
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple, Type, Union
@@ -53,8 +53,11 @@ __all__ = [
     "is_offline",
     "local_status",
     "file_sha256",
+    "size_text",
 ]
 
+
+log = logging.getLogger("monsterpp")
 
 DEFAULT_WEIGHTS_ENV = "MONSTERPP_DEFAULT_WEIGHTS"
 STATE_ENV = "MONSTERPP_CACHE"
@@ -157,7 +160,7 @@ def _embedded(entry: Release) -> Path:
         how = (f"${DEFAULT_WEIGHTS_ENV} names it" if overridden else
                "it ships with the package; in a source checkout it is committed once the default model is trained")
         raise WeightsError(
-            f"the default weights file is missing: {path} ({how}); pass --weights PATH or a registered name "
+            f"the default weights file is missing: {path} ({how}); pass `weights` PATH or a registered name "
             f"such as Mix_all_large (monsterpp weights list)")
     with open(path, "rb") as f:
         head = f.read(len(_LFS_POINTER))
@@ -218,9 +221,9 @@ def _reason(error: BaseException) -> str:
 
 
 def _manual(entry: Release, lead: str = "or ") -> str:
-    size = _size_text(entry)
+    size = size_text(entry)
     return (f"{lead}download {entry.url(hub_endpoint())}{f' ({size})' if size else ''} by hand and pass its path "
-            "with --weights PATH")
+            "with `weights` PATH")
 
 
 def _fetch(entry: Release) -> Path:
@@ -336,7 +339,7 @@ def _verify_download(entry: Release, path: Path) -> None:
         raise WeightsIntegrityError(
             f"{entry.repo_id}/{entry.filename} on the hub is no longer the recorded file (the hub reports sha256 "
             f"{hub_sha}, the registry records {entry.sha256}); it was removed from the cache. Pass a file you "
-            "trust with --weights PATH")
+            "trust with `weights` PATH")
     # huggingface_hub has already compared the bytes received with the size the hub announced
     # (X-Linked-Size, else Content-Length) and fails the download otherwise, so this is the hub's size.
     _verify(entry, path, sha, size, source, hub_size=path.stat().st_size)
@@ -388,21 +391,22 @@ def _evict(path: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------- licences
-def _size_text(entry: Release) -> str:
+def size_text(entry: Release) -> str:
+    """The file's size for people (``1.56 GB``), or the registry's hint, or ``""``."""
     if entry.size:
         return f"{entry.size / 1e9:.2f} GB" if entry.size >= 1e8 else f"{entry.size / 1e6:.1f} MB"
     return entry.size_hint
 
 
 def _show_licence_once(entry: Release) -> None:
-    """Print the licence to stderr the first time this file is used on this machine."""
+    """Say the licence (a warning of the ``monsterpp`` logger) the first time this file is used on this machine."""
     marker = _state_dir() / "licence-shown" / entry.name
     if marker.exists():
         return
     lic = entry.licence
-    print(f"monsterpp: weights {entry.name} ({entry.filename}) are licensed under the {lic.name}"
-          f"{'' if lic.commercial_use else ' (NON-COMMERCIAL)'}: {lic.summary}. Full terms: {lic.url} "
-          "(shown once per machine)", file=sys.stderr)
+    log.warning("weights %s (%s) are licensed under the %s%s: %s. Full terms: %s (shown once per machine)",
+                entry.name, entry.filename, lic.name, "" if lic.commercial_use else " (NON-COMMERCIAL)", lic.summary,
+                lic.url)
     try:
         marker.parent.mkdir(parents=True, exist_ok=True)
         marker.write_text(f"{lic.spdx}\n")

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import Any, Dict, Type
 
+from monsterpp.registry import Registry
+
 from .base import DatasetLayoutError, MixtureDataset, PairRecord, StereoDataset, dense_valid
 from .ddad import DDAD, ddad_train_crop
 from .eth3d import ETH3D
@@ -23,36 +25,33 @@ from .sceneflow import Driving, FlyingThings3D, Monkaa, SceneFlow, raft_things_s
 from .synthetic import FSD, CREStereo, FallingThings, InStereo2K, SintelStereo, TartanAir
 from .torch_adapter import TorchStereoDataset
 
-DATASETS: Dict[str, Type[StereoDataset]] = {
-    cls.name: cls
-    for cls in (SceneFlow, FlyingThings3D, Monkaa, Driving, KITTI2012, KITTI2015, MiddEval3, Middlebury2014,
-                Middlebury2021, MiddleburyLegacy, ETH3D, FSD, CREStereo, TartanAir, SintelStereo, FallingThings,
-                InStereo2K, KenBurns3D, IRS, Booster, CARLAHighRes, VirtualKITTI2, VA, SimSIN, UnrealStereo4K, Spring,
-                StereoBlur, DynamicReplica, DrivingStereo)
-}
+#: Every dataset class by its ``name`` (case-insensitive): stereo, multi-view and procedural.
+DATASETS: Registry[type] = Registry("dataset", normalize=str.lower)
+for _cls in (SceneFlow, FlyingThings3D, Monkaa, Driving, KITTI2012, KITTI2015, MiddEval3, Middlebury2014,
+             Middlebury2021, MiddleburyLegacy, ETH3D, FSD, CREStereo, TartanAir, SintelStereo, FallingThings,
+             InStereo2K, KenBurns3D, IRS, Booster, CARLAHighRes, VirtualKITTI2, VA, SimSIN, UnrealStereo4K, Spring,
+             StereoBlur, DynamicReplica, DrivingStereo):
+    DATASETS.register(_cls.name, _cls)
 
 #: multi-view (posed, unrectified) depth datasets; samples as monsterpp.data.datasets.mvs_base says
 MVS_DATASETS: Dict[str, Type[MVSDataset]] = {cls.name: cls for cls in (DDAD, KITTIEigen)}
-DATASETS.update(MVS_DATASETS)  # type: ignore[arg-type]
+for _name, _cls in MVS_DATASETS.items():
+    DATASETS.register(_name, _cls)
 
 # procedural pairs (monsterpp.data.scenes): build_dataset("synthetic", root_ignored, length=..., ...)
 from ..scenes import RichSyntheticStereoDataset, SyntheticStereo, SyntheticStereoDataset  # noqa: E402
 
-DATASETS[SyntheticStereoDataset.name] = SyntheticStereoDataset  # type: ignore[assignment]
-DATASETS[RichSyntheticStereoDataset.name] = RichSyntheticStereoDataset  # type: ignore[assignment]
+DATASETS.register(SyntheticStereoDataset.name, SyntheticStereoDataset)
+DATASETS.register(RichSyntheticStereoDataset.name, RichSyntheticStereoDataset)
 # procedural multi-view samples (monsterpp.data.multiview): build_dataset("synthetic_mvs", root_ignored, ...)
 from ..multiview import SyntheticMVSDataset  # noqa: E402
 
-DATASETS[SyntheticMVSDataset.name] = SyntheticMVSDataset  # type: ignore[assignment]
+DATASETS.register(SyntheticMVSDataset.name, SyntheticMVSDataset)
 
 
 def build_dataset(name: str, root: str, **kwargs: Any) -> Any:
     """Instantiate the dataset registered as ``name`` (see ``DATASETS``) over ``root``."""
-    try:
-        cls = DATASETS[name.lower()]
-    except KeyError:
-        raise ValueError(f"unknown dataset {name!r}; known: {', '.join(sorted(DATASETS))}") from None
-    return cls(root, **kwargs)
+    return DATASETS.get(name)(root, **kwargs)
 
 
 __all__ = [

@@ -28,19 +28,17 @@ microseconds since the epoch (``<us>_<CAMERA_XX>.npz``), so the six cameras of a
 Distortion coefficients in the calibration are ignored, as DGP's own depth projection ignores them;
 the converter reports cameras that have any.
 
-Run: ``python -m monsterpp.data.datasets.ddad_dgp ddad_train_val/ddad.json OUT [--splits val] [--cameras ...]``.
+Run: ``python -m monsterpp.cli.ddad_dgp ddad_train_val/ddad.json OUT [--splits val] [--cameras ...]``.
 """
 
 from __future__ import annotations
 
-import argparse
 import calendar
 import json
 import os
 import re
-import sys
 from dataclasses import dataclass
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -186,7 +184,7 @@ def project_depth(points_world: np.ndarray, K: np.ndarray, pose_cw: np.ndarray, 
 
 
 def convert_ddad_scene(scene_json: str, out_dir: str, split: str, cameras: Sequence[str] = DDAD_CAMERAS,
-                       lidar: str = "lidar", log: Any = None) -> List[Dict[str, Any]]:
+                       lidar: str = "lidar", log: Optional[Callable[[str], None]] = None) -> List[Dict[str, Any]]:
     """Write ``out_dir/<split>/<us>_<CAMERA>.npz`` for every sample and camera of one scene; returns the
     split-file entries (``timestamp``, ``timestamp_back``, ``timestamp_forward``, ``Camera``, ``scene``)."""
     scene = DGPScene(scene_json)
@@ -207,7 +205,7 @@ def convert_ddad_scene(scene_json: str, out_dir: str, split: str, cameras: Seque
                 raise DatasetLayoutError(f"ddad: calibration {s['calibration_key']} of {scene_json} has no {cam}")
             K, dist = calib[cam]
             if dist and cam not in warned and log is not None:
-                print(f"ddad: {scene.name} {cam.upper()} has distortion {dist}; ignored, as DGP's depth does", file=log)
+                log(f"ddad: {scene.name} {cam.upper()} has distortion {dist}; ignored, as DGP's depth does")
                 warned.add(cam)
             rgb = read_image(d.filename)
             depth = project_depth(pts, K, invert_pose(d.pose), rgb.shape[:2])
@@ -231,7 +229,8 @@ def convert_ddad_scene(scene_json: str, out_dir: str, split: str, cameras: Seque
 
 
 def convert_ddad(dataset_json: str, out_root: str, splits: Sequence[str] = ("train", "val"),
-                 cameras: Sequence[str] = DDAD_CAMERAS, lidar: str = "lidar", log: Any = None) -> str:
+                 cameras: Sequence[str] = DDAD_CAMERAS, lidar: str = "lidar",
+                 log: Optional[Callable[[str], None]] = None) -> str:
     """Convert the scenes of ``ddad.json`` for ``splits``; writes ``out_root/DDAD_video.json`` and returns its path."""
     try:
         with open(dataset_json, "r", encoding="utf-8") as f:
@@ -247,32 +246,10 @@ def convert_ddad(dataset_json: str, out_root: str, splits: Sequence[str] = ("tra
         entries = []
         for fn in table[split].get("filenames", []):
             if log is not None:
-                print(f"ddad: converting {fn} ({split})", file=log)
+                log(f"ddad: converting {fn} ({split})")
             entries += convert_ddad_scene(os.path.join(base, fn), out_root, split, cameras, lidar, log)
         out[split] = entries
     path = os.path.join(out_root, "DDAD_video.json")
     with atomic_write(path) as f:
         f.write(json.dumps(out, indent=1).encode("utf-8"))
     return path
-
-
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m monsterpp.data.datasets.ddad_dgp",
-                                description="Convert released DDAD (DGP) scenes to the per-frame npz layout AFNet reads.")
-    p.add_argument("dataset_json", help="ddad_train_val/ddad.json")
-    p.add_argument("out", help="output root: OUT/{train,val}/<us>_<CAMERA>.npz and OUT/DDAD_video.json")
-    p.add_argument("--splits", nargs="+", default=["train", "val"], choices=["train", "val"])
-    p.add_argument("--cameras", nargs="+", default=list(DDAD_CAMERAS))
-    p.add_argument("--lidar", default="lidar", help="point-cloud datum that makes the depth (default lidar)")
-    a = p.parse_args(argv)
-    try:
-        path = convert_ddad(a.dataset_json, a.out, a.splits, a.cameras, a.lidar, log=sys.stderr)
-    except (DatasetLayoutError, OSError, ValueError) as e:
-        print(f"monsterpp: error: {e}", file=sys.stderr)
-        return 2
-    print(f"wrote {path}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

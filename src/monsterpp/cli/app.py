@@ -1,0 +1,56 @@
+"""``monsterpp app``: serve the browser app (Gradio, :mod:`monsterpp.app`) on this machine."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from typing import Any
+
+from monsterpp.errors import MonsterError
+
+from .common import WEIGHTS_ENV, Context
+
+__all__ = ["add_parser", "run"]
+
+
+def run(args: argparse.Namespace, ctx: Context) -> int:
+    """Execute ``app``: serve until interrupted; returns the exit status."""
+    # No usage statistics or update checks: the app must start (and be tested) without internet.
+    os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
+    try:
+        import gradio  # noqa: F401
+    except ImportError:
+        raise MonsterError("monsterpp app needs Gradio, which is not installed: pip install 'monsterpp[app]'") from None
+    from monsterpp.app import ModelCache, build_app
+    from monsterpp.device import resolve_device
+
+    if args.weights and not os.path.isfile(args.weights):
+        raise FileNotFoundError(f"checkpoint not found: {args.weights}")
+    device = resolve_device(args.device)
+    cache = ModelCache(device)
+    if args.weights:
+        cache.get(args.weights)  # a checkpoint that does not fit is reported now, not on the first click
+    demo = build_app(args.weights, device=device, cache=cache)
+    demo.queue(default_concurrency_limit=1)  # one forward pass at a time: they share the model and the CPU
+    _, url, _ = demo.launch(server_name=args.host, server_port=args.port, prevent_thread_lock=True,
+                            ssr_mode=False, quiet=True, show_error=True)
+    print(f"monsterpp app: serving on {url.rstrip('/')} (Ctrl+C stops)", flush=True)
+    try:
+        demo.block_thread()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        demo.close()
+    return 0
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``app`` (``func=run``)."""
+    p = subparsers.add_parser(
+        "app", help="serve a browser app: upload a pair, see disparity and a 3-D point cloud",
+        description="Start the Gradio web app on HOST:PORT (default 127.0.0.1:7860, this machine only).")
+    p.add_argument("--weights", metavar="W", help=f"checkpoint filled in at start (default: ${WEIGHTS_ENV})")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (0.0.0.0: every interface)")
+    p.add_argument("--port", type=int, default=7860, help="port (default 7860)")
+    p.add_argument("--device", default="auto", help="auto (default: cuda if available), cpu, cuda, cuda:N")
+    p.set_defaults(func=run)

@@ -1,0 +1,133 @@
+"""``monsterpp predict``: disparity for rectified pairs (files, folders, globs) or a stereo video.
+
+Image pairs run through :func:`monsterpp.pairs.predict_pair_files`, with the confidence, depth,
+point-cloud and raw-camera outputs of :class:`monsterpp.camera.outputs.ExtraOptions`; ``--video`` runs
+:mod:`monsterpp.cli.video`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import fields
+from typing import Any
+
+from monsterpp.errors import InputError
+
+from .argtypes import finite_float, memory_size, positive_float, positive_int, unit_float
+from .common import Context, add_device_argument, add_precision_argument, add_weights_argument, load_weights
+
+__all__ = ["add_parser", "run"]
+
+
+def run(args: argparse.Namespace, ctx: Context) -> int:
+    """Execute ``predict``; returns the exit status."""
+    if args.video:
+        if args.left or args.right:
+            raise InputError("give either --video or --left/--right, not both")
+        from .video import run_video
+
+        return run_video(args, ctx)
+    if not (args.left and args.right):
+        raise InputError("predict needs --left and --right (images, folders or globs), or --video")
+    if args.side_by_side or args.warm_start or args.disp_range or args.save_frames or args.fps:
+        raise InputError("--side-by-side, --warm-start, --disp-range, --save-frames and --fps apply to --video only")
+    from monsterpp.camera.outputs import ExtraOptions, PredictExtras
+    from monsterpp.data.inputs import pair_inputs
+    from monsterpp.device import resolve_device
+    from monsterpp.pairs import check_no_overwrite, output_suffixes, predict_pair_files
+
+    from .common import progress_bar
+
+    # Confidence, depth, point clouds, rectification: None unless one of their options is given.
+    extras = PredictExtras.from_options(ExtraOptions(**{f.name: getattr(args, f.name) for f in fields(ExtraOptions)}))
+    device = resolve_device(args.device)
+    pairs = pair_inputs(args.left, args.right)
+    check_no_overwrite(pairs, args.out, output_suffixes(extras))
+    model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
+    if extras is not None:
+        extras.bind(model, args.max_disp)
+    n = predict_pair_files(model, pairs, args.out, extras=extras, color=not args.no_color, save_npy=args.save_npy,
+                           progress=progress_bar("pair", disable=True if len(pairs) == 1 else None),
+                           iters=args.iters, max_disp=args.max_disp, device=device, precision=args.precision,
+                           max_memory=args.max_memory, strip_rows=args.strip_rows)
+    print(f"monsterpp: wrote {n} disparity map{'s' if n != 1 else ''} to {args.out}")
+    return 0
+
+
+def _add_extra_outputs(p: argparse.ArgumentParser) -> None:
+    """The confidence / depth / raw-camera options (the fields of ``ExtraOptions``)."""
+    g = p.add_argument_group("confidence, metric depth and point clouds")
+    g.add_argument("--confidence", action="store_true",
+                   help="also write NAME_conf.png (16-bit, 0..65535) and NAME_conf.pfm (float, 0..1)")
+    g.add_argument("--lr-check", action="store_true",
+                   help="multiply the confidence by a left-right consistency check (a second forward pass)")
+    g.add_argument("--calib", metavar="FILE",
+                   help="calibration of the rectified pair: Middlebury calib.txt, KITTI calib_cam_to_cam.txt "
+                        "(P_rect_02/03) or calib.txt (P2/P3), OpenCV stereo YAML/XML/JSON (P1 P2 or Q); "
+                        "writes NAME_depth.pfm (m), NAME_depth.png (mm) and NAME.ply")
+    g.add_argument("--calib-unit", choices=("m", "cm", "mm"),
+                   help="length unit of the calibration file's baseline/T (default: mm for Middlebury, else m)")
+    g.add_argument("--focal", type=positive_float, metavar="PX", help="focal length in pixels (instead of --calib)")
+    g.add_argument("--baseline", type=positive_float, metavar="M", help="baseline in metres (with --focal)")
+    g.add_argument("--doffs", type=finite_float, metavar="PX", default=None,
+                   help="cx_right - cx_left in pixels (with --focal; default 0): depth = f B / (d + doffs)")
+    g.add_argument("--max-depth", type=positive_float, metavar="M", help="drop depth and points beyond M metres")
+    g.add_argument("--min-confidence", type=unit_float, metavar="C",
+                   help="drop depth and points whose confidence is below C (computes the confidence)")
+    g.add_argument("--no-ply", action="store_true", help="do not write the point cloud NAME.ply")
+    r = p.add_argument_group("raw (unrectified) cameras")
+    r.add_argument("--rectify", metavar="CALIB",
+                   help="OpenCV stereo calibration of the raw cameras (K1 D1 K2 D2 R T, YAML/XML/JSON): rectify "
+                        "each pair first, write results in the rectified frame and mapped onto the original "
+                        "left image (NAME_orig.*); implies --preflight and the depth outputs")
+    r.add_argument("--rectify-alpha", type=unit_float, default=None, metavar="A",
+                   help="cv2.stereoRectify free scaling: 0 (default) crops to valid pixels, 1 keeps all")
+    r.add_argument("--preflight", action="store_true",
+                   help="check each pair before the forward pass (swapped views, vertical misalignment, "
+                        "disparity range, exposure) and stop with the problems found")
+    r.add_argument("--no-preflight", action="store_true", help="skip the check that --rectify turns on")
+
+
+def _add_video(p: argparse.ArgumentParser) -> None:
+    v = p.add_argument_group("video", "stereo video or image sequences (needs PyAV: pip install av)")
+    v.add_argument("--video", nargs="+", metavar="V",
+                   help="left and right videos, or two image folders/globs (a sequence), or one video with "
+                   "--side-by-side")
+    v.add_argument("--side-by-side", action="store_true", help="one video with the left view in its left half")
+    v.add_argument("--warm-start", action="store_true",
+                   help="start each frame from the previous frame's disparity (faster convergence, less flicker)")
+    v.add_argument("--disp-range", nargs=2, type=finite_float, metavar=("MIN", "MAX"),
+                   help="colour scale in pixels, the same for every frame (default: from the first frame)")
+    v.add_argument("--save-frames", action="store_true", help="also write every frame's disparity as PFM")
+    v.add_argument("--fps", type=positive_float, help="output frame rate (default: the input's; 10 for images)")
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``predict`` (``func=run``)."""
+    p = subparsers.add_parser(
+        "predict",
+        help="estimate disparity for rectified stereo pairs",
+        description="Estimate left-view disparity. For each pair, writes NAME.pfm (float disparity), "
+        "NAME.png (16-bit, disparity*256, KITTI convention) and NAME_color.png under --out. With --video, "
+        "writes NAME_disp.mp4 (colour, one fixed scale) and with --save-frames NAME_frames/000000.pfm, ...",
+    )
+    add_weights_argument(p)
+    p.add_argument("--left", metavar="L", help="left image, folder of images, or glob")
+    p.add_argument("--right", metavar="R", help="right image, folder of images, or glob")
+    p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
+    p.add_argument("--iters", type=positive_int, metavar="N", help="refinement iterations (default: the model's)")
+    p.add_argument("--max-disp", type=positive_int, metavar="D", help="maximum disparity (default: the model's)")
+    add_device_argument(p)
+    add_precision_argument(p)
+    p.add_argument("--max-memory", type=memory_size, metavar="SIZE",
+                   help="peak memory budget (runtime + weights + working memory, e.g. 8G or 512M): larger "
+                        "pairs run as overlapping full-width row strips that fit it (results close to, not "
+                        "identical with, one whole-image pass; README, 'High resolution')")
+    p.add_argument("--strip-rows", type=positive_int, metavar="N",
+                   help="run in row strips of N rows (a multiple of 32, at least 64), 64 rows shared by "
+                        "neighbours; overrides --max-memory")
+    p.add_argument("--no-color", action="store_true", help="do not write NAME_color.png")
+    p.add_argument("--save-npy", action="store_true", help="also write NAME.npy (float32 disparity)")
+    _add_video(p)
+    _add_extra_outputs(p)
+    p.set_defaults(func=run)

@@ -1,0 +1,47 @@
+"""``monsterpp predict --video ...``: the video mode of ``predict`` (:func:`monsterpp.video.predict_video`)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from monsterpp.errors import InputError
+
+from .common import Context, load_weights
+
+__all__ = ["run_video"]
+
+
+def run_video(args: argparse.Namespace, ctx: Context) -> int:
+    """``predict`` with ``--video``; returns the exit status."""
+    from tqdm import tqdm
+
+    from monsterpp.device import resolve_device
+    from monsterpp.video import open_stereo_source, predict_video
+
+    if len(args.video) > 2:
+        raise InputError(f"--video takes one side-by-side video or two (left, right), got {len(args.video)} paths")
+    if args.strip_rows is not None:
+        raise InputError("--strip-rows applies to image pairs; for a video give --max-memory (strips chosen per frame)")
+    if args.save_npy or args.no_color:
+        raise InputError("--save-npy and --no-color apply to image pairs; a video run writes a colour video "
+                         "(and PFM frames with --save-frames)")
+    device = resolve_device(args.device)
+    source = open_stereo_source(args.video[0], args.video[1] if len(args.video) > 1 else None,
+                                side_by_side=args.side_by_side)
+    out_video = os.path.join(args.out, source.name + "_disp.mp4")
+    if os.path.abspath(out_video) in {os.path.abspath(p) for p in args.video}:
+        raise InputError(f"writing {out_video} would overwrite an input video; choose another --out")
+    frames_dir = os.path.join(args.out, source.name + "_frames") if args.save_frames else None
+    model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
+    with tqdm(total=len(source), unit="frame", file=sys.stderr, disable=None) as bar:
+        result = predict_video(model, source, out_video, iters=args.iters, max_disp=args.max_disp, device=device,
+                               warm_start=args.warm_start, disp_range=args.disp_range, frames_dir=frames_dir,
+                               fps=args.fps, progress=lambda n: bar.update(1), precision=args.precision,
+                               max_memory=args.max_memory)
+    lo, hi = result.disp_range
+    extra = f" and {result.frames} PFM frames to {frames_dir}" if frames_dir else ""
+    print(f"monsterpp: wrote {result.frames} frames ({result.fps:g} fps, colour range {lo:.2f}..{hi:.2f} px, "
+          f"reuse it with --disp-range {lo:.2f} {hi:.2f}) to {result.path}{extra}")
+    return 0
