@@ -10,8 +10,8 @@ wraps the model in ``torch.compile`` first.
     python benchmarks/bench_gpu.py [--sizes 384x1248,773x2560] [--precisions fp32,bf16,fp16]
                                    [--models monster,rt] [--iters 32] [--repeats 5] [--compile]
 
-Status: prepared, not yet run on a GPU (the development machine has none); ``--device cpu`` with a
-small ``--sizes`` smoke-tests it.
+No GPU figures have been measured with it (the development machines have no GPU); ``--device cpu``
+with a small ``--sizes`` smoke-tests it.
 """
 
 from __future__ import annotations

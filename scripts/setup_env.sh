@@ -11,9 +11,10 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${MONSTERPP_VENV:-$ROOT/.venv}"
 # The one list of extras every setup installs: the test suite needs dev (pytest, playwright), export
-# (onnx, onnxruntime), eval (opencv-python-headless, ...), train, video (PyAV) and app (Gradio).
+# (onnx, onnxruntime), eval (opencv-python-headless, ...), train, video (PyAV), app (Gradio) and docs
+# (mkdocs, mkdocs-material, mkdocstrings: tests/docs builds the site with --strict).
 # Add new extras here and nowhere else.
-EXTRAS="dev,export,eval,train,video,app"
+EXTRAS="dev,export,eval,train,video,app,docs"
 # Pinned, and installed before anything else: resolving the package's loose torch>=2.2 from the
 # index would pull a multi-GB CUDA build, while this version has a CPU wheel at hand.
 TORCH_PIN="torch==2.13.0"

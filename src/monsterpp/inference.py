@@ -149,7 +149,7 @@ def predict(
         precision: ``"fp32"`` (default, the reference numerics) or ``"bf16"``: bfloat16 autocast with
             channels-last convolution weights and inputs (the model's weights are re-laid out in place,
             their values unchanged). Several times faster on CPUs with AMX; the disparity differs from
-            float32 by a fraction of a pixel on average (README, "Speed and precision"). The result
+            float32 by a fraction of a pixel on average (docs: performance, "Speed and precision"). The result
             is float32 either way.
         max_memory: a budget for the peak memory of the process (bytes, or a string such as ``"8G"``/
             ``"512M"``): runtime, weights and working memory, as :func:`monsterpp.tiling.estimate_bytes`

@@ -6,7 +6,7 @@ float32). Under :func:`autocast` convolutions and matrix products run in bfloat1
 float32 what would lose accuracy there: the softmaxes over disparity hypotheses and over the convex
 upsampling weights, the disparity regression, the monocular alignment fit, the sampling coordinates
 of the lookups and warps, and the disparity iterate itself (every residual is added to a float32
-state). See the "Speed and precision" section of the README for measured differences.
+state). The documentation's performance page ("Speed and precision") has the measured differences.
 """
 
 from __future__ import annotations

@@ -256,7 +256,7 @@ RELEASES: Dict[str, Release] = {
 # in the wheel (package data). Its size and sha256 are recorded once the trained file is committed.
 DEFAULT_WEIGHTS = Release(
     "monsterpp_tiny.safetensors", tiny_config(),
-    "procedurally generated scenes only (monsterpp.data.scenes; no real benchmark image); see README 'Training'",
+    "procedurally generated scenes only (monsterpp.data.scenes; no real benchmark image); see docs/default-model.md",
     "the embedded default: runs offline with no download; stored in float16, loaded as float32",
     repo_id=None, licence=APACHE_LICENCE, aliases=("default",),
     sha256="26af55d6b2d6dfe5db92b914616248094c1cc2e11a0a91057ae73f17032b5736", size=21541820,

@@ -45,7 +45,7 @@ SUBCOMMANDS: Dict[str, Union[str, Callable[[], ModuleType]]] = {
     "app": "monsterpp.cli.app",
     "weights": "monsterpp.cli.weights",
 }
-_EXTRAS = "dev,export,eval,train,video,app"
+_EXTRAS = "dev,export,eval,train,video,app,docs"
 
 
 def _placeholder(name: str, missing: str) -> Callable[[argparse.Namespace, Context], int]:

@@ -122,7 +122,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--max-memory", type=memory_size, metavar="SIZE",
                    help="peak memory budget (runtime + weights + working memory, e.g. 8G or 512M): larger "
                         "pairs run as overlapping full-width row strips that fit it (results close to, not "
-                        "identical with, one whole-image pass; README, 'High resolution')")
+                        "identical with, one whole-image pass; docs: performance, 'High resolution')")
     p.add_argument("--strip-rows", type=positive_int, metavar="N",
                    help="run in row strips of N rows (a multiple of 32, at least 64), 64 rows shared by "
                         "neighbours; overrides --max-memory")

@@ -1,0 +1,97 @@
+# The documentation site: `mkdocs build --strict` (the docs extra: pip install -e '.[docs]').
+# Builds offline: no plugin fetches anything (material's privacy and social plugins are not enabled).
+site_name: monsterpp
+site_description: MonSter++, RT-MonSter++ and MonSter++ MVS in PyTorch
+docs_dir: docs
+site_dir: build/site
+strict: true
+use_directory_urls: false
+exclude_docs: |
+  hooks/
+
+theme:
+  name: material
+  font: false            # no Google Fonts request: system fonts only
+  features:
+    - navigation.sections
+    - navigation.top
+    - content.code.copy
+    - search.highlight
+  palette:
+    - scheme: default
+      toggle: {icon: material/weather-night, name: Dark mode}
+    - scheme: slate
+      toggle: {icon: material/weather-sunny, name: Light mode}
+
+hooks:
+  - docs/hooks/cli_reference.py     # the command-line reference, from monsterpp.cli.build_parser()
+  - docs/hooks/package_layout.py    # the package layout on the development page, from src/monsterpp/
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [src]
+          options:
+            docstring_style: google
+            docstring_options:
+              warn_unknown_params: false   # "left, right:" documents two parameters in one entry
+              warn_missing_types: false    # the types are in the signatures
+            show_root_heading: true
+            show_root_full_path: true
+            show_source: false
+            show_bases: true
+            show_signature_annotations: true
+            separate_signature: true
+            members_order: source
+            heading_level: 2
+            filters: ["!^_"]
+            merge_init_into_class: true
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+  - pymdownx.details
+
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
+nav:
+  - Home: index.md
+  - Default model: default-model.md
+  - Weights and licences: weights.md
+  - Command line: cli.md
+  - Python API: python-api.md
+  - Outputs: outputs.md
+  - Video: video.md
+  - Browser app: app.md
+  - Multi-view stereo: mvs.md
+  - Training: training.md
+  - Datasets and evaluation: evaluation.md
+  - Performance: performance.md
+  - Fidelity to the official code: fidelity.md
+  - Development: development.md
+  - Reference:
+      - Command-line reference: reference/cli.md
+      - Benchmarks, formats and metrics: reference/benchmarks.md
+      - API:
+          - monsterpp.models.factory: reference/api/factory.md
+          - monsterpp.checkpoints: reference/api/checkpoints.md
+          - monsterpp.inference: reference/api/inference.md
+          - monsterpp.registry: reference/api/registry.md
+          - monsterpp.config: reference/api/config.md
+          - monsterpp.errors: reference/api/errors.md
+          - monsterpp.video: reference/api/video.md
+          - monsterpp.eval.evaluate: reference/api/evaluate.md
+          - monsterpp.train.trainer: reference/api/trainer.md
+          - monsterpp.export.onnx: reference/api/onnx.md

@@ -1,0 +1,71 @@
+"""The documentation site builds with ``mkdocs build --strict``, and the README stays short."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+README_MAX_LINES = 250
+
+
+def _missing_docs_packages() -> list:
+    needed = {"mkdocs": "mkdocs", "material": "mkdocs-material", "mkdocstrings": "mkdocstrings",
+              "mkdocstrings_handlers.python": "mkdocstrings-python"}
+    missing = []
+    for module, package in needed.items():
+        try:
+            found = importlib.util.find_spec(module) is not None
+        except ModuleNotFoundError:
+            found = False
+        if not found:
+            missing.append(package)
+    return missing
+
+
+def test_site_builds_strict(tmp_path):
+    missing = _missing_docs_packages()
+    if missing:
+        why = (f"the docs extra installs nothing on Python {sys.version_info[0]}.{sys.version_info[1]} "
+               "(its tools need >= 3.11)" if sys.version_info < (3, 11) else "pip install -e '.[docs]'")
+        pytest.skip(f"MkDocs is not installed (missing {', '.join(missing)}): {why}")
+    site = tmp_path / "site"
+    env = dict(os.environ, NO_MKDOCS_2_WARNING="1")
+    proc = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(site)],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0, "mkdocs build --strict failed:\n" + log[-6000:]
+    # The generated pages have their generated content.
+    cli = (site / "reference" / "cli.html").read_text(encoding="utf-8")
+    for command in ("monsterpp predict", "monsterpp train", "monsterpp weights list", "--max-memory"):
+        assert command in cli, f"the command-line reference lacks {command!r}"
+    assert "cli-reference" not in cli
+    dev = (site / "development.html").read_text(encoding="utf-8")
+    assert "inference.py" in dev and "package-layout" not in dev
+    api = (site / "reference" / "api" / "inference.html").read_text(encoding="utf-8")
+    assert "disparity_to_pointcloud" in api and "InputPadder" in api
+
+
+def test_readme_is_short():
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= README_MAX_LINES, (
+        f"README.md has {len(lines)} lines (at most {README_MAX_LINES}); move the details into a page under docs/")
+
+
+def test_readme_links_exist():
+    """Relative links of the README (shown on GitHub, outside the site) point at files that exist."""
+    import re
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    bad = []
+    for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text):
+        if "://" in target:
+            continue
+        if not (ROOT / target).exists():
+            bad.append(target)
+    assert not bad, f"README.md links to missing files: {bad}"
