@@ -1,8 +1,8 @@
-"""Fuzz every file reader at length (the suite runs a seeded sample: tests/test_fuzz_readers.py).
+"""Fuzz every file reader at length (the suite runs a seeded sample: tests/data/test_fuzz_readers.py).
 
     python benchmarks/fuzz_readers.py --cases-per-reader 1000 --seeds 0,1,2
 
-Runs ``tests/_fuzz_cases.py`` in a subprocess per seed (address-space limit and per-case alarm
+Runs ``benchmarks/_fuzz_cases.py`` in a subprocess per seed (address-space limit and per-case alarm
 inside), prints the number of cases, how many loaded / were refused with a FormatError, every
 failure (reader, strategy, outcome, the first input bytes) and the cases per second. Exit status 1
 if any case failed.
@@ -17,7 +17,7 @@ import subprocess
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-ENGINE = os.path.join(os.path.dirname(HERE), "tests", "_fuzz_cases.py")
+ENGINE = os.path.join(HERE, "_fuzz_cases.py")
 
 
 def main() -> int:

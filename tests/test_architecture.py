@@ -19,13 +19,13 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "monsterpp"
 #: Top to bottom. A part is a subpackage or a top-level module of ``monsterpp``.
 LAYERS: List[Tuple[str, ...]] = [
     ("cli",),
-    ("app",),
+    ("app", "__init__"),        # __init__: the package's facade (monsterpp.load_model, ...)
     ("train", "eval", "mvs", "export", "methods", "video", "pairs", "demo", "camera", "testing", "runtimes"),
     ("inference", "tiling", "precision", "hostmem"),
     ("models",),
     ("checkpoints", "weights"),
     ("mono", "volume", "refine", "layers"),
-    ("data", "registry", "config", "errors", "types", "viz", "device"),
+    ("data", "registry", "config", "errors", "types", "viz", "device", "version"),
 ]
 LAYER_OF: Dict[str, int] = {part: i for i, parts in enumerate(LAYERS) for part in parts}
 
@@ -36,6 +36,11 @@ def _module_name(path: Path) -> str:
     if parts[-1] == "__init__":
         parts = parts[:-1]
     return ".".join(parts)
+
+
+def _is_module(name: str) -> bool:
+    rel = Path(*name.split(".")[1:])
+    return (SRC / rel).with_suffix(".py").is_file() or (SRC / rel / "__init__.py").is_file()
 
 
 def _imports(path: Path) -> Set[str]:
@@ -55,8 +60,11 @@ def _imports(path: Path) -> Set[str]:
                 mod = node.module or ""
             if mod.split(".")[0] != "monsterpp":
                 continue
-            out.add(mod)
-            out.update(f"{mod}.{a.name}" for a in node.names)  # "from .x import y" may name a module y
+            # "from .x import y" may name a module y; then the import is of y, not of x's own code.
+            submodules = {f"{mod}.{a.name}" for a in node.names if _is_module(f"{mod}.{a.name}")}
+            if len(submodules) < len(node.names):
+                out.add(mod)
+            out.update(submodules)
     return out
 
 
@@ -72,10 +80,9 @@ def _graph() -> Dict[str, Set[str]]:
         if path.name == "__main__.py":
             continue
         src = _part(_module_name(path))
-        if src == "__init__":
-            continue  # the package's facade re-exports the public API
-        deps = {_part(m) for m in _imports(path)} - {src, "__init__"}
-        graph.setdefault(src, set()).update(d for d in deps if (SRC / d).exists() or (SRC / f"{d}.py").exists())
+        deps = {_part(m) for m in _imports(path)} - {src}
+        graph.setdefault(src, set()).update(
+            d for d in deps if d == "__init__" or (SRC / d).exists() or (SRC / f"{d}.py").exists())
     return graph
 
 

@@ -11,7 +11,7 @@ from monsterpp.checkpoints import detect_encoder, detect_variant, official_to_ou
 from monsterpp.models.factory import build_model, convert_checkpoint
 from monsterpp.config import monster_config, rt_config
 from monsterpp.errors import CheckpointError
-from parity_weights import load_layout, official_state_dict
+from _support.parity import load_layout, official_state_dict
 
 LAYOUTS = {
     "monster_vits": monster_config("vits"),

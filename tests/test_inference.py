@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from _helpers_io import FakeStereoModel, expected_fake_disparity, random_rgb
+from _support.io import FakeStereoModel, expected_fake_disparity, random_rgb
 from monsterpp.data.formats import write_image
 from monsterpp.errors import InputError
 from monsterpp.data.pointclouds import write_ply

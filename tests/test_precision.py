@@ -12,7 +12,7 @@ from monsterpp.errors import InputError
 from monsterpp.inference import predict
 from monsterpp.layers import ConvGRU
 from monsterpp.precision import autocast, channels_last_, check_precision
-from parity_weights import DATA, parity_model
+from _support.parity import DATA, parity_model
 
 # Measured on the golden inputs with the parity weights (README, "Speed and precision"): mean |bf16 - fp32|
 # 0.042 px (max 0.18) for RT, 0.119 px (max 0.67) for MonSter++ ViT-S (mean disparities 79 and 142 px);
@@ -54,7 +54,7 @@ def test_bad_precision_names_the_choices():
 
 
 def test_cli_precision_reaches_predict(capsys, monkeypatch, tmp_path):
-    from _helpers_io import FakeStereoModel, random_rgb
+    from _support.io import FakeStereoModel, random_rgb
     from monsterpp.data.formats import read_pfm, write_image
 
     seen = []

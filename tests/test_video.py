@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from _helpers_io import FakeStereoModel, expected_fake_disparity
-from monsterpp import cli
+from _support.cli import one_error, run_cli
+from _support.io import FakeLoader, FakeStereoModel, expected_fake_disparity
 from monsterpp.data.formats import read_pfm, write_image
 from monsterpp.errors import InputError
 from monsterpp.viz import colorize_disparity
@@ -52,36 +52,8 @@ class WarmFake(FakeStereoModel):
 
 
 @pytest.fixture
-def fake_loader(monkeypatch, tmp_path):
-    weights = tmp_path / "fake_weights.pth"
-    weights.write_bytes(b"never read by the fake loader")
-    models = []
-
-    def load(path, *, device, max_disp):
-        models.append(WarmFake())
-        return models[-1]
-
-    fake = FakeLoader((str(weights), models))
-    fake.load = load
-    return fake
-
-
-class FakeLoader(tuple):
-    """``(weights path, models made)``; :attr:`load` is the loader to give ``cli.main``."""
-
-    load = None
-
-
-def run_cli(capsys, load, *argv):
-    rc = cli.main([str(a) for a in argv], load_model=load)
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
-def one_error(err):
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("monsterpp: error: ") and "Traceback" not in err, err
-    return lines[0]
+def fake_loader(tmp_path):
+    return FakeLoader(tmp_path / "fake_weights.pth", WarmFake)
 
 
 # ---------------------------------------------------------------------------------------- round trip

@@ -8,7 +8,7 @@ Public API::
     disp = monsterpp.predict(model, left_rgb, right_rgb)        # (H, W) float32 disparity in px
 """
 
-__version__ = "0.1.0"
+from .version import __version__
 
 from .checkpoints import save_model
 from .config import MonsterConfig, monster_config, rt_config
@@ -27,6 +27,6 @@ def __getattr__(name):
 
 
 __all__ = [
-    "CheckpointError", "InputError", "MonsterConfig", "MonsterError", "RELEASES", "convert_checkpoint",
+    "__version__", "CheckpointError", "InputError", "MonsterConfig", "MonsterError", "RELEASES", "convert_checkpoint",
     "create_model", "load_model", "model_config", "monster_config", "predict", "resolve_weights", "rt_config", "save_model",
 ]

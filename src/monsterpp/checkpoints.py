@@ -18,7 +18,7 @@ import os
 import pickle
 import warnings
 from pathlib import Path
-from typing import Any, Dict, Iterable, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
 
 import torch
 

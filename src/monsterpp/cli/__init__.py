@@ -73,7 +73,7 @@ def _add_subcommands(subparsers: Any, subcommands: Dict[str, Union[str, Callable
 def build_parser(subcommands: Optional[Dict[str, Union[str, Callable[[], ModuleType]]]] = None
                  ) -> argparse.ArgumentParser:
     """The ``monsterpp`` parser with every subcommand of ``subcommands`` (default :data:`SUBCOMMANDS`)."""
-    from monsterpp import __version__
+    from monsterpp.version import __version__
 
     parser = argparse.ArgumentParser(prog="monsterpp", description="MonSter++ stereo matching.")
     parser.add_argument("--version", action="version", version=f"monsterpp {__version__}")

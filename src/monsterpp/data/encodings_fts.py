@@ -28,7 +28,7 @@ import gzip
 import json
 import os
 import zlib
-from typing import Any, Dict, List, Mapping, Sequence, Tuple, Union
+from typing import Any, Dict, List, Mapping, Sequence, Tuple
 
 import numpy as np
 

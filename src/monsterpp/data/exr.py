@@ -12,7 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
-from typing import Callable, Iterator, Union
+from typing import Callable, Iterator
 
 import numpy as np
 

@@ -15,7 +15,7 @@ import os
 import re
 import uuid
 import warnings
-from typing import IO, Iterator, Optional, Tuple, Union
+from typing import IO, Iterator, Optional, Tuple
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError

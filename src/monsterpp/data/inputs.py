@@ -22,8 +22,8 @@ from typing import Dict, List, Sequence, Tuple
 
 from monsterpp.errors import InputError
 
-__all__ = ["IMAGE_EXTENSIONS", "is_image_spec", "has_glob", "expand_images", "output_names", "pair_inputs",
-           "image_size", "common_image_size"]
+__all__ = ["IMAGE_EXTENSIONS", "is_image_spec", "has_glob", "expand_images", "output_names", "check_distinct_outputs",
+           "pair_inputs", "image_size", "common_image_size"]
 
 #: File extensions read as images (compared case-insensitively).
 IMAGE_EXTENSIONS: Tuple[str, ...] = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff", ".webp")
@@ -68,12 +68,19 @@ def output_names(lefts: Sequence[str]) -> List[str]:
         return [os.path.splitext(os.path.basename(lefts[0]))[0]]
     base = os.path.commonpath([os.path.dirname(os.path.abspath(p)) for p in lefts])
     names = [os.path.splitext(os.path.relpath(os.path.abspath(p), base))[0] for p in lefts]
-    seen: Dict[str, str] = {}
-    for name, path in zip(names, lefts):
-        if name in seen:
-            raise InputError(f"{seen[name]} and {path} would both be written as '{name}'; rename one of them")
-        seen[name] = path
+    check_distinct_outputs(names, lefts)
     return names
+
+
+def check_distinct_outputs(names: Sequence[str], sources: Sequence[str], written_as: str = "'{}'") -> None:
+    """Refuse two inputs (``sources``) whose outputs would get the same name (``names``, in order);
+    ``written_as`` shows a name in the message."""
+    seen: Dict[str, str] = {}
+    for name, source in zip(names, sources):
+        if name in seen:
+            raise InputError(f"{seen[name]} and {source} would both be written as {written_as.format(name)}; "
+                             "rename one of them")
+        seen[name] = source
 
 
 def pair_inputs(left: str, right: str) -> List[Tuple[str, str, str]]:

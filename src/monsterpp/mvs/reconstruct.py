@@ -88,13 +88,11 @@ def reference_views(scene: MVSScene, refs: Optional[Sequence[str]] = None, *, fu
 
 def output_stems(scene: MVSScene) -> List[str]:
     """Each view's output name (its file name without the extension); two views of one name are refused."""
+    from monsterpp.data.inputs import check_distinct_outputs
+
     names = [v.name for v in scene.views]
     stems = [os.path.splitext(n)[0] for n in names]
-    seen: Dict[str, str] = {}
-    for s, n in zip(stems, names):
-        if s in seen:
-            raise InputError(f"{seen[s]} and {n} would both be written as '{s}.*'; rename one of them")
-        seen[s] = n
+    check_distinct_outputs(stems, names, "'{}.*'")
     return stems
 
 

@@ -411,7 +411,7 @@ def run_config(name: Optional[str], overrides: Sequence[str], run_dir: str, *, r
     with ``resume`` (a preemptible job) continues the same run."""
     saved = None
     if resume_from:
-        from .trainer import load_checkpoint
+        from .checkpointing import load_checkpoint
         saved = load_checkpoint(resume_from)["config"]
     elif resume and os.path.isfile(os.path.join(run_dir, "config.json")):
         with open(os.path.join(run_dir, "config.json")) as f:

@@ -86,6 +86,42 @@ def _median(x: torch.Tensor, k: int) -> torch.Tensor:
     return patches.median(dim=1).values.view(x.shape[0], 1, h, w)
 
 
+def _sweep_scores(gray: torch.Tensor, K: torch.Tensor, poses: torch.Tensor, planes: torch.Tensor, cost: str,
+                  window: int, eps: float, chunk: int) -> Tuple[torch.Tensor, torch.Tensor]:
+    """Photometric score of every plane, ``(B, D, H, W)``, and whether any source sees it there.
+
+    ``gray (B, N, 1, H, W)``; ``planes (B, D)``; ``chunk`` planes are warped at a time (bounds the memory)."""
+    b, n, _, h, w = gray.shape
+    num_depths = planes.shape[1]
+    ref = gray[:, 0]
+    rel = [relative_pose(poses[:, 0], poses[:, j]).float() for j in range(1, n)]
+    eye = torch.eye(4, device=gray.device).expand(b, 4, 4)
+    scores, seen = [], []
+    step = chunk if chunk > 0 else num_depths
+    for start in range(0, num_depths, step):
+        dch = planes[:, start:start + step]
+        m = dch.shape[1]
+        ref_m = ref.unsqueeze(1).expand(b, m, 1, h, w).reshape(b * m, 1, h, w)
+        total = torch.zeros(b * m, 1, h, w, device=gray.device)
+        count = torch.zeros_like(total)
+        for j in range(1, n):
+            warped, valid = homography_warp(gray[:, j], K[:, 0], K[:, j], eye, rel[j - 1], dch)
+            warped = warped.permute(0, 2, 1, 3, 4).reshape(b * m, 1, h, w)
+            valid = valid.reshape(b * m, 1, h, w)
+            if cost == "zncc":
+                s, ok = _zncc(ref_m, warped, valid, window, eps)
+            else:
+                s, ok = _census(ref_m, warped, valid, window)
+            okf = ok.to(s.dtype)
+            total = total + s * okf
+            count = count + okf
+        # A plane no source sees has no evidence: score 0 (uncorrelated) for the confidence, and -1
+        # for the winner-take-all so that it only wins where no plane is seen at all.
+        scores.append((total / count.clamp(min=1.0)).view(b, m, h, w))
+        seen.append((count > 0).view(b, m, h, w))
+    return torch.cat(scores, 1), torch.cat(seen, 1)
+
+
 def plane_sweep_depth(images: torch.Tensor, intrinsics: torch.Tensor, poses: torch.Tensor, depth_range: torch.Tensor,
                       num_depths: int = 128, cost: str = "zncc", window: int = 5, median: int = 3,
                       temperature: float = 0.05, min_confidence: float = 0.0, chunk: int = 16,
@@ -120,37 +156,9 @@ def plane_sweep_depth(images: torch.Tensor, intrinsics: torch.Tensor, poses: tor
     b, n, _, h, w = images.shape
     luma = torch.tensor(_LUMA, device=images.device, dtype=torch.float32).view(1, 1, 3, 1, 1)
     gray = (images.float() * luma).sum(2, keepdim=True)                          # (B, N, 1, H, W)
-    ref = gray[:, 0]
-    K = intrinsics.float()
-    rel = [relative_pose(poses[:, 0], poses[:, j]).float() for j in range(1, n)]
-    eye = torch.eye(4, device=images.device).expand(b, 4, 4)
     rng = depth_range.float()
     planes = log_depth_hypotheses(rng, num_depths)                               # (B, D)
-
-    scores, seen = [], []
-    step = chunk if chunk > 0 else num_depths
-    for start in range(0, num_depths, step):
-        dch = planes[:, start:start + step]
-        m = dch.shape[1]
-        ref_m = ref.unsqueeze(1).expand(b, m, 1, h, w).reshape(b * m, 1, h, w)
-        total = torch.zeros(b * m, 1, h, w, device=images.device)
-        count = torch.zeros_like(total)
-        for j in range(1, n):
-            warped, valid = homography_warp(gray[:, j], K[:, 0], K[:, j], eye, rel[j - 1], dch)
-            warped = warped.permute(0, 2, 1, 3, 4).reshape(b * m, 1, h, w)
-            valid = valid.reshape(b * m, 1, h, w)
-            if cost == "zncc":
-                s, ok = _zncc(ref_m, warped, valid, window, eps)
-            else:
-                s, ok = _census(ref_m, warped, valid, window)
-            okf = ok.to(s.dtype)
-            total = total + s * okf
-            count = count + okf
-        # A plane no source sees has no evidence: score 0 (uncorrelated) for the confidence, and -1
-        # for the winner-take-all so that it only wins where no plane is seen at all.
-        scores.append((total / count.clamp(min=1.0)).view(b, m, h, w))
-        seen.append((count > 0).view(b, m, h, w))
-    score, seen_plane = torch.cat(scores, 1), torch.cat(seen, 1)                 # (B, D, H, W)
+    score, seen_plane = _sweep_scores(gray, intrinsics.float(), poses, planes, cost, window, eps, chunk)
     seen_any = seen_plane.any(1, keepdim=True)
 
     wta = torch.where(seen_plane, score, torch.full_like(score, -1.0))

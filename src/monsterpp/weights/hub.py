@@ -33,7 +33,7 @@ import os
 import re
 import time
 from pathlib import Path
-from typing import Any, Dict, Optional, Tuple, Type, Union
+from typing import Any, Dict, Optional, Tuple, Type
 
 from monsterpp.types import PathLike
 from monsterpp.data.formats import atomic_write
@@ -239,7 +239,7 @@ def _fetch(entry: Release) -> Path:
     from huggingface_hub.errors import (HfHubHTTPError, LocalEntryNotFoundError, OfflineModeIsEnabled,
                                         RepositoryNotFoundError, RevisionNotFoundError)
 
-    from monsterpp import __version__
+    from monsterpp.version import __version__
 
     where = f"{entry.repo_id}/{entry.filename} from {hub_endpoint()}"
     try:

@@ -48,7 +48,7 @@ from monsterpp.data.formats import atomic_write, read_image
 from .base import DatasetLayoutError
 from .ddad import DDAD_CAMERAS
 
-__all__ = ["DGPDatum", "DGPScene", "project_depth", "convert_ddad_scene", "convert_ddad", "main"]
+__all__ = ["DGPDatum", "DGPScene", "project_depth", "convert_ddad_scene", "convert_ddad"]
 
 _SPLITS = {"0": "train", "1": "val", "2": "test"}
 _TS = re.compile(r"^(\d{4})-(\d\d)-(\d\d)T(\d\d):(\d\d):(\d\d)(?:\.(\d+))?(Z|[+-]\d\d:\d\d)$")
