@@ -52,9 +52,20 @@ _COMMON_RULES = {
     "update_block_mix_mono.": "gru_sga.",
 }
 
+# The other priors and the ablations' parts have no official MonSter++ layout: in the official-style
+# files that ``convert_checkpoint`` writes they keep names in the official style.
+_MONSTER_EXTENSIONS = {
+    "mono_midas.": "mono.midas.",
+    "mono_intermediate_layers": "mono.intermediate_layers",
+    "cnn_features.": "cnn_features.",
+    "fusion_conv.": "fusion_conv.",
+    "mono_conv.": "mono_conv.",
+}
+
 RENAME_RULES: Dict[str, Dict[str, str]] = {
     "monster": {
         **_COMMON_RULES,
+        **_MONSTER_EXTENSIONS,
         "conv.": "match.0.",
         "corr_feature_att.": "volume_att.",
         "cost_agg.": "aggregation.",
@@ -194,6 +205,11 @@ def detect_variant(keys: Iterable[str]) -> str:
         return "rt"
     if any(k.startswith("gru_stereo.") for k in keys):
         return "monster"
+    if any(k.startswith(("pretrained.", "depth_head.", "scratch.")) for k in keys):
+        raise CheckpointError("this is the checkpoint of a monocular prior (the Depth Anything or MiDaS layout: "
+                              "'pretrained.*', 'depth_head.*' / 'scratch.*'), not of a MonSter++ model; use it as "
+                              "the prior's weights (Python: create_model(..., mono_weights=PATH); training: "
+                              "model.mono_weights=PATH)")
     raise CheckpointError("keys match neither MonSter++ nor RT-MonSter++ "
                           "(no 'update_block.*' or 'update_block_list.*' parameters)")
 
@@ -201,15 +217,63 @@ def detect_variant(keys: Iterable[str]) -> str:
 _WIDTH_TO_ENCODER = {192: "vitt", 384: "vits", 768: "vitb", 1024: "vitl", 1536: "vitg"}
 
 
+_FEATURES_TO_ENCODER = {32: "vitt", 64: "vits", 128: "vitb", 256: "vitl", 384: "vitg"}
+_MIDAS_EMBED_KEYS = ("mono_midas.pretrained.model.patch_embed.proj.weight",
+                     "mono.midas.pretrained.model.patch_embed.proj.weight")
+# BEiT width -> (the ViT size it stands beside, the prior)
+_MIDAS_WIDTHS = {1024: ("vitl", "midas_beit_large_512"), 96: ("vitt", "midas_beit_tiny")}
+
+
 def detect_encoder(sd: Mapping[str, torch.Tensor]) -> str:
-    """Encoder size from the ViT patch embedding width."""
+    """Encoder size from the ViT patch embedding width (for MiDaS's BEiT the ViT size it matches; without
+    a prior, the size whose decoder width the model's own CNN features have)."""
     for key in ("mono_encoder.patch_embed.proj.weight", "mono.encoder.patch_embed.proj.weight"):
         if key in sd:
             width = int(sd[key].shape[0])
             if width not in _WIDTH_TO_ENCODER:
                 raise CheckpointError(f"unknown ViT width {width} in {key}")
             return _WIDTH_TO_ENCODER[width]
+    for key in _MIDAS_EMBED_KEYS:
+        if key in sd:
+            width = int(sd[key].shape[0])
+            if width not in _MIDAS_WIDTHS:
+                raise CheckpointError(f"unknown BEiT width {width} in {key}")
+            return _MIDAS_WIDTHS[width][0]
+    key = "cnn_features.stem.0.conv.weight"
+    if key in sd and int(sd[key].shape[0]) in _FEATURES_TO_ENCODER:
+        return _FEATURES_TO_ENCODER[int(sd[key].shape[0])]
     raise CheckpointError("no ViT patch embedding ('mono_encoder.patch_embed.proj.weight') in the checkpoint")
+
+
+def detect_mono(sd: Mapping[str, torch.Tensor], encoder: str) -> Dict[str, Any]:
+    """The prior and ablation fields of a config (:class:`~monsterpp.config.MonsterConfig`) from a state
+    dict's keys (official-style or ours): MiDaS, Depth Anything V1 (its ``intermediate_layers`` buffer),
+    V2, or none; own CNN features; MGR / hourglass / no fusion; SGA / convolutional / no update.
+    Fields at MonSter++'s own values are left out."""
+    keys = list(sd.keys())
+
+    def has(*prefixes: str) -> bool:
+        return any(k.startswith(prefixes) for k in keys)
+
+    out: Dict[str, Any] = {}
+    if has("mono_midas.", "mono.midas."):
+        width = next(int(sd[k].shape[0]) for k in _MIDAS_EMBED_KEYS if k in sd)
+        out["mono"] = _MIDAS_WIDTHS[width][1]
+    elif has("mono_intermediate_layers", "mono.intermediate_layers"):
+        out["mono"] = f"dav1_{encoder}"
+    elif not has("mono_encoder.", "mono.encoder."):
+        out["mono"] = "none"
+    if has("cnn_features."):
+        out["feature_sharing"] = False
+    if has("fusion_conv."):
+        out["fusion"] = "conv"
+    elif not has("gru_mgr.", "update_block_mix_stereo."):
+        out["fusion"] = "none"
+    if has("mono_conv."):
+        out["mono_update"] = "conv"
+    elif not has("gru_sga.", "update_block_mix_mono."):
+        out["mono_update"] = "none"
+    return out
 
 
 def detect_hidden_dims(sd: Mapping[str, torch.Tensor]) -> Tuple[int, int, int]:
@@ -260,8 +324,7 @@ def to_official_state_dict(sd: Mapping[str, torch.Tensor], variant: str) -> Dict
 
 
 def _is_ours(keys: Iterable[str]) -> bool:
-    keys = list(keys)
-    return any(k.startswith("mono.encoder.") for k in keys)
+    return any(k.startswith(("mono.encoder.", "mono.midas.", "gru_stereo.", "gru_stages.")) for k in keys)
 
 
 def check_fits(model: torch.nn.Module, sd: Mapping[str, torch.Tensor], source: str, limit: int = 8) -> None:
@@ -314,6 +377,9 @@ def infer_config(sd: Mapping[str, torch.Tensor], path: str = "", **overrides: An
     else:
         base = rt_config(encoder) if variant == "rt" else monster_config(encoder)
     base = base.replace(hidden_dims=hidden)
+    if variant != "rt":
+        found = detect_mono(sd, encoder)
+        base = base.replace(**found) if found else base
     overrides = {k: v for k, v in overrides.items() if v is not None}
     return base.replace(**overrides) if overrides else base
 
@@ -359,34 +425,73 @@ def save_model(model: torch.nn.Module, path: PathLike, *, dtype: Optional[torch.
 
 # ------------------------------------------------------------------- Depth Anything V2 weights
 
-def load_depth_anything(model: torch.nn.Module, path: PathLike) -> Dict[str, int]:
-    """Initialise the monocular branch from an official Depth Anything V2 checkpoint
-    (``depth_anything_v2_vit{s,b,l,g}.pth``: keys ``pretrained.*`` and ``depth_head.*``).
+def load_mono_weights(model: torch.nn.Module, path: PathLike) -> Dict[str, int]:
+    """Initialise a model's monocular prior (``model.mono``, or a :class:`~monsterpp.mono.MonoPrior`
+    itself) from the prior's official checkpoint: Depth Anything V1 / V2 (``depth_anything_*.pth``:
+    ``pretrained.*``, ``depth_head.*``) or MiDaS (``dpt_beit_large_512.pt``: ``pretrained.*``,
+    ``scratch.*``).
 
-    As the official MonSter++ constructor does: the ViT and the depth head are loaded strictly,
-    and the feature head starts from the depth head's weights (all its layers but the output
-    convolutions). The rest of the model is untouched. For training from scratch; released
-    MonSter++ checkpoints already contain these weights. Returns counts of loaded tensors.
+    As the official MonSter++ constructor does for Depth Anything V2: the pretrained network is loaded
+    strictly, and the feature head starts from the matching decoder weights
+    (:meth:`~monsterpp.mono.MonoPrior.feature_head_init`). The rest of the model is untouched. For
+    training from scratch; released MonSter++ checkpoints already contain these weights. Returns counts
+    of loaded tensors per part.
     """
     path = str(path)
     sd, _ = read_state_dict(path)
-    enc = {k[len("pretrained."):]: v for k, v in sd.items() if k.startswith("pretrained.")}
-    head = {k[len("depth_head."):]: v for k, v in sd.items() if k.startswith("depth_head.")}
+    return _load_prior_state(_prior_of(model, path), sd, path)
+
+
+def _prior_of(model: torch.nn.Module, path: str) -> Any:
+    prior = getattr(model, "mono", model)
+    if prior is None or not hasattr(prior, "official_parts"):
+        raise CheckpointError(f"{path}: the model has no monocular prior to load it into")
+    return prior
+
+
+def _load_prior_state(prior: Any, sd: Mapping[str, torch.Tensor], path: str) -> Dict[str, int]:
+    counts: Dict[str, int] = {}
+    taken = set()
+    family = prior.official_layout.replace("_", " ")
+    for prefix in prior.official_prefixes:
+        if not any(k.startswith(prefix) for k in sd):
+            raise CheckpointError(f"{path}: not a checkpoint of the {prior.name} prior (no {prefix!r} keys; a "
+                                  f"{family} file is expected)")
+    for name, prefix, module in prior.official_parts():
+        part = {k[len(prefix):]: v for k, v in sd.items() if k.startswith(prefix)}
+        check_fits(module, part, f"{path} ({prefix or 'all'}*)")
+        module.load_state_dict(part, strict=True)
+        counts[name] = len(part)
+        taken |= {prefix + k for k in part}
+    other = [k for k in sd if k not in taken]
+    if other:
+        raise CheckpointError(f"{path}: not a checkpoint of the {prior.name} prior (unexpected keys such as {other[:3]})")
+    head = prior.feature_head_init(sd)
+    check_fits(prior.feature_head, head, f"{path} (the decoder's weights for the feature head)")
+    prior.feature_head.load_state_dict(head, strict=True)
+    counts["feature_head"] = len(head)
+    return counts
+
+
+def load_depth_anything(model: torch.nn.Module, path: PathLike) -> Dict[str, int]:
+    """:func:`load_mono_weights` for a Depth Anything checkpoint (``depth_anything_v2_vit{s,b,l,g}.pth``,
+    ``depth_anything_vit{s,b,l}14.pth``: keys ``pretrained.*`` and ``depth_head.*``) into a model whose
+    prior is Depth Anything, with the file's ViT width checked against the model's encoder first."""
+    path = str(path)
+    sd, _ = read_state_dict(path)
+    enc = [k for k in sd if k.startswith("pretrained.")]
+    head = [k for k in sd if k.startswith("depth_head.")]
     other = [k for k in sd if not k.startswith(("pretrained.", "depth_head."))]
     if not enc or not head or other:
         detail = f"unexpected keys such as {other[:3]}" if other else "no 'pretrained.*' / 'depth_head.*' keys"
         raise CheckpointError(f"{path}: not a Depth Anything V2 checkpoint ({detail})")
-    mono = model.mono
-    expected_width = mono.encoder.embed_dim
-    width = int(enc["patch_embed.proj.weight"].shape[0]) if "patch_embed.proj.weight" in enc else -1
+    prior = _prior_of(model, path)
+    if getattr(prior, "official_layout", "") != "depth_anything":
+        raise CheckpointError(f"{path}: a Depth Anything checkpoint, but the model's prior is {prior.name}")
+    expected_width = prior.encoder.embed_dim
+    key = "pretrained.patch_embed.proj.weight"
+    width = int(sd[key].shape[0]) if key in sd else -1
     if width != expected_width:
-        raise CheckpointError(f"{path}: ViT width {width} does not match the model's {mono.encoder_name} "
+        raise CheckpointError(f"{path}: ViT width {width} does not match the model's {prior.encoder_name} "
                               f"encoder (width {expected_width})")
-    for name, module, part in (("pretrained", mono.encoder, enc), ("depth_head", mono.depth_head, head)):
-        check_fits(module, part, f"{path} ({name}.*)")
-        module.load_state_dict(part, strict=True)
-    feat_keys = mono.feature_head.state_dict().keys()
-    feat = {k: v for k, v in head.items() if k in feat_keys}
-    check_fits(mono.feature_head, feat, f"{path} (depth_head.* for the feature head)")
-    mono.feature_head.load_state_dict(feat, strict=True)
-    return {"encoder": len(enc), "depth_head": len(head), "feature_head": len(feat)}
+    return _load_prior_state(prior, sd, path)

@@ -5,10 +5,13 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass
-from typing import Any, Dict, Tuple
+from typing import Any, Dict, Optional, Tuple
 
 ENCODERS = ("vitt", "vits", "vitb", "vitl", "vitg")
 VARIANTS = ("monster", "rt", "mvs")
+FUSIONS = ("mgr", "conv", "none")
+MONO_UPDATES = ("sga", "conv", "none")
+_OPTIONAL_DEFAULTS: Dict[str, Any] = {"mono": None, "feature_sharing": True, "fusion": "mgr", "mono_update": "sga"}
 
 # Channel widths of the official models; the accuracy model can be built narrower (see
 # ``MonsterConfig``), the real-time model only with these.
@@ -45,6 +48,22 @@ class MonsterConfig:
       1.5x, 2x, 3x, 4x of it).
     * ``mutual_iters``: how many final iterations run the mutual SGA/MGR refinement (official 7;
       accuracy model only). The global alignment happens at the first of them.
+
+    The monocular prior and the paper's module ablations (accuracy and MVS models; the defaults are
+    MonSter++ itself, and a config at its defaults saves and loads without these fields):
+
+    * ``mono``: the prior (:data:`monsterpp.mono.PRIORS`: ``dav2_vitl``, ``dav1_vitl``,
+      ``midas_beit_large_512``, ...); ``None`` is Depth Anything V2 of ``encoder``; ``"none"``: no
+      monocular branch (the paper's IGEV baseline). ``encoder`` is then the ViT size the prior is
+      closest to (the memory model and names use it).
+    * ``feature_sharing``: the stereo branch's features come from the prior's feature pyramid (True) or
+      from a CNN of their own (False; the ablation rows without "feature sharing").
+    * ``fusion``: how the monocular disparity refines the stereo one in the final iterations: ``"mgr"``
+      (Mono Guided Refinement), ``"conv"`` (a convolutional hourglass fusing both disparities after the
+      stereo iterations: "Mono+Conv"), ``"none"`` (stereo iterations only: the baseline).
+    * ``mono_update``: how the monocular disparity is refined after the global alignment: ``"sga"``
+      (Stereo Guided Alignment), ``"conv"`` (a convolutional block per iteration: "Mono+MGR+Conv"),
+      ``"none"`` (kept as aligned).
     """
 
     variant: str = "monster"
@@ -62,6 +81,10 @@ class MonsterConfig:
     refine_dim: int = 32
     mutual_iters: int = 7
     num_depths: int = 96
+    mono: Optional[str] = None
+    feature_sharing: bool = True
+    fusion: str = "mgr"
+    mono_update: str = "sga"
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -94,12 +117,35 @@ class MonsterConfig:
             raise ValueError(f"max_disp must be a positive multiple of 32, got {self.max_disp}")
         if self.iters < 1:
             raise ValueError(f"iters must be >= 1, got {self.iters}")
+        self._check_ablation()
         if self.variant == "mvs":
             if len(self.corr_radius) != 1:
                 raise ValueError("the MVS model has one lookup radius (corr_radius of length 1)")
             if self.num_depths < 8 or self.num_depths % 8:
                 raise ValueError(f"num_depths must be a positive multiple of 8 (the hourglass halves the "
                                  f"hypothesis axis three times), got {self.num_depths}")
+
+    def _check_ablation(self) -> None:
+        if self.fusion not in FUSIONS:
+            raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
+        if self.mono_update not in MONO_UPDATES:
+            raise ValueError(f"mono_update must be one of {MONO_UPDATES}, got {self.mono_update!r}")
+        if self.variant == "rt" and (self.mono not in (None, f"dav2_{self.encoder}") or not self.is_full()):
+            raise ValueError("RT-MonSter++ takes Depth Anything V2 of its encoder and the full model only "
+                             "(mono, feature_sharing, fusion and mono_update are accuracy-model options)")
+        if self.mono == "none" and (self.feature_sharing or self.fusion != "none" or self.mono_update != "none"):
+            raise ValueError("without a monocular branch (mono='none') there is nothing to share or fuse: "
+                             "use feature_sharing=False, fusion='none', mono_update='none'")
+        if self.mono != "none" and self.fusion == "none":
+            raise ValueError("fusion='none' (stereo iterations only) is the baseline without a monocular branch: "
+                             "use mono='none'")
+        if self.fusion == "conv" and self.mono_update != "none":
+            raise ValueError("fusion='conv' fuses once after the stereo iterations, so there is no monocular "
+                             "update: use mono_update='none'")
+
+    def is_full(self) -> bool:
+        """Whether the ablation fields are MonSter++'s own (feature sharing, MGR, SGA)."""
+        return (self.feature_sharing, self.fusion, self.mono_update) == (True, "mgr", "sga")
 
     def widths_changed(self) -> bool:
         """True when any channel width differs from the official models'."""
@@ -115,6 +161,11 @@ class MonsterConfig:
         d["corr_radius"] = list(self.corr_radius)
         d["stem_dims"] = list(self.stem_dims)
         d["feat_dims"] = list(self.feat_dims)
+        # The prior and the ablation fields only when they differ from MonSter++'s own, so that configs
+        # saved before they existed and after compare equal.
+        for name, default in _OPTIONAL_DEFAULTS.items():
+            if d[name] == default:
+                del d[name]
         return d
 
     @classmethod

@@ -203,6 +203,14 @@ class Release:
     integrity: str = _UNKNOWN
     licence: Licence = OFFICIAL_LICENCE
     aliases: Tuple[str, ...] = ()
+    #: ``"stereo"``: a whole model (``--weights``, :func:`monsterpp.load_model`); ``"mono"``: a monocular
+    #: prior's official file (``mono_weights``), for the prior ``prior`` of :data:`monsterpp.mono.PRIORS`.
+    kind: str = "stereo"
+    prior: Optional[str] = None
+    #: ``"model"`` or ``"space"`` (a Hugging Face Space holds the file).
+    repo_type: str = "model"
+    #: A plain URL to download from instead of the hub (a GitHub release asset); ``repo_id`` is then ``""``.
+    direct_url: Optional[str] = None
 
     @property
     def name(self) -> str:
@@ -212,16 +220,22 @@ class Release:
     @property
     def embedded(self) -> bool:
         """True for the file that ships inside the package."""
-        return self.repo_id is None
+        return self.repo_id is None and self.direct_url is None
 
     def url(self, endpoint: str = "https://huggingface.co") -> str:
-        """Where the file is downloaded from (``{endpoint}/{repo_id}/resolve/{revision}/{filename}``)."""
+        """Where the file is downloaded from (``{endpoint}/{repo_id}/resolve/{revision}/{filename}``, with
+        ``spaces/`` before a Space's id; or the entry's ``direct_url``)."""
+        if self.direct_url is not None:
+            return self.direct_url
         if self.repo_id is None:
             raise ValueError(f"{self.name} ships with the package and has no download URL")
-        return f"{endpoint.rstrip('/')}/{self.repo_id}/resolve/{self.revision}/{self.filename}"
+        space = "spaces/" if self.repo_type == "space" else ""
+        return f"{endpoint.rstrip('/')}/{space}{self.repo_id}/resolve/{self.revision}/{self.filename}"
 
     def describe_model(self) -> str:
-        """``MonSter++ ViT-L, max_disp 416`` and the like."""
+        """``MonSter++ ViT-L, max_disp 416``, ``Depth Anything V1 ViT-L prior`` and the like."""
+        if self.kind == "mono":
+            return f"{_PRIOR_TITLES.get((self.prior or '').split('_')[0], self.prior)} {_size_title(self.prior)} prior"
         cfg = self.config
         kind = "RT-MonSter++" if cfg.variant == "rt" else "MonSter++"
         encoder = cfg.encoder.upper().replace("VIT", "ViT-")  # vitl -> ViT-L
@@ -252,6 +266,56 @@ RELEASES: Dict[str, Release] = {
     )
 }
 
+# The official files of the monocular priors (kind "mono": for create_model(..., mono_weights=...) and
+# model.mono_weights=, not for --weights).
+_PRIOR_TITLES = {"dav1": "Depth Anything V1", "dav2": "Depth Anything V2", "midas": "MiDaS v3.1"}
+
+
+def _size_title(prior: Optional[str]) -> str:
+    size = (prior or "").split("_", 1)[-1]
+    return {"beit_large_512": "BEiT-L/16 512"}.get(size, size.upper().replace("VIT", "ViT-"))
+
+
+DEPTH_ANYTHING_V1_LICENCE = Licence(
+    name="Apache License 2.0 (Depth Anything V1)", spdx="Apache-2.0", commercial_use=True,
+    summary="Depth Anything V1's code and models, by their authors (LiheYoung/Depth-Anything)",
+    url="https://github.com/LiheYoung/Depth-Anything/blob/main/LICENSE")
+DEPTH_ANYTHING_V2_SMALL_LICENCE = Licence(
+    name="Apache License 2.0 (Depth Anything V2 Small)", spdx="Apache-2.0", commercial_use=True,
+    summary="the Small model of Depth Anything V2, by its authors",
+    url="https://huggingface.co/depth-anything/Depth-Anything-V2-Small")
+DEPTH_ANYTHING_V2_LICENCE = Licence(
+    name="CC BY-NC 4.0 (Depth Anything V2 Base and Large)", spdx="CC-BY-NC-4.0", commercial_use=False,
+    summary="the Base and Large models of Depth Anything V2: attribution, non-commercial use only",
+    url="https://creativecommons.org/licenses/by-nc/4.0/")
+MIDAS_LICENCE = Licence(
+    name="MIT License (MiDaS)", spdx="MIT", commercial_use=True,
+    summary="MiDaS's code and models, by Intel ISL (isl-org/MiDaS)",
+    url="https://github.com/isl-org/MiDaS/blob/master/LICENSE")
+_TOFU = ("sha256 not published: the first download's sha256 and size are recorded in the local cache "
+         "and later uses are verified against them")
+
+MONO_WEIGHTS: Tuple[Release, ...] = (
+    *(Release(f"checkpoints/depth_anything_{enc}14.pth", monster_config(enc, mono=f"dav1_{enc}"),
+              "Depth Anything V1 (its authors' 1.5M labelled + 62M unlabelled images)", repo_id="LiheYoung/Depth-Anything",
+              repo_type="space", licence=DEPTH_ANYTHING_V1_LICENCE, kind="mono", prior=f"dav1_{enc}",
+              aliases=(f"dav1_{enc}",), size_hint=hint)
+      for enc, hint in (("vits", "99 MB"), ("vitb", "390 MB"), ("vitl", "1.34 GB"))),
+    *(Release(f"depth_anything_v2_{enc}.pth", monster_config(enc, mono=f"dav2_{enc}"),
+              "Depth Anything V2 (its authors' synthetic + 62M pseudo-labelled images)",
+              repo_id=f"depth-anything/Depth-Anything-V2-{title}", kind="mono", prior=f"dav2_{enc}",
+              aliases=(f"dav2_{enc}",), licence=lic, size_hint=hint)
+      for enc, title, lic, hint in (("vits", "Small", DEPTH_ANYTHING_V2_SMALL_LICENCE, "99 MB"),
+                                    ("vitb", "Base", DEPTH_ANYTHING_V2_LICENCE, "390 MB"),
+                                    ("vitl", "Large", DEPTH_ANYTHING_V2_LICENCE, "1.34 GB"))),
+    Release("dpt_beit_large_512.pt", monster_config("vitl", mono="midas_beit_large_512"),
+            "MiDaS v3.1 (its authors' 12-dataset mix)", repo_id="",
+            direct_url="https://github.com/isl-org/MiDaS/releases/download/v3_1/dpt_beit_large_512.pt",
+            licence=MIDAS_LICENCE, kind="mono", prior="midas_beit_large_512", aliases=("midas_beit_large_512",),
+            size_hint="1.6 GB", integrity=_TOFU),
+)
+
+
 # Ours: trained here on generated data, committed to the repository under src/monsterpp/weights/ and shipped
 # in the wheel (package data). Its size and sha256 are recorded once the trained file is committed.
 DEFAULT_WEIGHTS = Release(
@@ -279,7 +343,7 @@ def _weights_key(name: str) -> str:
 
 # Every weights file known by name, keyed by lower-case name. Tests add stand-in entries here.
 WEIGHTS: Registry[Release] = Registry("weights", normalize=_weights_key, error=WeightsError)
-for _release in (DEFAULT_WEIGHTS, *RELEASES.values()):
+for _release in (DEFAULT_WEIGHTS, *RELEASES.values(), *MONO_WEIGHTS):
     WEIGHTS.register(_release.name, _release, aliases=_release.aliases)
 
 
@@ -296,9 +360,11 @@ def find_weights(name: str) -> Optional[Release]:
     return None
 
 
-def weights_names() -> List[str]:
-    """Registered names for messages: the embedded default first, then the hub files."""
-    rels = sorted(WEIGHTS.values(), key=lambda r: (not r.embedded, r.name.lower()))
+def weights_names(kind: Optional[str] = None) -> List[str]:
+    """Registered names for messages: the embedded default first, then the hub files; only those of
+    ``kind`` (``"stereo"``, ``"mono"``) when given."""
+    rels = sorted((r for r in WEIGHTS.values() if kind is None or r.kind == kind),
+                  key=lambda r: (not r.embedded, r.name.lower()))
     return [n for r in rels for n in ((*r.aliases, r.name) if r.aliases else (r.name,))]
 
 
@@ -319,6 +385,9 @@ for _enc in ("vits", "vitb", "vitl", "vitg"):
     # Multi-view stereo (no official release exists; the paper's third model).
     MODELS.register(f"monsterpp_mvs_{_enc}", lambda _e=_enc, **kw: mvs_config(_e, **kw))
 MODELS.register("rt_monsterpp", lambda **kw: rt_config("vits", **kw))
+# The paper's compatibility study: the ViT-L Depth Anything V1 and MiDaS v3.1 BEiT-L 512 priors.
+MODELS.register("monsterpp_vitl_dav1", lambda **kw: monster_config("vitl", **{"mono": "dav1_vitl", **kw}))
+MODELS.register("monsterpp_beitl_midas", lambda **kw: monster_config("vitl", **{"mono": "midas_beit_large_512", **kw}))
 MODELS.register("monsterpp_tiny", tiny_config)
 MODELS.register("monsterpp_mvs_tiny", mvs_tiny_config)
 

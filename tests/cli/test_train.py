@@ -46,8 +46,13 @@ def test_list_print_and_errors(tmp_path, capsys):
     assert main(["train", "--list"]) == 0
     listing = capsys.readouterr().out
     for name in ("sceneflow", "kitti", "eth3d_stage1", "eth3d", "middlebury_stage1", "middlebury", "mix_all",
-                 "rt_sceneflow", "rt_kitti", "rt_eth3d", "rt_middlebury", "rt_zero_shot", "synthetic_rt"):
+                 "rt_sceneflow", "rt_kitti", "rt_eth3d", "rt_middlebury", "rt_zero_shot", "synthetic_rt",
+                 *(f"sceneflow_ablation_{row}" for row in ("baseline", "mono_conv", "mono_mgr", "mono_mgr_conv",
+                                                           "mono_mgr_sga", "full"))):
         assert f"\n{name} " in "\n" + listing
+    # One column of names, the descriptions aligned after the longest.
+    starts = {len(line) - len(line.split("  ", 1)[1].lstrip()) for line in listing.splitlines()}
+    assert len(starts) == 1
     assert main(["train", "--config", "rt_kitti", "--print-config", "optim.lr=3e-5"]) == 0
     cfg = json.loads(capsys.readouterr().out)
     assert cfg["optim"]["lr"] == 3e-5 and cfg["augment"]["crop_size"] == [352, 1216]

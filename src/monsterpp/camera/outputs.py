@@ -16,6 +16,9 @@ Extra files, beside the disparity (``NAME`` = the output name of the pair):
 ``NAME_rect_left/right.png`` the rectified views (``--rectify``)
 ``NAME_orig.pfm`` / ``.png`` disparity mapped onto the original left image (inf / 0 = invalid; ``--rectify``)
 ``NAME_depth_orig.*``, ``NAME_conf_orig.*``  depth (original camera's z) and confidence there
+``NAME_mono.pfm``            the monocular prior's relative inverse depth, float32 (``--save-mono``)
+``NAME_mono_disp.pfm``       that map globally aligned to the disparity, pixels (:mod:`monsterpp.results`)
+``NAME_mono_color.png``      the aligned map in the disparity's colours (one scale for both)
 ==========================  ====================================================================
 """
 
@@ -29,12 +32,16 @@ from typing import Any, Dict, Optional, Tuple
 import numpy as np
 
 from monsterpp.errors import InputError
+from monsterpp.results import StereoResult
 
-__all__ = ["ExtraOptions", "PredictExtras", "write_confidence", "write_depth", "depth_valid_mask"]
+__all__ = ["ExtraOptions", "PredictExtras", "write_confidence", "write_depth", "write_mono", "mono_color",
+           "depth_valid_mask", "MONO_SUFFIXES"]
 
 log = logging.getLogger("monsterpp")
 
 MAX_DEPTH_PNG_MM = 65535
+#: What ``save_mono`` writes beside the disparity (``NAME`` + suffix).
+MONO_SUFFIXES = ("_mono.pfm", "_mono_disp.pfm", "_mono_color.png")
 
 
 @dataclass(frozen=True)
@@ -54,6 +61,7 @@ class ExtraOptions:
     * ``rectify``: OpenCV calibration of raw cameras (rectify first, outputs also mapped back onto the
       original left image), ``rectify_alpha`` its free scaling; ``preflight`` / ``no_preflight``: run
       or skip the pair checks (``rectify`` runs them unless ``no_preflight``).
+    * ``save_mono``: write the monocular branch's maps (in the rectified frame with ``rectify``).
     """
 
     confidence: bool = False
@@ -70,6 +78,7 @@ class ExtraOptions:
     rectify_alpha: Optional[float] = None
     preflight: bool = False
     no_preflight: bool = False
+    save_mono: bool = False
 
     @property
     def requested(self) -> bool:
@@ -138,6 +147,8 @@ class PredictExtras:
         if self.raw is not None:
             out += ["_rect_left.png", "_rect_right.png", "_orig.pfm", "_orig.png", "_depth_orig.pfm",
                     "_depth_orig.png", "_conf_orig.png", "_conf_orig.pfm"]
+        if self.options.save_mono:
+            out += list(MONO_SUFFIXES)
         return tuple(out)
 
     def bind(self, model: Any, max_disp: Optional[int]) -> None:
@@ -178,8 +189,11 @@ class PredictExtras:
             for issue in report.warnings:
                 log.warning("preflight warning: %s: %s", name, issue)
             report.raise_if_unusable(name)
-        out = predict(self.model, left, right, confidence=self.need_conf, lr_check=self.options.lr_check, **predict_kw)
-        disp, conf = out if self.need_conf else (out, None)
+        out = predict(self.model, left, right, confidence=self.need_conf, lr_check=self.options.lr_check,
+                      mono=self.options.save_mono, **predict_kw)
+        disp, conf = (out.disparity, out.confidence) if isinstance(out, StereoResult) else (out, None)
+        if self.options.save_mono:
+            write_mono(stem, out)
         if self.options.confidence or self.options.lr_check:
             write_confidence(stem + "_conf", conf)
         calib = self.calib if rect is None else rect.rectified
@@ -234,6 +248,26 @@ def write_confidence(stem: str, conf: np.ndarray) -> None:
     c = np.clip(np.asarray(conf, dtype=np.float32), 0.0, 1.0)
     write_png_uint16(stem + ".png", np.rint(c.astype(np.float64) * 65535.0).astype(np.uint16))
     write_pfm(stem + ".pfm", c)
+
+
+def mono_color(result: StereoResult) -> np.ndarray:
+    """The aligned monocular map coloured on the disparity's scale (the 1st-99th percentiles that
+    ``NAME_color.png`` uses), so the two images compare."""
+    from monsterpp.viz import colorize_disparity
+
+    d = result.disparity[np.isfinite(result.disparity)]
+    lo, hi = (float(v) for v in np.percentile(d, (1.0, 99.0))) if d.size else (0.0, 1.0)
+    return colorize_disparity(result.mono_disparity, min_disp=lo, max_disp=hi)
+
+
+def write_mono(stem: str, result: StereoResult, suffixes: Tuple[str, str, str] = MONO_SUFFIXES) -> None:
+    """``stem_mono.pfm`` (relative inverse depth), ``stem_mono_disp.pfm`` (aligned, pixels) and
+    ``stem_mono_color.png`` (:func:`mono_color`), or ``stem`` + other ``suffixes`` in that order."""
+    from monsterpp.data.formats import write_image, write_pfm
+
+    write_image(stem + suffixes[2], mono_color(result))
+    write_pfm(stem + suffixes[1], np.asarray(result.mono_disparity, dtype=np.float32))
+    write_pfm(stem + suffixes[0], np.asarray(result.mono, dtype=np.float32))
 
 
 def write_depth(stem: str, depth_m: np.ndarray) -> None:

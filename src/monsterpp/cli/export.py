@@ -16,7 +16,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from monsterpp.export.onnx import export_onnx, verify_onnx
     from monsterpp.weights import resolve_weights
 
-    weights = resolve_weights(args.weights)
+    weights = resolve_weights(args.weights, kind="stereo")
     model = ctx.load_model(str(weights), device="cpu", max_disp=args.max_disp, iters=args.iters)
     suffix = f".{args.height}x{args.width}{'.dyn' if args.dynamic_shape else ''}.onnx"
     # Next to a file the user named; in the working folder for a registered name (not inside the HF cache).

@@ -55,14 +55,20 @@ def run(args: argparse.Namespace, ctx: Optional[Context] = None) -> int:
     from . import log_to_stderr
 
     if args.list:
-        for name in recipe_names():
-            print(f"{name:20s} {RECIPES[name].get('description', '')}")
+        names = recipe_names()
+        width = max(len(n) for n in names)
+        for name in names:
+            print(f"{name:{width}s}  {RECIPES[name].get('description', '')}")
         return 0
     run_dir = args.run_dir or os.path.join("runs", args.config or "custom")
     cfg = run_config(args.config, args.overrides or [], run_dir, resume=args.resume, resume_from=args.resume_from)
     if args.print_config:
         print(to_json(cfg))
         return 0
+    from monsterpp.train.prior import is_prior_run
+
+    if is_prior_run(cfg):
+        return _train_prior(cfg, run_dir, args)
     from monsterpp.train.trainer import Trainer
 
     resume: Any = args.resume_from or bool(args.resume)
@@ -71,6 +77,27 @@ def run(args: argparse.Namespace, ctx: Optional[Context] = None) -> int:
     with log_to_stderr("monsterpp.train", "monsterpp train: ", stream=sys.stdout):
         result = Trainer(cfg, run_dir, resume=resume, stop_at=args.stop_at).fit()
     return 0 if result is not None else 1
+
+
+def _train_prior(cfg: Any, run_dir: str, args: argparse.Namespace) -> int:
+    """A recipe whose model is a monocular prior: train it alone and write ``RUN_DIR/prior.pth``."""
+    from monsterpp.train.config import ConfigError, to_json
+    from monsterpp.train.prior import PRIOR_FILE, train_prior
+
+    from . import log_to_stderr
+
+    if args.resume or args.resume_from or args.stop_at is not None:
+        raise ConfigError("training a monocular prior runs in one go: --resume, --resume-from and --stop-at are for "
+                          "MonSter++ runs")
+    out = os.path.join(run_dir, PRIOR_FILE)
+    os.makedirs(run_dir, exist_ok=True)
+    with open(os.path.join(run_dir, "config.json"), "w") as f:
+        f.write(to_json(cfg))
+    with log_to_stderr("monsterpp.train", "monsterpp train: ", stream=sys.stdout):
+        result = train_prior(cfg, out)
+    print(f"prior {cfg['model']['name']}: {int(result['steps'])} steps in {result['seconds'] / 60:.1f} min, final ssi "
+          f"loss {result['loss']:.4f}; written to {out} (use it as model.mono_weights={out})")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:

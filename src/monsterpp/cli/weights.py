@@ -24,10 +24,12 @@ def _entry(name: str) -> Any:
 def run_list(args: argparse.Namespace, ctx: Context) -> int:
     """Print one row per registered file: name, model, size, licence, local state (no network)."""
     from monsterpp.registry import WEIGHTS
-    from monsterpp.weights.hub import hub_cache_dir, local_status, size_text
+    from monsterpp.weights.hub import hub_cache_dir, local_status, size_text, state_dir
 
     rows: List[List[str]] = [["NAME", "MODEL", "SIZE", "LICENCE", "LOCAL"]]
-    for entry in sorted(WEIGHTS.values(), key=lambda r: (not r.embedded, r.name.lower())):
+    # MonSter++ models first (the names --weights takes), then the priors' files (mono_weights).
+    order = sorted(WEIGHTS.values(), key=lambda r: (r.kind != "stereo", not r.embedded, r.name.lower()))
+    for entry in order:
         state, _ = local_status(entry)
         name = entry.name + (f" ({', '.join(entry.aliases)})" if entry.aliases else "")
         licence = entry.licence.spdx if entry.licence.commercial_use else f"{entry.licence.name} (non-commercial)"
@@ -35,9 +37,12 @@ def run_list(args: argparse.Namespace, ctx: Context) -> int:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
     for r in rows:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths)) + "  " + r[-1])
-    repos = sorted({e.repo_id for e in WEIGHTS.values() if e.repo_id})
-    print(f"\nhub files: {', '.join('https://huggingface.co/' + r for r in repos)}; cached in {hub_cache_dir()} "
-          "(set by HF_HOME / HF_HUB_CACHE); fetch one with: monsterpp weights download NAME")
+    sources = sorted({e.url().rsplit("/resolve/", 1)[0] if e.direct_url is None else e.url()
+                      for e in WEIGHTS.values() if not e.embedded})
+    print(f"\nsources: {', '.join(sources)}; hub files are cached in {hub_cache_dir()} (set by HF_HOME / "
+          f"HF_HUB_CACHE), others in {state_dir() / 'downloads'} (MONSTERPP_CACHE); fetch one with: "
+          "monsterpp weights download NAME. A prior's file initialises a model's monocular branch for training "
+          "(model.mono_weights), it is no model to predict with.")
     return 0
 
 
@@ -62,9 +67,11 @@ def add_parser(subparsers: Any) -> None:
     """Register ``weights list|download|path``."""
     p = subparsers.add_parser(
         "weights", help="list, download and locate weights known by name",
-        description="Weights known by name: the embedded default (monsterpp_tiny, alias 'default') and the official "
+        description="Weights known by name: the embedded default (monsterpp_tiny, alias 'default'), the official "
                     "MonSter++ / RT-MonSter++ releases, which download from Hugging Face (cjd24/MonSter-plusplus) "
-                    "into the standard Hugging Face cache. Every --weights option accepts these names.")
+                    "into the standard Hugging Face cache, and the official files of the monocular priors (Depth "
+                    "Anything V1 / V2, MiDaS v3.1) that initialise a model's monocular branch for training. Every "
+                    "--weights option accepts the model names.")
     sub = p.add_subparsers(dest="weights_command", metavar="ACTION", required=True)
     sub.add_parser("list", help="registered names with model, size, licence and whether they are on this machine"
                    ).set_defaults(func=run_list)

@@ -26,7 +26,8 @@ from ..layers import ConvNormAct, FeatureAttention
 from ..layers.blocks import Conv3d
 from ..refine import DualMotionEncoder, MotionEncoder, MultiLevelUpdateBlock, ResidualRefinement
 from ..volume import Hourglass
-from .common import ContextTransfer, ConvexUpsampler, FeatureTransfer, stem
+from .common import CNNPyramid, ContextTransfer, ConvexUpsampler, FeatureTransfer, stem
+from .fusion import FusionHourglass, MonoShiftConv, hourglass_width_for
 from .parts import IterationGeometry, StereoParts
 
 __all__ = ["AccuracyParts", "Encoded", "IterationGeometry", "N_MUTUAL_ITERS", "schedule"]
@@ -56,15 +57,16 @@ def schedule(iters: int, mutual: int = N_MUTUAL_ITERS, always_align: bool = Fals
 class Encoded:
     """Per-view encodings of one forward call (``b`` = batch, ``m`` = the other views' count).
 
-    * ``depth_mono``: reference relative inverse depth ``(b, 1, H, W)``.
-    * ``mono_ref``: reference DPT feature pyramid (1/4 .. 1/32).
+    * ``depth_mono``: reference relative inverse depth ``(b, 1, H, W)`` (``None`` without a prior).
+    * ``mono_ref``: the reference pyramid (1/4 .. 1/32) the transfer and context networks read: the
+      prior's (feature sharing) or the model's own CNN's.
     * ``stem2``, ``stem4``, ``stem8``, ``stem16``: reference CNN stems.
     * ``feats_ref``: reference transferred features ``[1/4 (+ stem), 1/8, 1/16, 1/32]``.
     * ``feat_other``: the other views' 1/4 features (+ stem) ``(b * m, C, h, w)``.
     * ``match_ref`` ``(b, C, h, w)``, ``match_other`` ``(b * m, C, h, w)``: matching descriptors.
     """
 
-    depth_mono: torch.Tensor
+    depth_mono: Optional[torch.Tensor]
     mono_ref: List[torch.Tensor]
     stem2: torch.Tensor
     stem4: torch.Tensor
@@ -98,13 +100,15 @@ class AccuracyParts(StereoParts):
 
     def _build(self, config: MonsterConfig) -> None:
         hd = config.hidden_dims
-        feat = self.mono.features
         sd, fd = config.stem_dims, config.feat_dims
         match_dim = fd[0] + sd[1]  # the 1/4 matching descriptor: transferred features + stem
         self.stem2 = stem(3, sd[0])
         self.stem4 = stem(sd[0], sd[1])
         self.stem8 = stem(sd[1], sd[2])
         self.stem16 = stem(sd[2], sd[3])
+        feat = self._pyramid_channels(config)
+        if not config.feature_sharing:
+            self.cnn_features = CNNPyramid(feat)
         self.feature_transfer = FeatureTransfer(feat, levels=4, dims=fd)
         self.context_transfer = ContextTransfer(feat, (hd[0],) * 3, stem_dims=sd[1:])
         self.context_zqr = nn.ModuleList(nn.Conv2d(hd[0], hd[i] * 3, 3, padding=1) for i in range(config.n_gru_layers))
@@ -122,17 +126,38 @@ class AccuracyParts(StereoParts):
         )
         self.init_upsampler = ConvexUpsampler(24, norm="instance", skip_channels=sd[0])
         self.upsampler = ConvexUpsampler(32, norm="batch", skip_channels=sd[0])
+        self._build_refinement(config, match_dim)
 
+    def _pyramid_channels(self, config: MonsterConfig) -> Tuple[int, ...]:
+        """Widths of the pyramid the transfer networks read: the prior's, or (without a prior) those of
+        the Depth Anything V2 decoder of the config's encoder size."""
+        if self.mono is not None:
+            return tuple(self.mono.feature_channels)
+        from ..mono.dpt import DPT_CONFIGS
+
+        return (DPT_CONFIGS[config.encoder].features,) * 4
+
+    def _build_refinement(self, config: MonsterConfig, match_dim: int) -> None:
+        """The GRUs (stereo; MGR and SGA, or their ablation stand-ins) and the final refinement."""
+        hd = config.hidden_dims
         radius = config.corr_radius[0]
         geo_dim = config.corr_levels * (2 * radius + 1) * (8 + 1)
         md, mw, head = config.motion_dim, config.motion_dim // 2, config.head_dim
         self.gru_stereo = MultiLevelUpdateBlock(MotionEncoder(geo_dim, md, width=mw), hd, config.n_gru_layers, head)
         # MGR refines the stereo disparity, SGA the monocular one; same design, own weights.
-        self.gru_mgr = MultiLevelUpdateBlock(DualMotionEncoder(geo_dim, match_dim, md, width=mw), hd,
-                                             config.n_gru_layers, head)
-        self.gru_sga = MultiLevelUpdateBlock(DualMotionEncoder(geo_dim, match_dim, md, width=mw), hd,
-                                             config.n_gru_layers, head)
-        self.refinement = ResidualRefinement(config.refine_dim)
+        mgr = MultiLevelUpdateBlock(DualMotionEncoder(geo_dim, match_dim, md, width=mw), hd, config.n_gru_layers, head)
+        if config.fusion == "mgr":
+            self.gru_mgr = mgr
+        elif config.fusion == "conv":
+            width = hourglass_width_for(match_dim, sum(p.numel() for p in mgr.parameters()))
+            self.fusion_conv = FusionHourglass(match_dim, width)
+        if config.mono_update == "sga":
+            self.gru_sga = MultiLevelUpdateBlock(DualMotionEncoder(geo_dim, match_dim, md, width=mw), hd,
+                                                 config.n_gru_layers, head)
+        elif config.mono_update == "conv":
+            self.mono_conv = MonoShiftConv(geo_dim, match_dim)
+        if config.fusion == "mgr":
+            self.refinement = ResidualRefinement(config.refine_dim)
 
     # ------------------------------------------------------------------------------- steps
     def encode(self, image_ref: torch.Tensor, image_other: torch.Tensor) -> Encoded:
@@ -143,9 +168,8 @@ class AccuracyParts(StereoParts):
         frozen encoder, the shared stems and the feature transfer in one batch (identical
         per-sample results, fewer launches); the 1/8 and 1/16 stems only run on the reference.
         """
-        depth_mono, mono_ref, mono_other = self.mono(image_ref, image_other)
-        depth_mono = F.interpolate(depth_mono, size=image_ref.shape[-2:], mode="bilinear", align_corners=False)
         b = image_ref.shape[0]
+        depth_mono, mono_ref, mono_other = self._pyramids(image_ref, image_other)
         s2 = self.stem2(torch.cat((image_ref, image_other), 0))
         s4 = self.stem4(s2)
         stem2, stem4, stem4_other = s2[:b], s4[:b], s4[b:]
@@ -158,6 +182,20 @@ class AccuracyParts(StereoParts):
         match = self.match(torch.cat((feats_ref[0], feat_other), 0))
         return Encoded(depth_mono, mono_ref, stem2, stem4, stem8, stem16, feats_ref, feat_other,
                        match[:b], match[b:])
+
+    def _pyramids(self, image_ref: torch.Tensor, image_other: torch.Tensor
+                  ) -> Tuple[Optional[torch.Tensor], List[torch.Tensor], List[torch.Tensor]]:
+        """``(depth_mono (b, 1, H, W) or None, pyramid of ref, pyramid of the others)``: the prior's
+        pyramids, or (without feature sharing) the model's own CNN's."""
+        depth_mono = None
+        if self.mono is not None:
+            depth_mono, mono_ref, mono_other = self.mono(image_ref, image_other)
+            depth_mono = F.interpolate(depth_mono, size=image_ref.shape[-2:], mode="bilinear", align_corners=False)
+        if not self.config.feature_sharing:
+            b = image_ref.shape[0]
+            own = self.cnn_features(torch.cat((image_ref, image_other), 0))
+            mono_ref, mono_other = [f[:b] for f in own], [f[b:] for f in own]
+        return depth_mono, mono_ref, mono_other
 
     def aggregate(self, volume: torch.Tensor, feats_ref: Sequence[torch.Tensor], classify: bool = True
                   ) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
@@ -180,26 +218,31 @@ class AccuracyParts(StereoParts):
         """Convex-upsampling weights ``(B, 9, H, W)`` of the initial (volume regression) estimate."""
         return self.init_upsampler.weights(self.init_mask(enc.feats_ref[0]), enc.stem2).float()
 
-    def iterate(self, geometry: IterationGeometry, state: torch.Tensor, mono: torch.Tensor,
+    def iterate(self, geometry: IterationGeometry, state: torch.Tensor, mono: Optional[torch.Tensor],
                 net: List[torch.Tensor], context: List[List[torch.Tensor]], iters: int, test_mode: bool,
                 always_align: bool = False
                 ) -> Tuple[torch.Tensor, List[torch.Tensor], torch.Tensor, Optional[torch.Tensor]]:
         """The refinement loop (:func:`schedule`): ``iters - mutual_iters`` stereo-only GRU updates, the
         global alignment, then mutual SGA (monocular branch) + MGR (matching branch) updates
-        (:meth:`mutual_step`). ``always_align`` as for :func:`schedule`.
+        (:meth:`mutual_step`). ``always_align`` as for :func:`schedule`. The ablation configs
+        (``fusion``, ``mono_update``) replace MGR or SGA (:meth:`_mutual`); ``fusion="conv"`` and the
+        baseline run stereo-only updates throughout (the former fuses at the end, :meth:`_fuse`).
 
-        ``state``, ``mono``: ``(B, 1, h, w)``. Returns the final full-resolution estimate
-        ``(B, 1, H, W)``, every prediction in the official order (test mode: only the last), the
-        final 1/4-resolution state, and the last upsampled monocular estimate ``(B, 1, H, W)``
-        (``None`` when no mutual iteration ran).
+        ``state``, ``mono``: ``(B, 1, h, w)`` (``mono`` ``None`` without a prior). Returns the final
+        full-resolution estimate ``(B, 1, H, W)``, every prediction in the official order (test mode: only
+        the last), the final 1/4-resolution state, and the last upsampled monocular estimate
+        ``(B, 1, H, W)`` (``None`` when no mutual iteration ran).
         """
-        n_stereo, align_at = schedule(iters, self.config.mutual_iters, always_align)
+        if self.config.fusion == "mgr":
+            n_stereo, align_at = schedule(iters, self.config.mutual_iters, always_align)
+        else:
+            n_stereo, align_at = iters, None
         net_mono = list(net)
         preds: List[torch.Tensor] = []
         state_up = mono_up = None
         for itr in range(iters):
             state = state.detach()
-            if itr >= 1:
+            if itr >= 1 and mono is not None:
                 mono = mono.detach()
             geo = geometry.lookup(state)
             last = itr == iters - 1
@@ -209,8 +252,10 @@ class AccuracyParts(StereoParts):
             else:
                 if itr == align_at:
                     mono = geometry.align(mono, state)
-                net, mask_feat, delta, net_mono, mono, mask_mono = self.mutual_step(
+                net, mask_feat, delta, net_mono, mono, mask_mono = self._mutual(
                     geometry, state, mono, net, net_mono, context, geo)
+            if last and self.config.fusion == "conv":
+                fuse_feat = geometry.feat_left  # the features the fusion reads, before release() drops them
             if test_mode and last and self.release_volumes:
                 geometry.release()
             if mutual and (not test_mode or last):
@@ -219,8 +264,33 @@ class AccuracyParts(StereoParts):
             state = state + delta
             if test_mode and not last:
                 continue
+            if last and self.config.fusion == "conv":
+                state, mono_up = self._fuse(geometry, state, mono, mask_feat, fuse_feat)
             state_up = geometry.upsample(state, mask_feat)
-            if last:
+            if last and self.config.fusion == "mgr":
                 state_up = geometry.finish(mono_up, state_up)
             preds.append(state_up)
         return state_up, preds, state, mono_up
+
+    def _mutual(self, geometry: IterationGeometry, state: torch.Tensor, mono: torch.Tensor,
+                net: List[torch.Tensor], net_mono: List[torch.Tensor], context: List[List[torch.Tensor]],
+                geo: torch.Tensor) -> Tuple:
+        """One mutual iteration: :meth:`mutual_step` (MGR + SGA), or MGR with the monocular map kept as
+        aligned (``mono_update="none"``) or refined by :class:`~monsterpp.models.fusion.MonoShiftConv`
+        (``"conv"``). Returns ``(net, mask_feat, delta, net_mono, mono, mask_mono)``."""
+        if self.config.mono_update == "sga":
+            return tuple(self.mutual_step(geometry, state, mono, net, net_mono, context, geo))
+        stereo_in, mono_in = self.guidance(geometry, state, mono, geo)
+        net, mask_feat, delta = self.gru_mgr(net, context, stereo_in, mono_in)
+        if self.config.mono_update == "conv":
+            mono = mono + self.mono_conv(mono_in, stereo_in)
+        return net, mask_feat, delta, net_mono, mono, mask_feat
+
+    def _fuse(self, geometry: IterationGeometry, state: torch.Tensor, mono: torch.Tensor, mask_feat: torch.Tensor,
+              feat: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+        """``fusion="conv"`` ("Mono+Conv"): the monocular map globally aligned to the final stereo state,
+        and a hourglass residual from both and the 1/4 features ``feat``. Returns the fused state and the
+        upsampled aligned map."""
+        aligned = geometry.align(mono, state.detach())
+        fused = state + self.fusion_conv(state, aligned, feat)
+        return fused, geometry.upsample(aligned, mask_feat)

@@ -100,31 +100,37 @@ def _conv_in_relu(cin: int, cout: int, k: int) -> nn.Sequential:
     return nn.Sequential(nn.Conv2d(cin, cout, k, 1, k // 2), nn.InstanceNorm2d(cout), nn.ReLU())
 
 
+def _per_level(features: "int | Sequence[int]", levels: int) -> Tuple[int, ...]:
+    return (int(features),) * levels if isinstance(features, int) else tuple(int(f) for f in features)
+
+
 class FeatureTransfer(nn.Module):
-    """Turns the DPT feature pyramid (``features`` channels per level) into matching features
-    ``[1/4, 1/8, 1/16, (1/32)]`` of ``dims`` channels (official: 48, 64, 192, 160) by a top-down
-    path with residual 1x1 skips.
+    """Turns a four-level feature pyramid (the prior's, ``features`` channels per level: one number for
+    all, or one per level) into matching features ``[1/4, 1/8, 1/16, (1/32)]`` of ``dims`` channels
+    (official: 48, 64, 192, 160) by a top-down path with residual 1x1 skips.
 
     ``levels=4`` (accuracy model) starts at 1/32; ``levels=3`` (real-time model) at 1/16.
     """
 
-    def __init__(self, features: int, levels: int = 4, dims: Sequence[int] = (48, 64, 192, 160)) -> None:
+    def __init__(self, features: "int | Sequence[int]", levels: int = 4,
+                 dims: Sequence[int] = (48, 64, 192, 160)) -> None:
         super().__init__()
         self.levels = levels
+        f4, f8, f16, f32 = _per_level(features, 4) if levels == 4 else _per_level(features, 3) + (0,)
         d4, d8, d16, d32 = dims
-        self.conv4x = _conv_in_relu(d4 + features, d4, 5)
-        self.conv8x = _conv_in_relu(d8 + features, d8, 5)
+        self.conv4x = _conv_in_relu(d4 + f4, d4, 5)
+        self.conv8x = _conv_in_relu(d8 + f8, d8, 5)
         if levels == 4:
-            self.conv16x = _conv_in_relu(d16 + features, d16, 5)
-            self.conv32x = _conv_in_relu(features, d32, 3)
+            self.conv16x = _conv_in_relu(d16 + f16, d16, 5)
+            self.conv32x = _conv_in_relu(f32, d32, 3)
             self.conv_up_32x = nn.ConvTranspose2d(d32, d16, 3, padding=1, output_padding=1, stride=2, bias=False)
         else:
-            self.conv16x = _conv_in_relu(features, d16, 5)
+            self.conv16x = _conv_in_relu(f16, d16, 5)
         self.conv_up_16x = nn.ConvTranspose2d(d16, d8, 3, padding=1, output_padding=1, stride=2, bias=False)
         self.conv_up_8x = nn.ConvTranspose2d(d8, d4, 3, padding=1, output_padding=1, stride=2, bias=False)
-        self.res_16x = nn.Conv2d(features, d16, 1)
-        self.res_8x = nn.Conv2d(features, d8, 1)
-        self.res_4x = nn.Conv2d(features, d4, 1)
+        self.res_16x = nn.Conv2d(f16, d16, 1)
+        self.res_8x = nn.Conv2d(f8, d8, 1)
+        self.res_4x = nn.Conv2d(f4, d4, 1)
 
     def forward(self, feats: Sequence[torch.Tensor]) -> List[torch.Tensor]:
         if self.levels == 4:
@@ -138,17 +144,20 @@ class FeatureTransfer(nn.Module):
 
 
 class ContextTransfer(nn.Module):
-    """GRU context per level from the DPT features and the CNN stems (1/4, 1/8, 1/16).
+    """GRU context per level from the prior's features (``features``: one width or one per level) and
+    the CNN stems (1/4, 1/8, 1/16).
 
     ``stem_dims``: the stems' widths at (1/4, 1/8, 1/16). Returns ``[c4, c8, c16]``, each
     ``(B, out_dims[i], ., .)``.
     """
 
-    def __init__(self, features: int, out_dims: Sequence[int], stem_dims: Sequence[int] = (48, 96, 192)) -> None:
+    def __init__(self, features: "int | Sequence[int]", out_dims: Sequence[int],
+                 stem_dims: Sequence[int] = (48, 96, 192)) -> None:
         super().__init__()
-        self.res_16x = nn.Conv2d(features + stem_dims[2], out_dims[2], 3, padding=1)
-        self.res_8x = nn.Conv2d(features + stem_dims[1], out_dims[1], 3, padding=1)
-        self.res_4x = nn.Conv2d(features + stem_dims[0], out_dims[0], 3, padding=1)
+        f = _per_level(features, 3)
+        self.res_16x = nn.Conv2d(f[2] + stem_dims[2], out_dims[2], 3, padding=1)
+        self.res_8x = nn.Conv2d(f[1] + stem_dims[1], out_dims[1], 3, padding=1)
+        self.res_4x = nn.Conv2d(f[0] + stem_dims[0], out_dims[0], 3, padding=1)
 
     def forward(self, feats: Sequence[torch.Tensor], stem4, stem8, stem16) -> List[torch.Tensor]:
         return [
@@ -156,6 +165,31 @@ class ContextTransfer(nn.Module):
             self.res_8x(torch.cat((feats[1], stem8), 1)),
             self.res_16x(torch.cat((feats[2], stem16), 1)),
         ]
+
+
+class CNNPyramid(nn.Module):
+    """The stereo branch's own features where the prior's are not shared (the ablation rows without
+    "feature sharing", and the baseline without a monocular branch): a plain convolutional encoder,
+    ``(B, 3, H, W)`` in [-1, 1] -> ``[1/4, 1/8, 1/16, 1/32]`` with ``channels`` channels each (the widths
+    the feature transfer and context networks take from a prior)."""
+
+    def __init__(self, channels: Sequence[int]) -> None:
+        super().__init__()
+        c4, c8, c16, c32 = (int(c) for c in channels)
+        self.stem = nn.Sequential(ConvNormAct(3, c4, kernel_size=3, stride=2, padding=1, norm="instance"),
+                                  ConvNormAct(c4, c4, kernel_size=3, stride=2, padding=1, norm="instance"))
+        self.down8 = ConvNormAct(c4, c8, kernel_size=3, stride=2, padding=1, norm="instance")
+        self.down16 = ConvNormAct(c8, c16, kernel_size=3, stride=2, padding=1, norm="instance")
+        self.down32 = ConvNormAct(c16, c32, kernel_size=3, stride=2, padding=1, norm="instance")
+        self.refine = nn.ModuleList(ConvNormAct(c, c, kernel_size=3, padding=1, norm="instance")
+                                    for c in (c4, c8, c16, c32))
+
+    def forward(self, x: torch.Tensor) -> List[torch.Tensor]:
+        f4 = self.stem(x)
+        f8 = self.down8(f4)
+        f16 = self.down16(f8)
+        f32 = self.down32(f16)
+        return [r(f) for r, f in zip(self.refine, (f4, f8, f16, f32))]
 
 
 def neighbourhood3x3(x: torch.Tensor) -> torch.Tensor:

@@ -23,6 +23,8 @@ Everything here is tensor arithmetic on the model's device (no host synchronisat
 
 from __future__ import annotations
 
+from typing import Optional
+
 import torch
 import torch.nn.functional as F
 
@@ -84,9 +86,12 @@ def agreement(disp: torch.Tensor, other: torch.Tensor, tau: float = AGREEMENT_TA
     return torch.exp(-(disp.float() - other.float()).abs() / tau)
 
 
-def stereo_confidence(prob: torch.Tensor, disp: torch.Tensor, disp_mono: torch.Tensor, scale: int) -> torch.Tensor:
-    """The models' confidence ``(B, 1, H, W)``: volume peak mass times branch agreement (module doc)."""
-    return volume_mass(prob, disp, scale) * agreement(disp, disp_mono)
+def stereo_confidence(prob: torch.Tensor, disp: torch.Tensor, disp_mono: Optional[torch.Tensor],
+                      scale: int) -> torch.Tensor:
+    """The models' confidence ``(B, 1, H, W)``: volume peak mass times branch agreement (module doc);
+    the volume term alone for a model without a monocular branch (``disp_mono`` ``None``)."""
+    mass = volume_mass(prob, disp, scale)
+    return mass if disp_mono is None else mass * agreement(disp, disp_mono)
 
 
 def left_right_consistency(disp_left: torch.Tensor, disp_right: torch.Tensor, tau: float = LR_TAU) -> torch.Tensor:

@@ -17,8 +17,8 @@ from typing import Any, Optional, Union
 import torch
 import torch.nn as nn
 
-from ..checkpoints import (infer_config, load_depth_anything, load_state_dict_into, read_state_dict, save_model,
-                           to_official_state_dict)
+from ..checkpoints import (infer_config, load_depth_anything, load_mono_weights, load_state_dict_into,
+                           read_state_dict, save_model, to_official_state_dict)
 from ..config import MonsterConfig
 from ..data.formats import atomic_write
 from ..errors import CheckpointError
@@ -45,18 +45,31 @@ def build_model(config: MonsterConfig, **options: bool) -> nn.Module:
     return VARIANTS.get(config.variant)(config, **options)
 
 
-def create_model(name_or_config: Union[str, MonsterConfig] = "monsterpp_vitl", *,
-                 depth_anything: Optional[PathLike] = None, **overrides: Any) -> nn.Module:
+def create_model(name_or_config: Union[str, MonsterConfig] = "monsterpp_vitl", *, mono: Optional[str] = None,
+                 mono_weights: Optional[PathLike] = None, depth_anything: Optional[PathLike] = None,
+                 **overrides: Any) -> nn.Module:
     """Build a model from a registry name (``monsterpp_vits`` ... ``rt_monsterpp``; :data:`monsterpp.registry.MODELS`)
-    or a config; ``overrides`` change config fields of a named model.
+    or a config; ``overrides`` change its config fields (all at once, so that fields checked together can change together).
 
-    ``depth_anything``: optional path of an official ``depth_anything_v2_vit*.pth`` that initialises
-    the monocular branch (for training from scratch); otherwise all weights are random.
+    ``mono``: the monocular prior (:data:`monsterpp.mono.PRIORS`: ``dav1_vitl``, ``midas_beit_large_512``,
+    ...; default: the config's, Depth Anything V2 of its encoder). ``mono_weights``: optional path of the
+    prior's official checkpoint (or a registered name such as ``dav1_vitl``, downloaded on first use)
+    that initialises it (for training from scratch; :func:`monsterpp.checkpoints.load_mono_weights`);
+    otherwise all weights are random. ``depth_anything`` is the same for a Depth Anything file.
     """
-    cfg = name_or_config if isinstance(name_or_config, MonsterConfig) else model_config(name_or_config, **overrides)
+    if mono is not None:
+        overrides["mono"] = mono  # with the other fields at once: the ablation fields are checked together
+    if isinstance(name_or_config, MonsterConfig):
+        cfg = name_or_config.replace(**overrides) if overrides else name_or_config
+    else:
+        cfg = model_config(name_or_config, **overrides)
     model = build_model(cfg)
-    if depth_anything is not None:
-        load_depth_anything(model, depth_anything)
+    weights = mono_weights if mono_weights is not None else depth_anything
+    if weights is not None:
+        from ..weights import resolve_weights
+
+        path = resolve_weights(weights, kind="mono")
+        (load_depth_anything if depth_anything is not None else load_mono_weights)(model, path)
     return model
 
 
@@ -83,7 +96,7 @@ def load_model(
     """
     from ..weights import resolve_weights
 
-    path = str(resolve_weights(path))
+    path = str(resolve_weights(path, kind="stereo"))
     sd, saved_cfg = read_state_dict(path)
     # Files may store half precision (the embedded default does, to stay small); the models compute in
     # float32, so widen here rather than rely on load_state_dict's implicit cast into float32 parameters.

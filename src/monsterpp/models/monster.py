@@ -62,7 +62,8 @@ class MonSter(AccuracyParts):
         image1 = normalize_image(left)
         image2 = normalize_image(right)
         enc = self.encode(image1, image2)
-        disp_mono = F.interpolate(enc.depth_mono, size=enc.match_ref.shape[-2:], mode="bilinear", align_corners=False)
+        disp_mono = None if enc.depth_mono is None else F.interpolate(
+            enc.depth_mono, size=enc.match_ref.shape[-2:], mode="bilinear", align_corners=False)
         # With a warm start in test mode the regression head is skipped (its result would be unused),
         # unless the confidence needs the volume's distribution.
         classify = init_disp is None or not test_mode or return_confidence

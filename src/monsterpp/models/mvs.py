@@ -149,6 +149,13 @@ class MonSterMVS(AccuracyParts):
     variant = "mvs"
     task = "mvs"
 
+    @classmethod
+    def _check_config(cls, config) -> None:
+        super()._check_config(config)
+        if config.mono == "none" or not config.is_full():
+            raise ValueError("the MVS model is the full MonSter++ (a monocular prior, feature sharing, MGR and "
+                             "SGA); the module ablations are stereo-model options")
+
     def forward(
         self,
         images: torch.Tensor,

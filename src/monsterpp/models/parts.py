@@ -27,7 +27,7 @@ import torch.nn.functional as F
 from ..config import MonsterConfig
 from ..layers import freeze_batchnorm
 from ..layers.blocks import configure_inference
-from ..mono import MonoBranch, align_scale_shift
+from ..mono import align_scale_shift, build_prior, prior_name
 from ..refine import disp_warp
 
 __all__ = ["StereoParts", "IterationGeometry", "StereoGeometry", "MutualStep", "coords_grid"]
@@ -138,11 +138,11 @@ class StereoParts(nn.Module):
         super().__init__()
         self._check_config(config)
         self.config = config
-        self.mono = MonoBranch(config.encoder)
-        # The frozen Depth Anything V2 encoder and depth head keep their pretrained behaviour;
-        # the feature head is trained with the stereo network.
-        self.mono.encoder.requires_grad_(False)
-        self.mono.depth_head.requires_grad_(False)
+        self.mono = None if config.mono == "none" else build_prior(prior_name(config.mono, config.encoder))
+        if self.mono is not None:
+            # The frozen prior keeps its pretrained behaviour; its feature head is trained with the
+            # stereo network.
+            self.mono.freeze()
         self._build(config)
         self.set_inference_options(**dict(dict.fromkeys(self.INFERENCE_OPTIONS, True), **options))
 
@@ -186,6 +186,16 @@ class StereoParts(nn.Module):
         context = [list(conv(F.relu(c)).chunk(3, dim=1)) for c, conv in zip(ctx, self.context_zqr)]
         return net, context
 
+    @staticmethod
+    def guidance(geometry: IterationGeometry, state: torch.Tensor, mono: torch.Tensor, geo: torch.Tensor
+                 ) -> Tuple[Tuple[torch.Tensor, ...], Tuple[torch.Tensor, ...]]:
+        """What the mutual GRUs read of each branch: ``(map, geometry lookup, warping residual)`` of the
+        stereo ``state`` (whose lookup ``geo`` is given) and of the monocular ``mono``."""
+        flaw_mono = geometry.flaw(mono)
+        flaw_state = geometry.flaw(state)
+        geo_mono = geometry.lookup(mono)
+        return (state, geo, flaw_state), (mono, geo_mono, flaw_mono)
+
     def mutual_step(self, geometry: IterationGeometry, state: torch.Tensor, mono: torch.Tensor,
                     net: Sequence[torch.Tensor], net_mono: Sequence[torch.Tensor],
                     context: Sequence[Sequence[torch.Tensor]], geo: torch.Tensor,
@@ -196,10 +206,7 @@ class StereoParts(nn.Module):
         ``(map, lookup, flaw)`` of its own branch first, the other's second. ``update_coarse=False``
         runs only the blocks' 1/4 GRU (RT-MonSter++, whose coarse levels belong to earlier stages).
         """
-        flaw_mono = geometry.flaw(mono)
-        flaw_state = geometry.flaw(state)
-        geo_mono = geometry.lookup(mono)
-        stereo_in, mono_in = (state, geo, flaw_state), (mono, geo_mono, flaw_mono)
+        stereo_in, mono_in = self.guidance(geometry, state, mono, geo)
         net, mask_feat, delta = self.gru_mgr(net, context, stereo_in, mono_in, update_coarse=update_coarse)
         net_mono, mask_mono, delta_mono = self.gru_sga(net_mono, context, mono_in, stereo_in,
                                                        update_coarse=update_coarse)

@@ -1,11 +1,12 @@
-"""Monocular depth branch: DINOv2 ViT encoder and Depth Anything V2 DPT heads."""
+"""Monocular priors: DINOv2 / Depth Anything (V1, V2), MiDaS BEiT, and the interface MonSter++ uses them by."""
 
-from .dinov2 import DinoVisionTransformer, VIT_CONFIGS, build_vit
-from .dpt import DPTHead, DPTFeatureHead, DPT_CONFIGS, INTERMEDIATE_LAYERS
-from .branch import MonoBranch
 from .align import align_scale_shift
+from .dinov2 import VIT_CONFIGS, DinoVisionTransformer, build_vit
+from .dpt import DPT_CONFIGS, INTERMEDIATE_LAYERS, DPTFeatureHead, DPTHead
+from .priors import PRIORS, DepthAnythingPrior, MidasPrior, MonoPrior, build_prior, prior_name
 
 __all__ = [
     "DinoVisionTransformer", "VIT_CONFIGS", "build_vit", "DPTHead", "DPTFeatureHead", "DPT_CONFIGS",
-    "INTERMEDIATE_LAYERS", "MonoBranch", "align_scale_shift",
+    "INTERMEDIATE_LAYERS", "MonoPrior", "DepthAnythingPrior", "MidasPrior", "PRIORS", "build_prior", "prior_name",
+    "align_scale_shift",
 ]

@@ -38,6 +38,8 @@ class BeitConfig:
 BEIT_CONFIGS = {
     # BEiT-L/16 at 512 px, MiDaS v3.1's most accurate backbone (``beit_large_patch16_512`` in timm).
     "beitl16_512": BeitConfig(1024, 24, 16, 512),
+    # Not a MiDaS release: a narrow BEiT of the same design, for the models this package trains and tests on CPU.
+    "beitt16": BeitConfig(96, 4, 3, 512),
 }
 
 

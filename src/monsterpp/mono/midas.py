@@ -22,8 +22,10 @@ from .beit import build_beit
 from .dpt import FusionBlock
 
 #: Blocks whose tokens feed the four levels, and the channels of those levels.
-MIDAS_HOOKS = {"beitl16_512": (5, 11, 17, 23)}
-MIDAS_OUT_CHANNELS = {"beitl16_512": (256, 512, 1024, 1024)}
+MIDAS_HOOKS = {"beitl16_512": (5, 11, 17, 23), "beitt16": (0, 1, 2, 3)}
+MIDAS_OUT_CHANNELS = {"beitl16_512": (256, 512, 1024, 1024), "beitt16": (24, 48, 96, 96)}
+#: The DPT features of each backbone (256 for the released model).
+MIDAS_FEATURES = {"beitl16_512": 256, "beitt16": 32}
 #: Network input normalisation: ``(image / 255 - 0.5) / 0.5``.
 MIDAS_MEAN = (0.5, 0.5, 0.5)
 MIDAS_STD = (0.5, 0.5, 0.5)
@@ -74,8 +76,9 @@ class MidasDPT(nn.Module):
     Returns ``(B, H, W)``, non-negative when ``non_negative`` (the released model).
     """
 
-    def __init__(self, backbone: str = "beitl16_512", features: int = 256, non_negative: bool = True) -> None:
+    def __init__(self, backbone: str = "beitl16_512", features: Optional[int] = None, non_negative: bool = True) -> None:
         super().__init__()
+        features = MIDAS_FEATURES.get(backbone, 256) if features is None else int(features)
         if backbone not in MIDAS_HOOKS:
             raise ValueError(f"unsupported MiDaS backbone {backbone!r}; expected one of {sorted(MIDAS_HOOKS)}")
         self.hooks = MIDAS_HOOKS[backbone]
@@ -107,7 +110,10 @@ class MidasDPT(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         patch = self.pretrained.model.patch_size
         gh, gw = x.shape[-2] // patch, x.shape[-1] // patch
-        tokens = self.pretrained.model.forward_blocks(x, self.hooks)
+        return self.decode(self.pretrained.model.forward_blocks(x, self.hooks), gh, gw)
+
+    def decode(self, tokens, gh: int, gw: int) -> torch.Tensor:
+        """The DPT part: the four hooked blocks' tokens ``(B, 1 + gh * gw, D)`` -> depth ``(B, 16 gh, 16 gw)``."""
         p, s = self.pretrained, self.scratch
         posts = (p.act_postprocess1, p.act_postprocess2, p.act_postprocess3, p.act_postprocess4)
         rns = (s.layer1_rn, s.layer2_rn, s.layer3_rn, s.layer4_rn)

@@ -41,7 +41,8 @@ DEFAULTS: Dict[str, Any] = {
         "max_disp": 192,            # cost-volume range in px; the loss ignores GT >= this
         "config": {},               # further MonsterConfig overrides (e.g. {"hidden_dims": [32, 64, 96]})
         "init": None,               # checkpoint to start from (official .pth, ours, or a registered name): restore_ckpt
-        "mono_weights": None,       # Depth Anything V2 .pth for the frozen monocular branch (from scratch)
+        "mono": None,               # the monocular prior (monsterpp.mono.PRIORS: dav1_vitl, midas_beit_large_512, none...)
+        "mono_weights": None,       # the prior's official file (or its registered name) for the frozen branch
         "train_mono": False,        # also train the ViT encoder and depth head (no Depth Anything weights:
                                     # the CPU models); pair with loss.mono_weight
     },

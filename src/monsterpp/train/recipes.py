@@ -208,6 +208,29 @@ _PAPER_RECIPES: Dict[str, Dict[str, Any]] = {
         val={"every": 2000, "datasets": _VAL_ZERO_SHOT}, ckpt={"every": 2000}),
 }
 
+# ------------------------------------------------------------------ the paper's module ablation
+# Table "Ablation study of the effectiveness of proposed modules on the Scene Flow test set": each row
+# is the Scene Flow recipe with the model's ablation fields (monsterpp.config.MonsterConfig), evaluated
+# at 32 iterations. The IGEV-like baseline has no monocular branch; rows 2-5 take the stereo features
+# from the model's own CNN (no feature sharing); the full model is MonSter++ itself.
+ABLATION_ROWS: Dict[str, Tuple[str, Dict[str, Any]]] = {
+    "baseline": ("Baseline (IGEV-like): no monocular branch, stereo iterations only",
+                 {"mono": "none", "feature_sharing": False, "fusion": "none", "mono_update": "none"}),
+    "mono_conv": ("Mono+Conv: the aligned monocular disparity fused by a convolutional hourglass of MGR's size",
+                  {"feature_sharing": False, "fusion": "conv", "mono_update": "none"}),
+    "mono_mgr": ("Mono+MGR: Mono Guided Refinement, the monocular disparity kept as globally aligned",
+                 {"feature_sharing": False, "mono_update": "none"}),
+    "mono_mgr_conv": ("Mono+MGR+Conv: scale and shift refined by a convolutional block instead of SGA",
+                      {"feature_sharing": False, "mono_update": "conv"}),
+    "mono_mgr_sga": ("Mono+MGR+SGA: the mutual refinement without feature sharing", {"feature_sharing": False}),
+    "full": ("Full model (MonSter++): feature sharing, MGR, SGA", {}),
+}
+for _row, (_text, _fields) in ABLATION_ROWS.items():
+    _PAPER_RECIPES[f"sceneflow_ablation_{_row}"] = _r(
+        _PAPER_RECIPES["sceneflow"], description=f"Scene Flow module ablation, {_text} (paper Tab. ablation)",
+        model={"config": dict(_fields)})
+
+
 #: Training recipes by name: overrides of :data:`~monsterpp.train.config.DEFAULTS` (``recipe(name)`` merges them).
 RECIPES: Registry[Dict[str, Any]] = Registry("recipe", error=ConfigError)
 for _name, _recipe in _PAPER_RECIPES.items():
@@ -354,6 +377,34 @@ RECIPES["tiny"] = _tiny_large(
     "monsterpp_tiny stage 3 (the shipped default): a warm restart from tiny_stage2 on new scenes "
     "(data seed 3), disparities 8-320 px, lr 1e-4, 1200 steps (~1.6 h on 2 CPU cores)",
     "runs/tiny_stage2/model.safetensors", data_seed=3, min_disp=8, lr=1e-4, steps=1200, seed=2028)
+
+# ------------------------------------------------------- the module ablation at CPU scale (tiny models)
+# The paper's order on generated scenes: a ViT-T Depth Anything V2 prior trained alone on generated
+# monocular data (left views and their disparity, other scenes than the stereo rows'), then frozen inside
+# the rows that have a monocular branch; the baseline has none. Each row trains the same steps on the same
+# scenes; `monsterpp train --config tiny_ablation_ROW --resume` continues a row trained in parts, and
+# scripts/replicate_ablation.py runs them all and scores them on held-out generated scenes.
+ABLATION_PRIOR_FILE = "runs/tiny_ablation_prior/prior.pth"
+_ABLATION = _r(_TINY, model={"max_disp": 192, "train_mono": False, "mono_weights": ABLATION_PRIOR_FILE},
+               loss={"mono_weight": 0.0},
+               data={"train": [_rich(200000, 11, (160, 288), (288, 576), (12, 192))]},
+               augment={"crop_size": [128, 256]}, optim={"lr": 4e-4},
+               train={"max_steps": 1200, "seed": 2031},
+               val={"every": 0, "at_end": False})
+RECIPES["tiny_ablation_prior"] = _r(_ABLATION,
+    description="the ablation's prior: dav2_vitt trained alone (scale-and-shift-invariant loss) on generated "
+                "monocular data (left views, data seed 12), 128x256 crops; writes runs/tiny_ablation_prior/prior.pth",
+    model={"name": "dav2_vitt", "mono_weights": None},
+    data={"train": [_rich(200000, 12, (160, 288), (288, 576), (12, 192))]},
+    optim={"lr": 2e-4}, train={"max_steps": 800, "batch_size": 4})
+for _row in ("baseline", "mono_mgr", "mono_mgr_sga", "full"):
+    _fields = dict(ABLATION_ROWS[_row][1])
+    RECIPES[f"tiny_ablation_{_row}"] = _r(_ABLATION,
+        description=f"module ablation at CPU scale (monsterpp_tiny widths, generated scenes, data seed 11), "
+                    f"{ABLATION_ROWS[_row][0]}"
+                    + ("" if _row == "baseline" else "; prior from tiny_ablation_prior, frozen"),
+        model={"config": _fields, "mono_weights": None if _row == "baseline" else ABLATION_PRIOR_FILE})
+
 
 # The GPU quarter-hour of the default-weights issue: scripts/train_default_gpu.py runs this recipe on one
 # GPU, with train.max_steps sized to a time budget from a measured step rate and data.num_workers from the

@@ -219,19 +219,23 @@ class Trainer(RunLoop):
         mcfg = self.cfg["model"]
         overrides = dict(mcfg.get("config") or {})
         overrides["max_disp"] = int(mcfg["max_disp"])
+        if mcfg.get("mono"):
+            overrides["mono"] = str(mcfg["mono"])
         model = create_model(mcfg["name"], **overrides)
         if mcfg.get("mono_weights"):
-            from monsterpp.checkpoints import load_depth_anything
-            load_depth_anything(model, mcfg["mono_weights"])
+            from monsterpp.checkpoints import load_mono_weights
+            from monsterpp.weights import resolve_weights
+
+            load_mono_weights(model, resolve_weights(mcfg["mono_weights"], kind="mono"))
             self.log(f"monocular branch initialised from {mcfg['mono_weights']}")
-        if mcfg.get("train_mono"):
+        if mcfg.get("train_mono") and model.mono is not None:
             # No pretrained prior to keep: the monocular branch learns jointly (with loss.mono_weight).
-            model.mono.encoder.requires_grad_(True)
-            model.mono.depth_head.requires_grad_(True)
+            for part in model.mono.pretrained():
+                part.requires_grad_(True)
         if mcfg.get("init") and self._resume_state is None:
             from ..weights import resolve_weights  # a file or a registered name (e.g. Zero_shot, default)
 
-            sd, _ = read_state_dict(resolve_weights(mcfg["init"]))
+            sd, _ = read_state_dict(resolve_weights(mcfg["init"], kind="stereo"))
             load_state_dict_into(model, sd, source=mcfg["init"])
             self.log(f"model initialised from {mcfg['init']}")
         return model

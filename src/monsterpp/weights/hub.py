@@ -28,17 +28,19 @@ from __future__ import annotations
 import hashlib
 import importlib
 import json
-import logging
 import os
 import re
 import time
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple, Type
 
-from monsterpp.types import PathLike
 from monsterpp.data.formats import atomic_write
 from monsterpp.errors import WeightsError, WeightsIntegrityError, WeightsNotFoundError
 from monsterpp.registry import Release, find_weights, weights_names
+from monsterpp.types import PathLike
+
+from .env import (DEFAULT_WEIGHTS_ENV, STATE_ENV, embedded_path, file_sha256, hub_cache_dir, hub_endpoint, is_offline,
+                  show_licence_once, size_text, state_dir)
 
 __all__ = [
     "DEFAULT_WEIGHTS_ENV",
@@ -57,49 +59,8 @@ __all__ = [
 ]
 
 
-log = logging.getLogger("monsterpp")
-
-DEFAULT_WEIGHTS_ENV = "MONSTERPP_DEFAULT_WEIGHTS"
-STATE_ENV = "MONSTERPP_CACHE"
-_DEFAULT_ENDPOINT = "https://huggingface.co"
 _SHA256 = re.compile(r"[0-9a-f]{64}")
 _LFS_POINTER = b"version https://git-lfs"
-
-
-# ------------------------------------------------------------------------------ the environment
-def _hf_home() -> Path:
-    home = os.environ.get("HF_HOME") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "huggingface")
-    return Path(os.path.expandvars(os.path.expanduser(home)))
-
-
-def hub_cache_dir() -> Path:
-    """The Hugging Face hub cache, as ``huggingface_hub`` resolves it (``HF_HUB_CACHE``, else ``$HF_HOME/hub``)."""
-    cache = os.environ.get("HF_HUB_CACHE") or os.environ.get("HUGGINGFACE_HUB_CACHE")
-    return Path(os.path.expandvars(os.path.expanduser(cache))) if cache else _hf_home() / "hub"
-
-
-def _state_dir() -> Path:
-    state = os.environ.get(STATE_ENV)
-    return Path(os.path.expanduser(state)) if state else _hf_home() / "monsterpp"
-
-
-def hub_endpoint() -> str:
-    return (os.environ.get("HF_ENDPOINT") or _DEFAULT_ENDPOINT).rstrip("/")
-
-
-def is_offline() -> bool:
-    """``HF_HUB_OFFLINE`` (or the older ``TRANSFORMERS_OFFLINE``) set to 1/true/yes/on."""
-    value = os.environ.get("HF_HUB_OFFLINE") or os.environ.get("TRANSFORMERS_OFFLINE") or ""
-    return value.strip().upper() in ("1", "ON", "YES", "TRUE")
-
-
-def embedded_path() -> Path:
-    """The embedded default file: ``$MONSTERPP_DEFAULT_WEIGHTS`` if set, else the package's own."""
-    override = os.environ.get(DEFAULT_WEIGHTS_ENV)
-    if override:
-        return Path(os.path.expanduser(override))
-    return Path(__file__).resolve().parent / "monsterpp_tiny.safetensors"
 
 
 # ------------------------------------------------------------------------------------- resolving
@@ -107,9 +68,12 @@ def _looks_like_path(spec: str) -> bool:
     return os.sep in spec or (os.altsep is not None and os.altsep in spec) or spec.startswith(("~", "."))
 
 
-def resolve_weights(name_or_path: PathLike, *, allow_download: bool = True) -> Path:
+def resolve_weights(name_or_path: PathLike, *, allow_download: bool = True, kind: Optional[str] = None) -> Path:
     """A local file for ``name_or_path``: an existing path as is, else a registered name (downloaded into
     the Hugging Face cache on first use, unless ``allow_download`` is False or ``HF_HUB_OFFLINE`` is set).
+
+    ``kind`` (``"stereo"`` or ``"mono"``) refuses a registered name of the other kind with a line that
+    says where it belongs (a monocular prior's file is ``mono_weights``, not a model).
 
     Raises :class:`~monsterpp.errors.WeightsNotFoundError` (a ``FileNotFoundError``) for a path that does
     not exist and is no registered name, :class:`~monsterpp.errors.WeightsError` when the file cannot be
@@ -121,24 +85,42 @@ def resolve_weights(name_or_path: PathLike, *, allow_download: bool = True) -> P
         return Path(spec)
     entry = None if _looks_like_path(spec) else find_weights(spec)
     if entry is None:
-        known = ", ".join(weights_names())
+        known = ", ".join(weights_names(kind))
         if os.path.exists(spec):
             raise WeightsNotFoundError(f"checkpoint {spec} is a folder, not a file")
         hint = "" if _looks_like_path(spec) else f", and no registered weights are called {spec!r}"
         raise WeightsNotFoundError(
             f"checkpoint not found: {spec} (no such file{hint}); pass a checkpoint file or a registered name: "
             f"{known} (monsterpp weights list)")
+    if kind is not None and entry.kind != kind:
+        raise WeightsError(_wrong_kind(entry))
     return resolve_entry(entry, allow_download=allow_download)
+
+
+def _wrong_kind(entry: Release) -> str:
+    name = entry.aliases[0] if entry.aliases else entry.name
+    if entry.kind == "mono":
+        return (f"{name} is the official file of a monocular prior ({entry.describe_model()}), not a MonSter++ "
+                f"model: use it as the prior's weights (Python: create_model(..., mono={entry.prior!r}, "
+                f"mono_weights={name!r}); training: model.mono={entry.prior} model.mono_weights={name})")
+    return (f"{name} is a MonSter++ model ({entry.describe_model()}), not a monocular prior's file: load it with "
+            f"load_model({name!r}) or pass it as `weights`")
 
 
 def resolve_entry(entry: Release, *, allow_download: bool = True) -> Path:
     """The local file of a registry entry (see :func:`resolve_weights`)."""
     if entry.embedded:
         return _embedded(entry)
+    if entry.direct_url is not None:
+        from .http import cached_url_file, fetch_url
+
+        if not allow_download and cached_url_file(entry) is None:
+            raise WeightsError(f"{entry.name} is not downloaded yet; run: monsterpp weights download {entry.name}")
+        return fetch_url(entry)
     path = cached_path(entry)
     if path is not None:
         _verify_cached(entry, path)
-        _show_licence_once(entry)
+        show_licence_once(entry)
         return path
     if not allow_download:
         raise WeightsError(
@@ -174,17 +156,21 @@ def _embedded(entry: Release) -> Path:
             raise WeightsIntegrityError(
                 f"the default weights file {path} is damaged: {problem} (the registry's values); "
                 "restore it from the repository (git checkout -- src/monsterpp/weights) or reinstall monsterpp")
-    _show_licence_once(entry)
+    show_licence_once(entry)
     return path
 
 
 # --------------------------------------------------------------------------------- the hub cache
 def cached_path(entry: Release) -> Optional[Path]:
     """The cached file of a hub entry, or ``None`` if it is not in the cache (never touches the network)."""
+    if entry.direct_url is not None:
+        from .http import cached_url_file
+
+        return cached_url_file(entry)
     from huggingface_hub import try_to_load_from_cache
 
     found = try_to_load_from_cache(entry.repo_id, entry.filename, cache_dir=str(hub_cache_dir()),
-                                   revision=entry.revision)
+                                   revision=entry.revision, repo_type=entry.repo_type)
     return Path(found) if isinstance(found, str) and os.path.isfile(found) else None
 
 
@@ -244,7 +230,8 @@ def _fetch(entry: Release) -> Path:
     where = f"{entry.repo_id}/{entry.filename} from {hub_endpoint()}"
     try:
         found = hf_hub_download(entry.repo_id, entry.filename, revision=entry.revision, cache_dir=str(cache),
-                                endpoint=hub_endpoint(), library_name="monsterpp", library_version=__version__)
+                                repo_type=entry.repo_type, endpoint=hub_endpoint(), library_name="monsterpp",
+                                library_version=__version__)
     except OfflineModeIsEnabled:
         # huggingface_hub read HF_HUB_OFFLINE when it was imported; the variable has changed since.
         raise WeightsError(f"{entry.name} is not cached and huggingface_hub is in offline mode; "
@@ -264,20 +251,11 @@ def _fetch(entry: Release) -> Path:
                            f"cache, run the same command again to retry, " + _manual(entry)) from None
     path = Path(found)
     _verify_download(entry, path)
-    _show_licence_once(entry)
+    show_licence_once(entry)
     return path
 
 
 # ---------------------------------------------------------------------------------- verification
-def file_sha256(path: PathLike) -> str:
-    """The SHA-256 of a file's bytes, as hex (read in 4 MiB blocks)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 22), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _check_file(path: Path, sha256: Optional[str], size: Optional[int]) -> Optional[str]:
     """What is wrong with ``path`` against the expected values, or ``None``."""
     actual = path.stat().st_size
@@ -299,7 +277,7 @@ def _hub_sha256(path: Path) -> Optional[str]:
 
 def _record_path(path: Path) -> Path:
     key = hashlib.sha1(os.path.realpath(path).encode("utf-8", "surrogateescape")).hexdigest()
-    return _state_dir() / "verified" / f"{key}.json"
+    return state_dir() / "verified" / f"{key}.json"
 
 
 def _read_record(path: Path) -> Optional[Dict[str, Any]]:
@@ -388,27 +366,3 @@ def _evict(path: Path) -> None:
         os.unlink(record)
     except OSError:
         pass
-
-
-# ------------------------------------------------------------------------------------- licences
-def size_text(entry: Release) -> str:
-    """The file's size for people (``1.56 GB``), or the registry's hint, or ``""``."""
-    if entry.size:
-        return f"{entry.size / 1e9:.2f} GB" if entry.size >= 1e8 else f"{entry.size / 1e6:.1f} MB"
-    return entry.size_hint
-
-
-def _show_licence_once(entry: Release) -> None:
-    """Say the licence (a warning of the ``monsterpp`` logger) the first time this file is used on this machine."""
-    marker = _state_dir() / "licence-shown" / entry.name
-    if marker.exists():
-        return
-    lic = entry.licence
-    log.warning("weights %s (%s) are licensed under the %s%s: %s. Full terms: %s (shown once per machine)",
-                entry.name, entry.filename, lic.name, "" if lic.commercial_use else " (NON-COMMERCIAL)", lic.summary,
-                lic.url)
-    try:
-        marker.parent.mkdir(parents=True, exist_ok=True)
-        marker.write_text(f"{lic.spdx}\n")
-    except OSError:
-        pass  # a read-only state dir means the notice is shown every time, which is harmless
