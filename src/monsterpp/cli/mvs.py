@@ -10,6 +10,7 @@ from typing import Any
 
 from .argtypes import positive_int
 from .common import WEIGHTS_ENV, Context, progress_bar
+from .shards import Job, add_skip_existing_argument, run_mvs_job
 
 __all__ = ["add_parser", "run"]
 
@@ -60,6 +61,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--min-confidence", type=float, default=fo.min_confidence, metavar="C",
                    help="ignore pixels below this confidence in PLYs and fusion (default 0: off)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_skip_existing_argument(p, "views")
     p.set_defaults(func=run)
 
 
@@ -98,15 +100,24 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
              else load_mvsnet_scene(args.cams, args.images, args.pair))
     refs = reference_views(scene, args.ref, fuse=args.fuse)
     check_no_overwrite(scene, refs, args.out)
+    job = Job(args)  # torchrun: this rank's block of the reference views, fused on rank 0
+    args.device = job.device_name(args.device)
     predictor = _method(args, ctx)
     fusion = (FusionOptions(args.fuse_reproj_px, args.fuse_rel_depth, args.fuse_min_views, args.min_confidence)
               if args.fuse else None)
     bar = progress_bar("view", disable=args.no_progress or len(refs) == 1)
-    result = reconstruct(scene, predictor, args.out, refs=refs, options=options, fusion=fusion, on_view=_say_view,
-                         progress=bar)
-    n = len(result.views)
-    print(f"monsterpp: wrote {n} depth map{'s' if n != 1 else ''} to {args.out}")
-    fused = result.fused
+    if job.reports:
+        total, fused = run_mvs_job(job, args, scene, refs, predictor, options, fusion, _say_view, bar)
+        rc = job.finish("view", f"monsterpp: wrote {total.done} depth maps to {args.out}", total)
+        if rc or fused is None:
+            return rc
+    else:
+        job.close()
+        result = reconstruct(scene, predictor, args.out, refs=refs, options=options, fusion=fusion,
+                             on_view=_say_view, progress=bar)
+        n = len(result.views)
+        print(f"monsterpp: wrote {n} depth map{'s' if n != 1 else ''} to {args.out}")
+        fused = result.fused
     if fused is not None:
         if fused.short:
             print(f"monsterpp: fusion: {len(fused.short)} view(s) have fewer than {fused.min_views} neighbours "

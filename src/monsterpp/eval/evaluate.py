@@ -39,7 +39,7 @@ from monsterpp.eval import metrics as M
 from monsterpp.registry import Registry
 
 __all__ = ["Predictor", "BENCHMARKS", "BENCHMARK_ALIASES", "REGION_PRESETS", "resolve_benchmark", "evaluate",
-           "format_table", "write_json"]
+           "format_table", "write_json", "run_predictor"]
 
 #: A stereo predictor: ``(left, right) -> disparity`` (:mod:`monsterpp.methods`).
 Predictor = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -197,10 +197,27 @@ def resolve_benchmark(name: str) -> str:
 
 
 # ----------------------------------------------------------------------------- harness
+def run_predictor(predictor: Predictor, s: Dict[str, Any]) -> "tuple[np.ndarray, float]":
+    """``(disparity, seconds)`` of ``predictor`` on sample ``s`` (its ``ndisp`` too when it ``uses_ndisp``)."""
+    t0 = time.perf_counter()
+    if getattr(predictor, "uses_ndisp", False):
+        ndisp = getattr(s["meta"].get("calib"), "ndisp", None)
+        pred = np.asarray(predictor(s["left"], s["right"], ndisp=ndisp), dtype=np.float32)
+    else:
+        pred = np.asarray(predictor(s["left"], s["right"]), dtype=np.float32)
+    dt = time.perf_counter() - t0
+    if pred.shape != s["left"].shape[:2]:
+        raise ValueError(f"predictor returned {pred.shape} for {s['meta']['left']}, "
+                         f"expected (H, W) = {s['left'].shape[:2]}")
+    return pred, dt
+
+
 def evaluate(predictor: Predictor, benchmark: str, root: str, split: Optional[str] = None,
              protocol: str = "official", max_samples: Optional[int] = None, progress: bool = True,
              submission_dir: Optional[str] = None, regions: Sequence[str] = (),
-             distance_split: float = 20.0) -> Dict[str, Any]:
+             distance_split: float = 20.0,
+             predictions: Optional[Callable[[int, Dict[str, Any]], "tuple[np.ndarray, float]"]] = None
+             ) -> Dict[str, Any]:
     """Run ``predictor`` over a benchmark split and score it.
 
     Returns ``{"benchmark", "protocol", "split", "root", "n_samples", "metrics", "runtime_s",
@@ -209,6 +226,8 @@ def evaluate(predictor: Predictor, benchmark: str, root: str, split: Optional[st
     ``regions`` (kinds of :mod:`monsterpp.eval.regions`: ``edges``, ``occlusion``, ``distance``)
     adds ``"regions": {name: metrics}`` scored with the benchmark's validator thresholds (all GT
     pixels of the region), and ``"regions_missing"`` for kinds the dataset cannot give.
+    ``predictions(i, sample) -> (disparity, seconds)`` replaces running ``predictor`` (a sharded run's
+    stored results, :mod:`monsterpp.eval.sharded`).
     """
     benchmark = resolve_benchmark(benchmark)
     bm = BENCHMARKS[benchmark]
@@ -234,16 +253,7 @@ def evaluate(predictor: Predictor, benchmark: str, root: str, split: Optional[st
     scored = 0
     for i in tqdm(range(n), desc=f"{benchmark}/{protocol}", unit="pair", disable=not progress):
         s = ds[i]
-        t0 = time.perf_counter()
-        if getattr(predictor, "uses_ndisp", False):
-            ndisp = getattr(s["meta"].get("calib"), "ndisp", None)
-            pred = np.asarray(predictor(s["left"], s["right"], ndisp=ndisp), dtype=np.float32)
-        else:
-            pred = np.asarray(predictor(s["left"], s["right"]), dtype=np.float32)
-        dt = time.perf_counter() - t0
-        if pred.shape != s["left"].shape[:2]:
-            raise ValueError(f"predictor returned {pred.shape} for {s['meta']['left']}, "
-                             f"expected (H, W) = {s['left'].shape[:2]}")
+        pred, dt = run_predictor(predictor, s) if predictions is None else predictions(i, s)
         if "disp" in s:
             scorer.score(pred, s)
             scored += 1
@@ -264,7 +274,7 @@ def evaluate(predictor: Predictor, benchmark: str, root: str, split: Optional[st
 
 
 def format_table(result: Dict[str, Any]) -> str:
-    """A two-column text table of the headline metrics."""
+    """A two-column text table of the headline metrics, the regions' and the mean run time per pair."""
     m = result["metrics"]
     keys = [k for k in result.get("table", m) if k in m] or list(m)
     title = f"{result['benchmark']} ({result['protocol']} protocol, split {result['split']}, {result['n_samples']} pairs)"
@@ -281,6 +291,9 @@ def format_table(result: Dict[str, Any]) -> str:
             lines.append(f"{label:<{w}}  {rm[k]:.4f}")
     for kind in result.get("regions_missing") or []:
         lines.append(f"(no {kind} regions: the dataset has no masks for them)")
+    runtime = result.get("runtime_s")
+    if isinstance(runtime, float) and math.isfinite(runtime):
+        lines.append(f"{'s/pair':<{w}}  {runtime:.4f}")  # the predictor's mean time per pair
     return "\n".join(lines)
 
 

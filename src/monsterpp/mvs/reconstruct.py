@@ -21,7 +21,7 @@ from .fusion import DepthView, FusionOptions
 from .scene import MVSScene, check_depth_range
 
 __all__ = ["MVSOptions", "ViewDone", "FusedCloud", "MVSRun", "DEFAULT_NUM_VIEWS", "check_options", "reference_views",
-           "output_stems", "check_no_overwrite", "reconstruct"]
+           "output_stems", "check_no_overwrite", "reconstruct", "view_complete", "fuse_written_views"]
 
 #: views per prediction, the reference included (MVSNet's test default)
 DEFAULT_NUM_VIEWS = 5
@@ -190,3 +190,37 @@ def reconstruct(scene: MVSScene, predictor: Any, out: str, *, refs: Optional[Seq
             on_view(done)
     fused = _fuse(scene, maps, out, fusion, options.depth_range) if fusion is not None else None
     return MVSRun(views, fused)
+
+
+def view_complete(out: str, stem: str, options: MVSOptions) -> bool:
+    """Whether every file of reference view ``stem`` is in ``out`` (each is written atomically), so a
+    sharded or resumed run (``--skip-existing``) can keep it."""
+    from .outputs import OUTPUT_SUFFIXES
+
+    suffixes = [s for s in OUTPUT_SUFFIXES if (s != "_color.png" or options.color) and (s != ".ply" or options.ply)]
+    files = [os.path.join(out, stem + s) for s in suffixes] + [os.path.join(out, "cams", stem + "_cam.txt")]
+    return all(os.path.isfile(f) for f in files)
+
+
+def fuse_written_views(scene: MVSScene, refs: Sequence[int], out: str, fusion: FusionOptions, *,
+                       options: MVSOptions = MVSOptions(), multiple: int = 32) -> FusedCloud:
+    """``fused.ply`` from the depth maps and confidences that (sharded) runs wrote into ``out`` for ``refs``,
+    with each view's camera and image at the working size (``multiple``: the predictor's), as
+    :func:`reconstruct` fuses them in one process."""
+    from monsterpp.data.formats import read_pfm
+
+    from .pipeline import load_view, working_size
+
+    if len(refs) < 2:
+        raise InputError("`fuse` merges several reference views; give `all` or at least two `ref`")
+    stems = output_stems(scene)
+    maps: Dict[int, DepthView] = {}
+    for i in refs:
+        v = scene.views[i]
+        base = os.path.join(out, stems[i])
+        if not view_complete(out, stems[i], options):
+            raise InputError(f"{v.name}: its depth map is not complete in {out}; run it again (`skip_existing` "
+                             "keeps the finished views)")
+        image, K = load_view(scene.image_paths[i], v, working_size(v.width, v.height, multiple, options.max_dim))
+        maps[i] = DepthView(read_pfm(base + ".pfm"), K, v.pose, image, read_pfm(base + "_conf.pfm"))
+    return _fuse(scene, maps, out, fusion, options.depth_range)

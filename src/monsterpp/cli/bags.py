@@ -1,0 +1,149 @@
+"""``monsterpp predict --bag ...``: the ROS bag mode of ``predict`` (:func:`monsterpp.bags.predict_bag`),
+sharded by pair range under torchrun (:mod:`monsterpp.cli.shards`)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from dataclasses import fields
+
+from monsterpp.errors import InputError
+
+from .argtypes import finite_float
+from .common import Context, load_weights
+
+__all__ = ["add_bag_arguments", "takes_bag", "run_bag"]
+
+_BAG_ONLY = ("left_topic", "right_topic", "left_info_topic", "right_info_topic", "sync_tolerance", "start", "end",
+             "every", "out_bag", "out_points")
+
+
+def _non_negative_float(text: str) -> float:
+    v = finite_float(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {v}")
+    return v
+
+
+def add_bag_arguments(p: argparse.ArgumentParser) -> None:
+    """The ROS bag options of ``predict`` (and ``--skip-existing``)."""
+    from .shards import add_skip_existing_argument
+
+    g = p.add_argument_group("ROS bags", "stereo streams of a ROS 1 or ROS 2 bag (needs rosbags: pip install "
+                                         "'monsterpp[ros]'); docs: ROS bags")
+    g.add_argument("--bag", metavar="PATH", help="ROS 1 .bag file, or ROS 2 bag folder (sqlite3 or MCAP), "
+                                                  "instead of --left/--right/--video")
+    g.add_argument("--left-topic", metavar="T", help="left sensor_msgs/Image or CompressedImage topic")
+    g.add_argument("--right-topic", metavar="T", help="right image topic")
+    g.add_argument("--left-info-topic", metavar="T",
+                   help="left camera_info topic (default: NS/camera_info beside NS/image...)")
+    g.add_argument("--right-info-topic", metavar="T", help="right camera_info topic (default: as for the left)")
+    g.add_argument("--sync-tolerance", type=_non_negative_float, default=0.0, metavar="SECONDS",
+                   help="pair each left frame with the nearest right frame at most this far apart in header "
+                        "stamp (default 0: equal stamps)")
+    g.add_argument("--start", type=int, metavar="N", help="first matched pair (0-based)")
+    g.add_argument("--end", type=int, metavar="N", help="stop before this matched pair")
+    g.add_argument("--every", type=int, metavar="K", help="every K-th matched pair")
+    g.add_argument("--out-bag", metavar="PATH",
+                   help="write a bag of the input's kind (NAME.bag for ROS 1, a folder for ROS 2) with "
+                        "PREFIX/disparity (stereo_msgs/DisparityImage) and PREFIX/depth (32FC1 m) per pair, "
+                        "PREFIX/confidence with --confidence; instead of files in --out")
+    g.add_argument("--out-prefix", default="/monsterpp", metavar="PREFIX",
+                   help="topic prefix in --out-bag (default /monsterpp)")
+    g.add_argument("--out-points", action="store_true",
+                   help="also write PREFIX/points (sensor_msgs/PointCloud2, xyz + rgb) into --out-bag")
+    add_skip_existing_argument(p, "pairs")
+
+
+def takes_bag(args: argparse.Namespace) -> bool:
+    """Whether ``predict`` runs the bag mode; refuses what sharding cannot do (one video in several ranks)."""
+    if getattr(args, "bag", None):
+        return True
+    given = [n for n in _BAG_ONLY if getattr(args, n, None) not in (None, False, 0.0)]
+    if given:
+        flags = ", ".join("--" + n.replace("_", "-") for n in given)
+        raise InputError(f"{flags} appl{'ies' if len(given) == 1 else 'y'} to --bag only")
+    if getattr(args, "video", None):
+        from monsterpp.shards import ShardEnv
+
+        if getattr(args, "skip_existing", False):
+            raise InputError("--skip-existing applies to image pairs and bags, not --video")
+        if ShardEnv.from_environ().distributed:
+            raise InputError("--video runs in one process (a warm start goes from frame to frame); under "
+                             "torchrun give image pairs or a --bag")
+    return False
+
+
+def run_bag(args: argparse.Namespace, ctx: Context) -> int:
+    """``predict`` with ``--bag``; returns the exit status."""
+    from monsterpp.bags import BagOutputOptions, finish_out_bag, predict_bag
+    from monsterpp.camera.outputs import ExtraOptions
+    from monsterpp.data.bag_writer import check_bag_target
+    from monsterpp.data.bags import StereoBag, select_pairs
+
+    from .shards import Job
+
+    if args.left or args.right or args.video:
+        raise InputError("give one input: --bag, --left/--right, or --video")
+    if not (args.left_topic and args.right_topic):
+        raise InputError("--bag needs --left-topic and --right-topic (its image topics)")
+    if args.side_by_side or args.save_frames or args.fps:
+        raise InputError("--side-by-side, --save-frames and --fps apply to --video only")
+    if args.save_mono:
+        raise InputError("--save-mono applies to image pairs and --video; a bag run writes the stereo outputs")
+    extras = ExtraOptions(**{f.name: getattr(args, f.name) for f in fields(ExtraOptions)})
+    outputs = BagOutputOptions(out=args.out, out_bag=args.out_bag, out_prefix=args.out_prefix,
+                               out_points=args.out_points, color=not args.no_color, save_npy=args.save_npy,
+                               warm_start=args.warm_start,
+                               disp_range=tuple(args.disp_range) if args.disp_range else None,
+                               skip_existing=args.skip_existing, keep_going=args.skip_existing)
+    if args.out_bag and (args.save_npy or args.no_color):
+        raise InputError("--save-npy and --no-color apply to the files; --out-bag writes messages")
+    job = Job(args)
+    bag = StereoBag.open(args.bag, args.left_topic, args.right_topic, left_info_topic=args.left_info_topic,
+                         right_info_topic=args.right_info_topic, sync_tolerance=args.sync_tolerance)
+    selected = select_pairs(bag.pairs, args.start, args.end, args.every)
+    tol = f" within {args.sync_tolerance:g} s" if args.sync_tolerance else " (equal stamps)"
+    job.say(f"monsterpp: {bag.path}: {len(bag.pairs)} matched pair{'' if len(bag.pairs) == 1 else 's'}{tol} of "
+            f"{bag.frames_left} {bag.left_topic} and {bag.frames_right} {bag.right_topic} frames; unmatched: "
+            f"{bag.unmatched_left} left, {bag.unmatched_right} right; running {len(selected)}")
+    if not selected:
+        raise InputError(f"no pairs to run in {bag.path}: {len(bag.pairs)} matched"
+                         + ("" if bag.pairs else "; no stamps match: give --sync-tolerance SECONDS"))
+    if args.out_bag:
+        if args.skip_existing and os.path.exists(args.out_bag):
+            job.close()
+            job.say(f"monsterpp: {args.out_bag} is complete; nothing to do (--skip-existing)")
+            return 0
+        check_bag_target(args.out_bag, bag.kind)
+    mine = job.select(selected)
+    device = job.device(args.device)
+    model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
+    from tqdm import tqdm
+
+    with tqdm(total=len(mine), unit="pair", file=sys.stderr, disable=True if len(mine) <= 1 else None) as bar:
+        run = predict_bag(model, bag, mine, outputs=outputs, extras=extras, progress=lambda n: bar.update(1),
+                          iters=args.iters, max_disp=args.max_disp, device=device, precision=args.precision,
+                          max_memory=args.max_memory, strip_rows=args.strip_rows)
+    job.summary.done += run.summary.done
+    job.summary.skipped += run.summary.skipped
+    job.summary.failed += run.summary.failed
+    total = job.gather()
+    where = args.out_bag or args.out
+    if args.out_bag and not total.failed:
+        if job.env.is_main:
+            n = finish_out_bag(bag, selected, outputs)
+            plain = f"monsterpp: wrote {n} messages of {len(selected)} pairs to {args.out_bag}"
+        else:
+            plain = ""
+        job.group.barrier()
+    else:
+        plain = f"monsterpp: wrote {total.done} disparity map{'s' if total.done != 1 else ''} to {where}"
+    if run.disp_range is not None and not args.out_bag and not args.disp_range and not job.env.distributed:
+        lo, hi = run.disp_range
+        plain += f" (colour range {lo:.2f}..{hi:.2f} px, reuse it with --disp-range {lo:.2f} {hi:.2f})"
+    if not job.env.is_main and not total.failed:
+        job.close()
+        return 0
+    return job.finish("pair", plain, total)

@@ -1,0 +1,154 @@
+"""ROS messages as arrays: camera images (``sensor_msgs/Image``, ``CompressedImage``) and the stereo
+geometry of two ``sensor_msgs/CameraInfo`` (the conventions are in :mod:`monsterpp.data.bags`).
+
+The functions take the deserialised messages ``rosbags`` gives (attributes, not dicts) and need no ROS
+install; errors are :class:`~monsterpp.data.formats.FormatError` naming the topic and frame.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from typing import Any, Dict, Tuple
+
+import numpy as np
+
+from monsterpp.data.calib import StereoCalibration
+from monsterpp.data.formats import FormatError
+
+__all__ = ["IMAGE_ENCODINGS", "CameraInfo", "decode_image", "calibration_from_camera_info", "default_info_topic"]
+
+#: ``sensor_msgs/Image`` encodings read: channels and bytes per channel.
+IMAGE_ENCODINGS: Dict[str, Tuple[int, int]] = {"rgb8": (3, 1), "bgr8": (3, 1), "rgba8": (4, 1), "bgra8": (4, 1),
+                                               "mono8": (1, 1), "mono16": (1, 2)}
+
+
+# ------------------------------------------------------------------------------------------ decoding
+def decode_image(msg: Any, where: str) -> np.ndarray:
+    """A ``sensor_msgs/Image`` or ``CompressedImage`` message as uint8 RGB ``(H, W, 3)``; errors name
+    ``where`` (the topic and frame)."""
+    if hasattr(msg, "format") and not hasattr(msg, "encoding"):
+        return _decode_compressed(msg, where)
+    enc = str(msg.encoding).lower()
+    if enc not in IMAGE_ENCODINGS:
+        raise FormatError(f"{where}: unknown image encoding {msg.encoding!r}; read are "
+                          f"{', '.join(IMAGE_ENCODINGS)} and CompressedImage (jpeg, png)")
+    ch, size = IMAGE_ENCODINGS[enc]
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    data = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
+    if h <= 0 or w <= 0:
+        raise FormatError(f"{where}: empty image ({w}x{h})")
+    if step < w * ch * size or data.size < h * step:
+        raise FormatError(f"{where}: {data.size} bytes of data for a {w}x{h} {enc} image with step {step} "
+                          f"(needs {h * max(step, w * ch * size)}): the message is truncated")
+    rows = data[: h * step].reshape(h, step)[:, : w * ch * size]
+    if size == 2:
+        big = bool(getattr(msg, "is_bigendian", 0))
+        gray = (np.ascontiguousarray(rows).view(">u2" if big else "<u2").astype(np.uint32) >> 8).astype(np.uint8)
+        return np.repeat(gray.reshape(h, w, 1), 3, axis=2)
+    px = rows.reshape(h, w, ch)
+    if ch == 1:
+        return np.repeat(px, 3, axis=2)
+    if enc.startswith("bgr"):
+        px = px[:, :, 2::-1]
+    return np.array(px[:, :, :3], dtype=np.uint8, order="C", copy=True)  # writable, not the message's buffer
+
+
+def _decode_compressed(msg: Any, where: str) -> np.ndarray:
+    from PIL import Image, UnidentifiedImageError
+
+    fmt = str(msg.format).lower()
+    if "compresseddepth" in fmt:
+        raise FormatError(f"{where}: CompressedImage format {msg.format!r} is a compressed depth image, not a view")
+    try:
+        img = Image.open(io.BytesIO(np.asarray(msg.data, dtype=np.uint8).tobytes()))
+        img.load()
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as e:
+        raise FormatError(f"{where}: cannot decode the CompressedImage (format {msg.format!r}): {e}") from None
+    if img.format not in ("JPEG", "PNG"):
+        raise FormatError(f"{where}: CompressedImage holds {img.format}, read are jpeg and png")
+    if img.mode in ("I;16", "I;16B", "I;16L", "I"):
+        gray = (np.asarray(img).astype(np.uint32) >> 8).astype(np.uint8)
+        return np.repeat(gray[:, :, None], 3, axis=2)
+    return np.asarray(img.convert("RGB"), dtype=np.uint8).copy()
+
+
+# ------------------------------------------------------------------------------------------ calibration
+@dataclass(frozen=True)
+class CameraInfo:
+    """The fields of a ``sensor_msgs/CameraInfo`` used here (ROS 1 and ROS 2 spell them differently)."""
+
+    topic: str
+    frame_id: str
+    width: int
+    height: int
+    distortion_model: str
+    D: np.ndarray
+    K: np.ndarray
+    R: np.ndarray
+    P: np.ndarray
+
+    @classmethod
+    def from_message(cls, msg: Any, topic: str) -> "CameraInfo":
+        def arr(name: str, shape: Tuple[int, ...]) -> np.ndarray:
+            v = getattr(msg, name, None)
+            v = getattr(msg, name.upper(), None) if v is None else v
+            a = np.asarray(v if v is not None else [], dtype=np.float64).reshape(-1)
+            if shape and a.size != int(np.prod(shape)):
+                raise FormatError(f"camera_info on {topic}: {name.upper()} has {a.size} values, expected "
+                                  f"{int(np.prod(shape))}")
+            return a.reshape(shape) if shape else a
+
+        return cls(topic, str(msg.header.frame_id), int(msg.width), int(msg.height),
+                   str(msg.distortion_model), arr("d", ()), arr("k", (3, 3)), arr("r", (3, 3)), arr("p", (3, 4)))
+
+    @property
+    def rectified(self) -> bool:
+        """Whether the images are already rectified: no distortion and ``R`` the identity."""
+        return not np.any(self.D) and np.allclose(self.R, np.eye(3), atol=1e-9)
+
+
+def default_info_topic(image_topic: str) -> str:
+    """``NS/camera_info`` beside ``NS/image_raw`` (or ``NS/image_raw/compressed``)."""
+    t = image_topic.rstrip("/")
+    if t.endswith("/compressed"):
+        t = t[: -len("/compressed")]
+    ns = t.rsplit("/", 1)[0] if "/" in t else ""
+    return f"{ns}/camera_info"
+
+
+def calibration_from_camera_info(left: CameraInfo, right: CameraInfo) -> StereoCalibration:
+    """The pair's geometry from the two ``camera_info`` (module docstring): rectified, or the raw cameras
+    when the images are not rectified. Errors name the topic and frame."""
+    where = f"camera_info on {right.topic} (frame_id {right.frame_id or '-'})"
+    for info in (left, right):
+        if info.P[0, 0] <= 0 or info.P[1, 1] <= 0:
+            raise FormatError(f"camera_info on {info.topic} (frame_id {info.frame_id or '-'}) has no focal "
+                              "length in P (all zero: an uncalibrated camera)")
+    tx = float(right.P[0, 3])
+    if tx == 0.0:
+        raise FormatError(f"{where} has no baseline: the right camera's P has Tx = 0 (Tx = -fx B); give a "
+                          "calibration of the stereo pair (`calib` or `focal` and `baseline`)")
+    baseline = -tx / float(right.P[0, 0])
+    if baseline <= 0:
+        raise FormatError(f"{where}: P gives a negative baseline ({baseline:g} m); are the left and right "
+                          "topics swapped?")
+    src = f"camera_info {left.topic} + {right.topic}"
+    size = (left.width or None, left.height or None)
+    if (right.width, right.height) != (left.width, left.height):
+        raise FormatError(f"{where} is for {right.width}x{right.height} images, {left.topic} for "
+                          f"{left.width}x{left.height}; a stereo pair has views of one size")
+    if left.rectified and right.rectified:
+        k = np.array(left.P[:3, :3], dtype=np.float64)
+        doffs = float(right.P[0, 2] - left.P[0, 2])
+        return StereoCalibration(K=k, baseline=baseline, doffs=doffs, width=size[0], height=size[1],
+                                 kind="camera_info", source=src)
+    for info in (left, right):
+        if info.distortion_model not in ("plumb_bob", "rational_polynomial", ""):
+            raise FormatError(f"camera_info on {info.topic} (frame_id {info.frame_id or '-'}): distortion model "
+                              f"{info.distortion_model!r} cannot be rectified here (plumb_bob, rational_polynomial)")
+    r1, r2 = left.R, right.R
+    R = r2.T @ r1
+    T = -r2.T @ np.array([baseline, 0.0, 0.0])
+    return StereoCalibration(width=size[0], height=size[1], K1=left.K.copy(), D1=left.D.copy(), K2=right.K.copy(),
+                             D2=right.D.copy(), R=R, T=T, kind="camera_info", source=src)
