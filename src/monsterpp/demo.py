@@ -107,18 +107,20 @@ def load_demo_pair(files: Dict[str, Optional[str]]) -> Tuple[np.ndarray, np.ndar
 
 def run_demo(model: Any, files: Dict[str, Optional[str]], out: PathLike, *, weights: str = "default",
              iters: Optional[int] = None, max_disp: Optional[int] = None, device: Any = None,
-             precision: str = "fp32", pair: Optional[Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]] = None
-             ) -> DemoResult:
+             precision: str = "fp32", pair: Optional[Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]] = None,
+             runtime: Any = "torch") -> DemoResult:
     """Run ``model`` on ``files`` (:func:`demo_inputs`; ``pair``: their images if already read with
     :func:`load_demo_pair`) and write the demo's files into ``out``.
 
-    ``weights`` labels the prediction (its file name) and is recorded in ``metrics.json``."""
+    ``weights`` labels the prediction (its file name) and is recorded in ``metrics.json``; ``runtime``: what
+    runs the network (:func:`monsterpp.inference.predict`)."""
     from monsterpp.data.formats import atomic_write, write_image, write_kitti_disparity, write_pfm
     from monsterpp.inference import predict
     from monsterpp.viz import labelled_grid
 
     left, right, gt = pair if pair is not None else load_demo_pair(files)
-    disp = predict(model, left, right, iters=iters, max_disp=max_disp, device=device, precision=precision)
+    disp = predict(model, left, right, iters=iters, max_disp=max_disp, device=device, precision=precision,
+                   runtime=runtime)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_pfm(out / "disparity.pfm", disp)

@@ -7,30 +7,64 @@ float32 what would lose accuracy there: the softmaxes over disparity hypotheses 
 upsampling weights, the disparity regression, the monocular alignment fit, the sampling coordinates
 of the lookups and warps, and the disparity iterate itself (every residual is added to a float32
 state). The documentation's performance page ("Speed and precision") has the measured differences.
+
+``int8`` (:data:`ALL_PRECISIONS`) is post-training quantisation, which only an exported-graph runtime
+does (OpenVINO with NNCF, :mod:`monsterpp.runtimes`). Which runtime runs which precisions is declared
+in :data:`RUNTIMES`, the table of execution back-ends that :func:`monsterpp.inference.predict` picks
+its runner from (``runtime="torch"``, ``"onnxruntime"``, ``"openvino"``); :mod:`monsterpp.runtimes`
+fills it in when it is imported (``import monsterpp`` does). This module imports torch only inside
+the functions that need it, so that a deployment without torch can read these tables.
 """
 
 from __future__ import annotations
 
 import contextlib
 import warnings
-from typing import ContextManager, Tuple, Union
-
-import torch
-import torch.nn as nn
+from typing import TYPE_CHECKING, Any, ContextManager, Sequence, Tuple, Union
 
 from .errors import InputError
+from .registry import Registry
 
-__all__ = ["PRECISIONS", "check_precision", "autocast", "channels_last_", "bf16_is_native", "warn_if_emulated",
-           "SlowPrecisionWarning"]
+if TYPE_CHECKING:
+    import torch
+    import torch.nn as nn
 
+__all__ = ["PRECISIONS", "ALL_PRECISIONS", "RUNTIMES", "check_precision", "resolve_runtime", "autocast",
+           "channels_last_", "bf16_is_native", "warn_if_emulated", "SlowPrecisionWarning"]
+
+#: What eager PyTorch runs (``runtime="torch"``).
 PRECISIONS: Tuple[str, ...] = ("fp32", "bf16")
+#: Every precision some runtime runs: ``int8`` is OpenVINO's post-training quantisation.
+ALL_PRECISIONS: Tuple[str, ...] = ("fp32", "bf16", "int8")
+
+#: Execution back-ends by name: each entry is a factory of a runtime object (``name``, ``precisions``,
+#: ``runner(model, ...)``; :class:`monsterpp.runtimes.Runtime`), filled in by :mod:`monsterpp.runtimes`.
+RUNTIMES: Registry = Registry("runtime", normalize=lambda name: str(name).strip().lower())
 
 
-def check_precision(precision: str) -> str:
-    """Return ``precision`` if it is one of :data:`PRECISIONS`, else raise :class:`InputError` naming it."""
-    if not isinstance(precision, str) or precision not in PRECISIONS:
-        raise InputError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+def check_precision(precision: str, allowed: Sequence[str] = PRECISIONS, runtime: str = "torch") -> str:
+    """Return ``precision`` if it is one of ``allowed`` (default :data:`PRECISIONS`), else raise
+    :class:`InputError` naming it: a precision another runtime runs says which one does."""
+    if not isinstance(precision, str) or precision not in allowed:
+        if precision in ALL_PRECISIONS:
+            others = [n for n in RUNTIMES.names() if precision in getattr(RUNTIMES.get(n), "precisions", ())]
+            where = f" (`runtime` {' or '.join(others)})" if others else ""
+            raise InputError(f"`runtime` {runtime} does not run `precision` {precision}{where}; it runs "
+                             f"{', '.join(allowed)}")
+        raise InputError(f"precision must be one of {', '.join(allowed)}, got {precision!r}")
     return precision
+
+
+def resolve_runtime(runtime: Any) -> Any:
+    """The runtime object of ``runtime``: a name of :data:`RUNTIMES` (``"torch"``, ``"openvino"``, ...;
+    built with its defaults), or a runtime object passed as it is (``None``: ``"torch"``)."""
+    if runtime is None:
+        runtime = "torch"
+    if isinstance(runtime, str):
+        if runtime.strip().lower() == "torch" and "torch" not in RUNTIMES:
+            return None  # monsterpp.runtimes not imported: predict's own TorchRunner
+        return RUNTIMES.get(runtime)()
+    return runtime
 
 
 class SlowPrecisionWarning(UserWarning):
@@ -44,6 +78,8 @@ def bf16_is_native(device: Union[str, torch.device]) -> bool:
     384x1248 took 72 s in bf16 against 11.6 s in fp32 (``benchmarks/bench_speed.py --models rt``), and a
     training step of the default model's recipe about 160 s against 20-40 s. Devices this cannot tell
     about count as native (no warning rather than a false one)."""
+    import torch
+
     device = torch.device(device)
     if device.type == "cuda":
         return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
@@ -58,6 +94,8 @@ def bf16_is_native(device: Union[str, torch.device]) -> bool:
 def warn_if_emulated(device: Union[str, torch.device], precision: str) -> bool:
     """Warn (:class:`SlowPrecisionWarning`) when ``precision`` is ``"bf16"`` and ``device`` has no native
     bf16 (:func:`bf16_is_native`); returns whether it warned. The result is still correct, only slow."""
+    import torch
+
     if precision != "bf16" or bf16_is_native(device):
         return False
     device = torch.device(device)
@@ -73,6 +111,8 @@ def autocast(device: torch.device, precision: str) -> ContextManager:
     """The autocast region for ``precision`` on ``device`` (a no-op context for ``"fp32"``)."""
     if check_precision(precision) == "fp32":
         return contextlib.nullcontext()
+    import torch
+
     return torch.autocast(device.type, dtype=torch.bfloat16)
 
 
@@ -83,6 +123,9 @@ def channels_last_(model: nn.Module) -> nn.Module:
     kernels run several times faster on CPU; the layout propagates through the network from the
     first convolution on.
     """
+    import torch
+    import torch.nn as nn
+
     for m in model.modules():
         if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d)) and m.weight.dim() == 4:
             m.weight.data = m.weight.data.contiguous(memory_format=torch.channels_last)

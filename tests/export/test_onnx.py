@@ -51,3 +51,30 @@ def test_export_rejects_sizes_that_are_not_multiples_of_32(rt_checkpoint, tmp_pa
     assert rc == 2
     assert "monsterpp: error: export size must be positive multiples of 32, got 100x128" in capsys.readouterr().err
     assert not (tmp_path / "x.onnx").exists()
+
+
+class _TinyRidge(torch.nn.Module):
+    """A stand-in stereo model whose output is 0 / (0 + 1e-12): a least-squares ridge as small as the
+    monocular alignment's ``eps * eps``."""
+
+    config = type("Cfg", (), {"iters": 1, "max_disp": 8})()
+
+    def __init__(self):
+        super().__init__()
+        self.w = torch.nn.Parameter(torch.zeros(1))
+
+    def forward(self, left, right, iters=None, test_mode=True, max_disp=None):
+        zero = (left[:, :1] - right[:, :1]) * self.w
+        return zero / (zero * zero + 1e-12)
+
+
+def test_export_keeps_tiny_constants(tmp_path):
+    """onnxscript's no-op rewrites treat constants within 1e-8 of zero as zero (x + 1e-12 -> x), which
+    turned the alignment's empty fit into 0 / 0 = NaN; the export runs the optimisation without them."""
+    from monsterpp.export.onnx import export_onnx
+
+    path = export_onnx(_TinyRidge(), tmp_path / "ridge.onnx", 32, 32)
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    x = np.random.default_rng(0).random((1, 3, 32, 32), dtype=np.float32)
+    out = sess.run(["disparity"], {"left": x, "right": x})[0]
+    assert out.shape == (1, 1, 32, 32) and np.isfinite(out).all() and not out.any()

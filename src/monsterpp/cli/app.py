@@ -9,6 +9,7 @@ from typing import Any
 from monsterpp.errors import MonsterError
 
 from .common import WEIGHTS_ENV, Context
+from .runtime_options import add_runtime_arguments, runtime_device
 
 __all__ = ["add_parser", "run"]
 
@@ -24,13 +25,14 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from monsterpp.app import ModelCache, build_app
     from monsterpp.device import resolve_device
 
-    if args.weights and not os.path.isfile(args.weights):
-        raise FileNotFoundError(f"checkpoint not found: {args.weights}")
-    device = resolve_device(args.device)
+    if args.dynamic_shape:
+        raise ValueError("--dynamic-shape is not offered by the app (one graph per padded size)")
+    device = resolve_device(runtime_device(args))
     cache = ModelCache(device)
     if args.weights:
-        cache.get(args.weights)  # a checkpoint that does not fit is reported now, not on the first click
-    demo = build_app(args.weights, device=device, cache=cache)
+        # A file or a registered name; one that does not fit is reported now, not on the first click.
+        cache.get(args.weights)
+    demo = build_app(args.weights, device=device, cache=cache, runtime=args.runtime, threads=args.threads)
     demo.queue(default_concurrency_limit=1)  # one forward pass at a time: they share the model and the CPU
     _, url, _ = demo.launch(server_name=args.host, server_port=args.port, prevent_thread_lock=True,
                             ssr_mode=False, quiet=True, show_error=True)
@@ -49,8 +51,10 @@ def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "app", help="serve a browser app: upload a pair, see disparity and a 3-D point cloud",
         description="Start the Gradio web app on HOST:PORT (default 127.0.0.1:7860, this machine only).")
-    p.add_argument("--weights", metavar="W", help=f"checkpoint filled in at start (default: ${WEIGHTS_ENV})")
+    p.add_argument("--weights", metavar="W", help=f"checkpoint file or registered name (default, Mix_all_large, ...) "
+                                                  f"filled in at start (default: ${WEIGHTS_ENV})")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (0.0.0.0: every interface)")
     p.add_argument("--port", type=int, default=7860, help="port (default 7860)")
     p.add_argument("--device", default="auto", help="auto (default: cuda if available), cpu, cuda, cuda:N")
+    add_runtime_arguments(p)
     p.set_defaults(func=run)

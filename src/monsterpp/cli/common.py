@@ -55,12 +55,13 @@ def add_device_argument(p: argparse.ArgumentParser, default: str = "auto") -> No
 
 
 def add_precision_argument(p: argparse.ArgumentParser) -> None:
-    """``--precision {fp32,bf16}`` (predict, demo)."""
-    from monsterpp.precision import PRECISIONS
+    """``--precision {fp32,bf16,int8}`` (predict, demo, evaluate)."""
+    from monsterpp.precision import ALL_PRECISIONS
 
-    p.add_argument("--precision", choices=PRECISIONS, default="fp32",
+    p.add_argument("--precision", choices=ALL_PRECISIONS, default="fp32",
                    help="fp32 (default) or bf16: bfloat16 autocast with channels-last layouts, several times "
-                        "faster on CPUs with AMX, disparity within a fraction of a pixel of fp32")
+                        "faster on CPUs with AMX, disparity within a fraction of a pixel of fp32; int8: "
+                        "--runtime openvino only, post-training quantisation (docs: deployment)")
 
 
 def weights_label(weights: Optional[str]) -> str:
@@ -73,7 +74,7 @@ def load_weights(ctx: Context, weights: Optional[str], *, device: Any, max_disp:
     Errors name the file."""
     from monsterpp.weights import resolve_weights
 
-    path = str(resolve_weights(weights_label(weights)))
+    path = str(resolve_weights(weights_label(weights), kind="stereo"))
     try:
         return ctx.load_model(path, device=device, max_disp=max_disp)
     except CheckpointError as e:

@@ -9,6 +9,7 @@ from typing import Any
 from .argtypes import positive_int
 from .common import Context, add_device_argument, add_precision_argument, add_weights_argument, load_weights
 from .common import weights_label
+from .runtime_options import add_runtime_arguments, runtime_device, runtime_from_args
 
 __all__ = ["add_parser", "run"]
 
@@ -19,12 +20,13 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from monsterpp.device import resolve_device
 
     files = demo_inputs(args.left, args.right, args.gt)
-    device = resolve_device(args.device)
+    device = resolve_device(runtime_device(args))
     pair = load_demo_pair(files)
+    runtime = runtime_from_args(args)
     model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
     what = weights_label(args.weights)
     result = run_demo(model, files, args.out, weights=what, iters=args.iters, max_disp=args.max_disp,
-                      device=device, precision=args.precision, pair=pair)
+                      device=device, precision=args.precision, pair=pair, runtime=runtime)
     m = result.metrics
     if m is not None:
         h, w = result.size
@@ -50,4 +52,5 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--max-disp", type=positive_int, metavar="D", help="maximum disparity (default: the model's)")
     add_device_argument(p)
     add_precision_argument(p)
+    add_runtime_arguments(p)
     p.set_defaults(func=run)

@@ -3,6 +3,9 @@
 The exported graph takes ``left``, ``right`` float32 ``(B, 3, H, W)`` RGB in [0, 255] (H, W
 multiples of 32; pad as :class:`monsterpp.inference.InputPadder` does) and returns
 ``disparity`` ``(B, 1, H, W)``. Iterations and the disparity range are fixed at export time.
+Two options widen the interface: ``warm_start`` adds an ``init_disp`` ``(B, 1, H, W)`` input (the
+starting disparity, e.g. the previous video frame's), ``confidence`` a ``confidence`` ``(B, 1, H, W)``
+output (:mod:`monsterpp.models.confidence`; for models that declare ``supports_confidence``).
 
 Export works because the forward pass has no host synchronisation: the monocular alignment is
 tensor arithmetic, loops run over Python integers derived from shapes, and every op has an ONNX
@@ -26,14 +29,48 @@ from ..errors import InputError, MonsterError
 class _Exportable(nn.Module):
     """Freezes ``iters`` / ``max_disp`` and the test-mode return type for tracing."""
 
-    def __init__(self, model: nn.Module, iters: int, max_disp: int) -> None:
+    def __init__(self, model: nn.Module, iters: int, max_disp: int, confidence: bool = False) -> None:
         super().__init__()
         self.model = model
         self.iters = iters
         self.max_disp = max_disp
+        self.confidence = confidence
 
-    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
-        return self.model(left, right, iters=self.iters, test_mode=True, max_disp=self.max_disp)
+    def forward(self, left: torch.Tensor, right: torch.Tensor, init_disp: Optional[torch.Tensor] = None):
+        kw = {} if init_disp is None else {"init_disp": init_disp}
+        if self.confidence:
+            kw["return_confidence"] = True
+        return self.model(left, right, iters=self.iters, test_mode=True, max_disp=self.max_disp, **kw)
+
+
+def graph_names(confidence: bool = False, warm_start: bool = False):
+    """``(input names, output names)`` of a graph exported with these options."""
+    return (["left", "right"] + (["init_disp"] if warm_start else []),
+            ["disparity"] + (["confidence"] if confidence else []))
+
+
+def _optimize(model) -> None:
+    """onnxscript's optimisation of the exported graph (what ``torch.onnx.export(optimize=True)`` runs:
+    inlining, constant folding, its pattern rewrites, unused-node removal), less its no-op rules.
+
+    Those rules match constants within 1e-8 of 0 or 1 (``x + 1e-12`` becomes ``x``): that removed the
+    ``eps * eps`` ridge of the monocular alignment's normal equations
+    (:func:`monsterpp.mono.align_scale_shift`), so that an empty fit, which is 0 / 1e-12 = 0 in PyTorch,
+    became 0 / 0 = NaN in the graph (seen on RT-MonSter++ at 384x1248 with the parity weights). Without
+    the private rule tables of another onnxscript version, the full optimisation runs."""
+    from onnxscript import optimizer, rewriter
+
+    try:
+        no_op = set(rewriter._no_op.rules)
+        rules = [r for r in rewriter._DEFAULT_REWRITE_RULES if r not in no_op]
+    except (AttributeError, TypeError):  # another onnxscript: its own full optimisation
+        optimizer.optimize_ir(model)
+        return
+    optimizer.inline(model)
+    for _ in range(2):
+        optimizer.fold_constants(model)
+        rewriter.rewrite(model, pattern_rewrite_rules=rules)
+        optimizer.remove_unused_nodes(model)
 
 
 def _require(module: str):
@@ -54,11 +91,14 @@ def export_onnx(
     dynamic_shape: bool = False,
     batch_size: int = 1,
     opset: int = 18,
+    confidence: bool = False,
+    warm_start: bool = False,
 ) -> Path:
     """Export ``model`` to ONNX at ``height`` x ``width`` and write it atomically to ``path``.
 
-    ``dynamic_shape=True`` makes batch, height and width symbolic (height and width stay
-    multiples of 32; the example size must then be at least 64 x 64). Returns the path.
+    ``dynamic_shape=True`` makes height and width symbolic (multiples of 32; the example size must
+    then be at least 64 x 64). ``confidence``, ``warm_start``: the graph's extra output and input
+    (module docstring). Returns the path.
     """
     _require("onnx")
     _require("onnxscript")
@@ -67,11 +107,15 @@ def export_onnx(
     cfg = model.config
     iters = cfg.iters if iters is None else int(iters)
     max_disp = cfg.max_disp if max_disp is None else int(max_disp)
-    wrapper = _Exportable(model.eval(), iters, max_disp).eval()
+    if confidence and not getattr(model, "supports_confidence", False):
+        raise InputError(f"{type(model).__name__} does not compute a confidence; export it without `confidence`")
+    wrapper = _Exportable(model.eval(), iters, max_disp, confidence).eval()
     device = next(model.parameters()).device
     g = torch.Generator().manual_seed(0)
     left = (torch.rand(batch_size, 3, height, width, generator=g) * 255).to(device)
     right = torch.roll(left, shifts=-4, dims=-1)
+    example = (left, right) + ((torch.full((batch_size, 1, height, width), 4.0, device=device),) if warm_start else ())
+    input_names, output_names = graph_names(confidence, warm_start)
 
     kwargs: Dict = {}
     if dynamic_shape:
@@ -84,7 +128,7 @@ def export_onnx(
         hs = Dim("h32", min=2, max=256)
         ws = Dim("w32", min=2, max=256)
         spec = {2: 32 * hs, 3: 32 * ws}
-        kwargs["dynamic_shapes"] = (spec, spec)
+        kwargs["dynamic_shapes"] = (spec,) * len(example)
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -93,9 +137,10 @@ def export_onnx(
     try:
         with torch.inference_mode(False), torch.no_grad():
             program = torch.onnx.export(
-                wrapper, (left, right), dynamo=True, opset_version=opset, input_names=["left", "right"],
-                output_names=["disparity"], verbose=False, **kwargs,
+                wrapper, example, dynamo=True, opset_version=opset, input_names=input_names,
+                output_names=output_names, verbose=False, optimize=False, **kwargs,
             )
+        _optimize(program.model)
         # Weights inline when they fit a protobuf (< 2 GiB): a single self-contained file.
         program.save(tmp, external_data=False)
         os.replace(tmp, path)

@@ -19,13 +19,16 @@ class ModelPredictor(Predictor):
     :func:`monsterpp.inference.predict`: padding to a multiple of 32, centred and replicated).
 
     ``weights``: a file or a registered name (downloaded on first use). ``loader``: the function that
-    loads it (default :func:`monsterpp.load_model`; tests pass a fake)."""
+    loads it (default :func:`monsterpp.load_model`; tests pass a fake). ``precision``, ``runtime``: as in
+    :func:`monsterpp.inference.predict` (a runtime name or object; ``torch`` by default)."""
 
     def __init__(self, weights: str, device: Any = "cpu", iters: Optional[int] = None,
-                 max_disp: Optional[int] = None, *, loader: Optional[Callable[..., Any]] = None) -> None:
+                 max_disp: Optional[int] = None, *, loader: Optional[Callable[..., Any]] = None,
+                 precision: str = "fp32", runtime: Any = "torch") -> None:
         if loader is None:
             from monsterpp.models.factory import load_model as loader
         self.device, self.iters, self.max_disp = device, iters, max_disp
+        self.precision, self.runtime = precision, runtime
         self.model = loader(weights, device=device, max_disp=max_disp)
 
     @classmethod
@@ -34,12 +37,14 @@ class ModelPredictor(Predictor):
             raise InputError("`method` model needs `weights` PATH or a registered name such as default or "
                              "Mix_all_large (or use `method` sgbm, which needs none)")
         return cls(options["weights"], options.get("device") or "cpu", options.get("iters"),
-                   options.get("max_disp"), loader=options.get("loader"))
+                   options.get("max_disp"), loader=options.get("loader"), precision=options.get("precision") or "fp32",
+                   runtime=options.get("runtime") or "torch")
 
     def __call__(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         from monsterpp.inference import predict
 
-        return predict(self.model, left, right, iters=self.iters, max_disp=self.max_disp, device=self.device)
+        return predict(self.model, left, right, iters=self.iters, max_disp=self.max_disp, device=self.device,
+                       precision=self.precision, runtime=self.runtime)
 
 
 class SGBMPredictor(Predictor):

@@ -1,0 +1,162 @@
+"""Building cache entries: export the model to ONNX, convert it to OpenVINO IR, quantise it to int8.
+
+:func:`ensure_artefact` is the one entry point: it returns the entry (:class:`~monsterpp.runtimes.cache.CacheEntry`)
+holding the artefact a runtime needs at a precision, building what is missing or damaged first, under
+the entry's lock. The first build logs (``monsterpp`` logger) that it is exporting and how long that
+took; later calls find everything in place and log nothing.
+
+:func:`weights_id` is the weights' content hash of the cache key: the checkpoint file's sha256 when the
+file is known, else a hash of the model's state dict (names, dtypes, shapes and bytes), remembered per
+model until one of its tensors changes (PyTorch's in-place version counters).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import logging
+import shutil
+import time
+import warnings
+import weakref
+from typing import Iterator, Optional, Tuple
+
+import torch
+
+
+from .cache import CacheCorruptError, CacheEntry, CacheKey, cache_root, file_sha256_cached
+from .sessions import artefact_for, require
+
+__all__ = ["weights_id", "state_dict_sha256", "cache_key", "ensure_artefact"]
+
+log = logging.getLogger("monsterpp")
+
+#: Artefact -> those made from it (removed when it is rebuilt).
+_DERIVED = {"onnx": ("openvino", "openvino-int8", "openvino-blobs"), "openvino": ("openvino-int8", "openvino-blobs")}
+
+_STATE_HASHES: "weakref.WeakKeyDictionary[torch.nn.Module, Tuple[Tuple[int, ...], str]]" = weakref.WeakKeyDictionary()
+
+
+def state_dict_sha256(model: torch.nn.Module) -> str:
+    """sha256 over the model's state dict: every key, dtype, shape and the tensor bytes, in key order."""
+    h = hashlib.sha256()
+    for key, t in sorted(model.state_dict().items()):
+        t = t.detach().cpu().contiguous()
+        h.update(f"{key}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
+
+
+def weights_id(model: torch.nn.Module, weights_file: Optional[str] = None, cache_dir: Optional[str] = None) -> str:
+    """The content hash that keys the model's exports (module docstring)."""
+    if weights_file is not None:
+        return file_sha256_cached(weights_file, cache_dir)
+    tensors = list(model.state_dict().values())
+    stamp = tuple(v for t in tensors for v in (t.data_ptr(), t._version))
+    known = _STATE_HASHES.get(model)
+    if known is not None and known[0] == stamp:
+        return known[1]
+    digest = state_dict_sha256(model)
+    _STATE_HASHES[model] = (stamp, digest)
+    return digest
+
+
+def cache_key(model: torch.nn.Module, weights: str, shape: Optional[Tuple[int, int]], *, iters: Optional[int],
+              max_disp: Optional[int], confidence: bool = False, warm_start: bool = False, opset: int = 18
+              ) -> CacheKey:
+    """The key of ``model``'s graph for a padded ``shape`` (``None``: dynamic)."""
+    cfg = model.config
+    return CacheKey(weights=weights, variant=str(cfg.variant), encoder=str(cfg.encoder),
+                    iters=int(cfg.iters if iters is None else iters),
+                    max_disp=int(cfg.max_disp if max_disp is None else max_disp),
+                    shape=None if shape is None else (int(shape[0]), int(shape[1])), opset=int(opset),
+                    confidence=bool(confidence), warm_start=bool(warm_start))
+
+
+def _label(model: torch.nn.Module, key: CacheKey) -> str:
+    name = "RT-MonSter++" if key.variant == "rt" else "MonSter++"
+    return f"{name} ({key.describe()})"
+
+
+@contextlib.contextmanager
+def _quiet(*loggers: str) -> Iterator[None]:
+    """The exporter's and NNCF's own chatter (progress, optimisation passes, deprecations) off for a build:
+    the ``monsterpp`` lines say what happens."""
+    names = loggers or ("torch.onnx", "torch._dynamo", "torch.export", "onnxscript", "onnx_ir", "nncf")
+    levels = {n: logging.getLogger(n).level for n in names}
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for n in names:
+                logging.getLogger(n).setLevel(logging.ERROR)
+            yield
+    finally:
+        for n, level in levels.items():
+            logging.getLogger(n).setLevel(level)
+
+
+def _build_onnx(entry: CacheEntry, model: torch.nn.Module) -> None:
+    from monsterpp.export.onnx import export_onnx
+
+    key = entry.key
+    h, w = key.shape if key.shape is not None else (256, 512)  # the example size of a dynamic graph
+    t0 = time.perf_counter()
+    log.info("exporting %s to ONNX for the runtime cache (once; later runs reuse it) ...", _label(model, key))
+    with entry.building("onnx", exporter="torch.onnx (dynamo)", torch=torch.__version__) as tmp, _quiet():
+        with torch.inference_mode(False):
+            export_onnx(model, tmp / "model.onnx", h, w, iters=key.iters, max_disp=key.max_disp,
+                        dynamic_shape=key.shape is None, batch_size=key.batch, opset=key.opset,
+                        confidence=key.confidence, warm_start=key.warm_start)
+    log.info("exported in %.1f s into %s", time.perf_counter() - t0, entry.path)
+
+
+def _build_openvino(entry: CacheEntry) -> None:
+    ov = require("openvino", "openvino")
+    t0 = time.perf_counter()
+    src = entry.artefact("onnx") / "model.onnx"
+    with entry.building("openvino", openvino=ov.__version__) as tmp:
+        ov_model = ov.convert_model(str(src))
+        ov.save_model(ov_model, str(tmp / "model.xml"), compress_to_fp16=False)  # float32 weights, as exported
+    log.info("converted to OpenVINO IR in %.1f s", time.perf_counter() - t0)
+
+
+def _build_int8(entry: CacheEntry, model: torch.nn.Module, pairs: int) -> None:
+    from .quantize import quantize_entry
+
+    t0 = time.perf_counter()
+    log.info("quantising to int8 with NNCF on %d generated pairs (once; later runs reuse it) ...", pairs)
+    with _quiet():
+        quantize_entry(entry, pairs)
+    log.info("quantised in %.1f s", time.perf_counter() - t0)
+
+
+def ensure_artefact(model: torch.nn.Module, key: CacheKey, runtime: str, precision: str = "fp32",
+                    cache_dir: Optional[str] = None, calibration_pairs: int = 12) -> CacheEntry:
+    """The entry of ``key`` with the artefact ``runtime`` runs at ``precision`` (and those it is built
+    from) present and matching their manifests; builds or rebuilds what is not."""
+    entry = CacheEntry(cache_root(cache_dir), key)
+    needed = ["onnx"]
+    if runtime == "openvino":
+        needed.append("openvino")
+        if precision == "int8":
+            needed.append("openvino-int8")
+    with entry.lock():
+        if "openvino-int8" in needed and not entry.has("openvino-int8"):
+            require("nncf", "openvino (`precision` int8)")  # said before any export, not after it
+        for name in needed:
+            if entry.has(name):
+                try:
+                    entry.verify(name)
+                    continue
+                except CacheCorruptError as e:
+                    log.warning("%s; rebuilding it", e)
+            if name == "onnx":
+                _build_onnx(entry, model)
+            elif name == "openvino":
+                _build_openvino(entry)
+            else:
+                _build_int8(entry, model, calibration_pairs)
+            for derived in _DERIVED.get(name, ()):  # built from what was just rebuilt: stale now
+                shutil.rmtree(entry.artefact(derived), ignore_errors=True)
+    assert artefact_for(runtime, precision) in needed
+    return entry

@@ -1,0 +1,144 @@
+"""Opening a cache entry's graph in a runtime: an onnxruntime ``InferenceSession`` or an OpenVINO
+compiled model, behind one small interface (:class:`Session`).
+
+Numpy and the runtime's own package only (no torch): the torch-side runner
+(:mod:`monsterpp.runtimes.runner`) and the deployed runner (:mod:`monsterpp.runtimes.deployed`) both
+use it.
+
+OpenVINO is configured for one latency-bound request on ``threads`` CPU threads with an explicit
+inference precision: its CPU plugin otherwise picks bf16 by itself on CPUs with AMX, which would make
+``fp32`` silently another numeric. bf16 is asked for only with ``precision="bf16"``, and where the
+CPU has no native bf16 the same :class:`~monsterpp.precision.SlowPrecisionWarning` as eager PyTorch
+gives is raised. Compiled models are kept in the entry's ``openvino-blobs`` folder (OpenVINO's model
+cache), one per precision and thread count, so a second process starts without compiling again.
+"""
+
+from __future__ import annotations
+
+import importlib
+import shutil
+import warnings
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from monsterpp.errors import MonsterError
+
+from .cache import CacheEntry
+
+__all__ = ["Session", "open_session", "require", "openvino_bf16_is_native", "PACKAGES", "OPENVINO_CONFIG"]
+
+#: Runtime name -> the Python package it needs.
+PACKAGES = {"onnxruntime": "onnxruntime", "openvino": "openvino"}
+
+#: OpenVINO CPU settings besides threads and precision: one stream, latency.
+OPENVINO_CONFIG: Dict[str, Any] = {"PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": 1}
+
+
+def require(package: str, runtime: str, extra: str = "deploy") -> Any:
+    """Import ``package`` or raise one line saying what to install."""
+    try:
+        return importlib.import_module(package)
+    except ImportError:
+        raise MonsterError(f"`runtime` {runtime} needs the Python package '{package}', which is not installed: "
+                           f"pip install 'monsterpp[{extra}]'") from None
+
+
+class Session:
+    """A loaded graph: ``inputs``/``outputs`` (names), ``run({name: float32 array}) -> {name: array}``."""
+
+    def __init__(self, runtime: str, run, inputs: Sequence[str], outputs: Sequence[str], path: Path) -> None:
+        self.runtime, self._run, self.path = runtime, run, path
+        self.inputs, self.outputs = list(inputs), list(outputs)
+
+    def run(self, feeds: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
+        missing = [n for n in self.inputs if n not in feeds]
+        if missing:
+            raise MonsterError(f"the graph {self.path} takes {', '.join(self.inputs)}; missing {', '.join(missing)}")
+        return self._run({n: np.ascontiguousarray(feeds[n], dtype=np.float32) for n in self.inputs})
+
+
+def openvino_bf16_is_native(core: Any = None) -> bool:
+    """Whether OpenVINO's CPU plugin reports native bf16 (AVX-512 BF16 or AMX) on this machine."""
+    if core is None:
+        core = require("openvino", "openvino").Core()
+    try:
+        return "BF16" in core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+    except Exception:  # a plugin that cannot tell: no warning rather than a false one
+        return True
+
+
+def _warn_bf16(core: Any) -> None:
+    from monsterpp.precision import SlowPrecisionWarning
+
+    if not openvino_bf16_is_native(core):
+        warnings.warn("bf16 on cpu: this CPU has no native bfloat16 kernels (no AVX-512 BF16 / AMX), so bf16 runs "
+                      "far slower than fp32 here; use precision fp32 (CLI: --precision fp32)",
+                      SlowPrecisionWarning, stacklevel=4)
+
+
+def artefact_for(runtime: str, precision: str) -> str:
+    """The entry's artefact a runtime runs at a precision (``onnx``, ``openvino``, ``openvino-int8``)."""
+    if runtime == "onnxruntime":
+        return "onnx"
+    return "openvino-int8" if precision == "int8" else "openvino"
+
+
+def open_session(entry: CacheEntry, runtime: str, precision: str = "fp32", threads: Optional[int] = None) -> Session:
+    """Open ``entry``'s graph for ``runtime`` at ``precision`` (after checking it against its manifest:
+    :class:`~monsterpp.runtimes.cache.CacheCorruptError` when it does not match). ``threads``: CPU
+    threads (``None``: the runtime's default, every core)."""
+    name = artefact_for(runtime, precision)
+    manifest = entry.verify(name)
+    folder = entry.artefact(name)
+    if runtime == "onnxruntime":
+        ort = require("onnxruntime", runtime, extra="export")
+        opts = ort.SessionOptions()
+        if threads:
+            opts.intra_op_num_threads = int(threads)
+            opts.inter_op_num_threads = 1
+        path = folder / "model.onnx"
+        try:
+            sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        except Exception as e:  # onnxruntime raises its own exception types
+            raise MonsterError(f"onnxruntime cannot load {path}: {str(e).splitlines()[0]}") from None
+        outputs = [o.name for o in sess.get_outputs()]
+        return Session(runtime, lambda feeds: dict(zip(outputs, sess.run(outputs, feeds))),
+                       [i.name for i in sess.get_inputs()], outputs, path)
+    if runtime != "openvino":
+        raise MonsterError(f"no graph session for `runtime` {runtime}")
+    ov = require("openvino", runtime)
+    core = ov.Core()
+    # One compiled-model cache per precision and thread count: OpenVINO 2026.5 keys its cache on the model
+    # alone, and an fp32 blob loaded under the bf16 hint returns NaN everywhere.
+    blobs = entry.path / "openvino-blobs" / f"{precision}-t{threads or 0}"
+    core.set_property({"CACHE_DIR": str(blobs)})
+    if precision == "bf16":
+        _warn_bf16(core)
+    config: Dict[str, Any] = dict(OPENVINO_CONFIG, INFERENCE_PRECISION_HINT="bf16" if precision == "bf16" else "f32")
+    config.update(manifest.get("openvino_config", {}))
+    if threads:
+        config["INFERENCE_NUM_THREADS"] = int(threads)
+    path = folder / "model.xml"
+    try:
+        compiled = core.compile_model(str(path), "CPU", config)
+    except Exception:  # OpenVINO raises RuntimeError subclasses of its own
+        # A damaged compiled blob (the IR itself was checked against its manifest): compile afresh.
+        shutil.rmtree(blobs, ignore_errors=True)
+        try:
+            compiled = core.compile_model(str(path), "CPU", config)
+        except Exception as e:
+            raise MonsterError(f"OpenVINO cannot compile {path}: {str(e).splitlines()[0]}") from None
+    request = compiled.create_infer_request()
+    outputs = [o.get_any_name() for o in compiled.outputs]
+
+    def run(feeds: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
+        res = request.infer(feeds)
+        return {n: np.array(res[compiled.output(n)], copy=True) for n in outputs}
+
+    return Session(runtime, run, [i.get_any_name() for i in compiled.inputs], outputs, path)
+
+
+def input_names(confidence: bool, warm_start: bool) -> List[str]:
+    return ["left", "right"] + (["init_disp"] if warm_start else [])
