@@ -74,11 +74,15 @@ nav:
   - Python API: python-api.md
   - Outputs: outputs.md
   - Video: video.md
+  - ROS bags: ros-bags.md
+  - Many machines: many-machines.md
   - Browser app: app.md
   - Multi-view stereo: mvs.md
+  - Monocular priors and ablation: priors.md
   - Training: training.md
   - Datasets and evaluation: evaluation.md
   - Performance: performance.md
+  - Deployment: deployment.md
   - Fidelity to the official code: fidelity.md
   - Development: development.md
   - Reference:
@@ -87,11 +91,16 @@ nav:
       - API:
           - monsterpp.models.factory: reference/api/factory.md
           - monsterpp.checkpoints: reference/api/checkpoints.md
+          - monsterpp.mono.priors: reference/api/priors.md
           - monsterpp.inference: reference/api/inference.md
           - monsterpp.registry: reference/api/registry.md
+          - monsterpp.methods: reference/api/methods.md
+          - monsterpp.data.inputs, pairs: reference/api/inputs.md
           - monsterpp.config: reference/api/config.md
           - monsterpp.errors: reference/api/errors.md
           - monsterpp.video: reference/api/video.md
           - monsterpp.eval.evaluate: reference/api/evaluate.md
           - monsterpp.train.trainer: reference/api/trainer.md
           - monsterpp.export.onnx: reference/api/onnx.md
+          - monsterpp.runtimes: reference/api/runtimes.md
+          - monsterpp.bags, shards: reference/api/bags.md

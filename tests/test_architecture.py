@@ -20,8 +20,9 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "monsterpp"
 LAYERS: List[Tuple[str, ...]] = [
     ("cli",),
     ("app", "__init__"),        # __init__: the package's facade (monsterpp.load_model, ...)
-    ("train", "eval", "mvs", "export", "methods", "video", "pairs", "demo", "camera", "testing", "runtimes"),
-    ("inference", "tiling", "precision", "hostmem"),
+    ("train", "eval", "mvs", "export", "methods", "video", "pairs", "demo", "camera", "testing", "runtimes",
+     "bags", "shards"),
+    ("inference", "results", "tiling", "precision", "hostmem"),
     ("models",),
     ("checkpoints", "weights"),
     ("mono", "volume", "refine", "layers"),

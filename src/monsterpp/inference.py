@@ -27,7 +27,8 @@ import torch.nn.functional as F
 from monsterpp.data.formats import read_image
 from monsterpp import tiling
 from monsterpp.errors import InputError
-from monsterpp.precision import autocast, channels_last_, check_precision, warn_if_emulated
+from monsterpp.precision import autocast, channels_last_, check_precision, resolve_runtime, warn_if_emulated
+from monsterpp.results import MonoRunner, StereoResult
 
 __all__ = ["InputPadder", "predict", "PreparedPair", "prepare_pair", "TorchRunner", "run_network", "finish_outputs",
            "disparity_to_depth", "disparity_to_pointcloud"]
@@ -113,6 +114,27 @@ def _to_batch(image: ImageInput, name: str) -> Tuple[torch.Tensor, bool]:
     raise InputError(f"{name} image must be a path, a numpy array or a torch tensor, got {type(image).__name__}")
 
 
+def _check_call(model: torch.nn.Module, runtime: Any, precision: str, device: Any, mono: bool, confidence: bool,
+                iters: Optional[int], max_disp: Optional[int]) -> Tuple[Any, str, bool]:
+    """:func:`predict`'s options checked against the model and the runtime: ``(runtime or None for this
+    module's own TorchRunner, precision, confidence)``; what does not fit raises one line."""
+    rt = resolve_runtime(runtime)
+    precision = check_precision(precision, *(() if rt is None else (rt.precisions, rt.name)))
+    if rt is not None and rt.exported:
+        rt.check_device(device)
+        if mono and not rt.supports_mono_output:
+            raise InputError(f"`runtime` {rt.name} does not export the monocular branch's maps; they need "
+                             "`runtime` torch")
+    if confidence and not getattr(model, "supports_confidence", False):
+        raise InputError(f"{type(model).__name__} does not compute a confidence (it does not declare "
+                         "supports_confidence); use a MonSter++ or RT-MonSter++ model")
+    if iters is not None and int(iters) < 1:
+        raise InputError(f"iters must be at least 1, got {iters}")
+    if max_disp is not None and int(max_disp) < 1:
+        raise InputError(f"max_disp must be at least 1, got {max_disp}")
+    return rt, precision, confidence
+
+
 def predict(
     model: torch.nn.Module,
     left: ImageInput,
@@ -128,7 +150,9 @@ def predict(
     max_memory: Optional[Union[int, str]] = None,
     strip_rows: Optional[int] = None,
     strip_overlap: Optional[int] = None,
-) -> Union[np.ndarray, Tuple[np.ndarray, np.ndarray]]:
+    runtime: Any = "torch",
+    mono: bool = False,
+) -> Union[np.ndarray, StereoResult]:
     """Estimate left-view disparity for a rectified stereo pair.
 
     Args:
@@ -160,30 +184,42 @@ def predict(
         strip_rows, strip_overlap: run in row strips of exactly ``strip_rows`` rows (a multiple of 32,
             of the padded image) sharing ``strip_overlap`` rows (default 64, at most half a strip), blended
             linearly; ``strip_rows`` overrides ``max_memory``.
+        runtime: what runs the network: ``"torch"`` (default, the model's forward), ``"onnxruntime"`` or
+            ``"openvino"`` (the model's exported graph, cached under ``$MONSTERPP_CACHE``; CPU), by name
+            (:data:`monsterpp.precision.RUNTIMES`) or as a configured object
+            (:mod:`monsterpp.runtimes`: threads, weights file, dynamic shape). ``precision="int8"`` is
+            OpenVINO's; a runtime refuses what it does not support in one line.
+        mono: also return the monocular branch's maps of the left view: the prior's relative inverse
+            depth and that map globally aligned to the disparity (:mod:`monsterpp.results`; in row strips
+            the maps are aligned per strip). Needs a model with a monocular prior.
 
     Returns:
         float32 disparity in pixels: ``(H, W)`` for unbatched inputs, ``(B, H, W)`` for ``(B, 3, H, W)`` tensors;
-        with ``confidence`` (or ``lr_check``) a pair ``(disparity, confidence)`` of that shape, confidence in [0, 1].
+        with ``confidence`` (or ``lr_check``) or ``mono`` a :class:`~monsterpp.results.StereoResult` with fields
+        ``disparity``, ``confidence`` (in [0, 1]), ``mono`` and ``mono_disparity`` of that shape (``None``
+        where not asked for), which is also the pair ``(disparity, confidence)``.
     """
-    precision = check_precision(precision)
-    confidence = confidence or lr_check
-    if confidence and not getattr(model, "supports_confidence", False):
-        raise InputError(f"{type(model).__name__} does not compute a confidence (it does not declare "
-                         "supports_confidence); use a MonSter++ or RT-MonSter++ model")
-    if iters is not None and int(iters) < 1:
-        raise InputError(f"iters must be at least 1, got {iters}")
-    if max_disp is not None and int(max_disp) < 1:
-        raise InputError(f"max_disp must be at least 1, got {max_disp}")
-    pair = prepare_pair(model, left, right, device=device, init_disp=init_disp, precision=precision)
+    rt, precision, confidence = _check_call(model, runtime, precision, device, mono, confidence or lr_check,
+                                            iters, max_disp)
+    exported = rt is not None and rt.exported
+    eager_precision = "fp32" if exported else precision  # a graph runtime applies its precision itself
+    pair = prepare_pair(model, left, right, device=device, init_disp=init_disp, precision=eager_precision)
     rows, overlap = tiling.resolve_strips(model, pair.left.shape, max_memory, strip_rows, strip_overlap)
     if max_memory is not None:
         from monsterpp.hostmem import limit_heap_retention
 
         limit_heap_retention()  # a memory budget asked for: freed maps go back to the OS at once
-    runner = TorchRunner(model, iters=iters, max_disp=max_disp, confidence=confidence, lr_check=lr_check)
-    with _eval_mode(model), torch.inference_mode(), autocast(pair.device, precision):
+    call = dict(iters=iters, max_disp=max_disp, confidence=confidence, lr_check=lr_check)
+    runner = TorchRunner(model, **call) if rt is None else rt.runner(model, precision=precision, **call)
+    if mono:
+        runner = MonoRunner(runner, model)
+    with _eval_mode(model), torch.inference_mode(), autocast(pair.device, eager_precision):
         out, conf = run_network(runner, pair, rows, overlap)
-    return finish_outputs(pair, out, conf)
+    if not mono:
+        return finish_outputs(pair, out, conf, as_result=confidence)
+    strips = rows is not None and len(tiling.plan_strips(pair.left.shape[-2], rows, overlap)) > 1
+    out, mono_disp, mono_depth = MonoRunner.split(out, strips)
+    return finish_outputs(pair, out, conf, mono=(mono_depth, mono_disp))
 
 
 # ------------------------------------------------------------------------------ the pipeline's steps
@@ -270,19 +306,29 @@ def run_network(runner: Callable[..., Tuple[torch.Tensor, Optional[torch.Tensor]
     return tiling.predict_in_strips(runner, pair.left, pair.right, rows, overlap, pair.init_disp)
 
 
-def finish_outputs(pair: PreparedPair, out: Any, conf: Any) -> Union[np.ndarray, Tuple[np.ndarray, np.ndarray]]:
+def finish_outputs(pair: PreparedPair, out: Any, conf: Any, *, mono: Optional[Tuple[torch.Tensor, torch.Tensor]] = None,
+                   as_result: bool = True) -> Union[np.ndarray, StereoResult]:
     """Step 3 of :func:`predict`: check what the network returned, crop the padding, float32 numpy
-    ``(H, W)`` (or ``(B, H, W)`` for a batch), with the confidence when there is one."""
+    ``(H, W)`` (or ``(B, H, W)`` for a batch). With a confidence or ``mono`` maps (``(mono, mono_disparity)``,
+    each ``(B, 1, H', W')``), a :class:`~monsterpp.results.StereoResult` (unless ``as_result`` is False: then
+    the pair ``(disparity, confidence)`` or the disparity alone)."""
     expected = (pair.left.shape[0], 1) + pair.padder.padded_shape
     for what, t in (("disparity", out), ("confidence", conf)):
         if (t is not None or what == "disparity") and (not isinstance(t, torch.Tensor) or tuple(t.shape) != expected):
             got = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__
             raise InputError(f"the model returned {got}, expected {what} of shape {expected} (B, 1, H, W)")
-    disp = pair.padder.unpad(out)[:, 0].float().cpu().numpy()
-    if conf is None:
-        return disp if pair.batched else disp[0]
-    c = pair.padder.unpad(conf)[:, 0].float().cpu().numpy()
-    return (disp, c) if pair.batched else (disp[0], c[0])
+
+    def crop(t: Optional[torch.Tensor]) -> Optional[np.ndarray]:
+        if t is None:
+            return None
+        a = pair.padder.unpad(t)[:, 0].float().cpu().numpy()
+        return a if pair.batched else a[0]
+
+    disp, c = crop(out), crop(conf)
+    if mono is None and (conf is None or not as_result):
+        return disp if conf is None else (disp, c)
+    m, md = (None, None) if mono is None else (crop(mono[0]), crop(mono[1]))
+    return StereoResult(disp, c, m, md)
 
 
 @contextlib.contextmanager

@@ -10,6 +10,7 @@ Sources and the video writer are :mod:`monsterpp.data.video` (PyAV, imported on 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from dataclasses import dataclass
@@ -46,29 +47,34 @@ def fixed_disparity_range(disp: np.ndarray, percentiles: Tuple[float, float] = (
 def iter_disparities(model: Any, source: Union[StereoSource, Sequence[Tuple[Frame, Frame]]], *,
                      iters: Optional[int] = None, max_disp: Optional[int] = None, device: Any = None,
                      warm_start: bool = False, precision: str = "fp32",
-                     max_memory: Optional[Union[int, str]] = None) -> Iterator[np.ndarray]:
+                     max_memory: Optional[Union[int, str]] = None, runtime: Any = "torch",
+                     mono: bool = False) -> Iterator[Any]:
     """Disparity ``(H, W)`` float32 of every frame pair, in order. With ``warm_start`` each frame's
     iterations start from the previous frame's result (``predict(init_disp=...)``) instead of the
     cost volume's regression: fewer iterations reach the same error on smooth motion, and the
     estimate flickers less. A scene cut is then corrected by the iterations alone, so start a new
-    run at cuts. ``precision``, ``max_memory``: as in :func:`monsterpp.inference.predict`."""
+    run at cuts. ``precision``, ``max_memory``, ``runtime``, ``mono``: as in
+    :func:`monsterpp.inference.predict`; with ``mono`` each item is a :class:`~monsterpp.results.StereoResult`
+    (each frame's monocular map aligned to that frame's disparity)."""
     from monsterpp.inference import predict
 
     prev: Optional[np.ndarray] = None
     for i, (left, right) in enumerate(source):
         try:
-            disp = predict(model, left, right, iters=iters, max_disp=max_disp, device=device,
-                           init_disp=prev if warm_start else None, precision=precision, max_memory=max_memory)
+            out = predict(model, left, right, iters=iters, max_disp=max_disp, device=device,
+                          init_disp=prev if warm_start else None, precision=precision, max_memory=max_memory,
+                          runtime=runtime, mono=mono)
         except InputError as e:
             raise InputError(f"frame {i}: {e}") from e
-        prev = disp
-        yield disp
+        prev = out.disparity if mono else out
+        yield out
 
 
 @dataclass
 class VideoResult:
     """What :func:`predict_video` wrote: ``frames`` frames to ``path`` at ``fps``, coloured over
-    ``disp_range`` (pixels), PFMs in ``frames_dir`` (or None), ``seconds`` spent decoding and estimating."""
+    ``disp_range`` (pixels), PFMs in ``frames_dir`` (or None), ``seconds`` spent decoding and estimating;
+    ``mono_path``: the monocular video (``mono``), or None."""
 
     path: str
     frames: int
@@ -76,6 +82,7 @@ class VideoResult:
     disp_range: Tuple[float, float]
     frames_dir: Optional[str]
     seconds: float
+    mono_path: Optional[str] = None
 
 
 def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters: Optional[int] = None,
@@ -83,7 +90,8 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
                   disp_range: Optional[Tuple[float, float]] = None, frames_dir: Optional[PathLike] = None,
                   fps: Optional[float] = None, codec: str = "h264",
                   progress: Optional[Callable[[int], None]] = None, precision: str = "fp32",
-                  max_memory: Optional[Union[int, str]] = None) -> VideoResult:
+                  max_memory: Optional[Union[int, str]] = None, runtime: Any = "torch",
+                  mono_path: Optional[PathLike] = None) -> VideoResult:
     """Run ``model`` on every frame pair of ``source`` and write the disparity as a Turbo-coloured video.
 
     ``disp_range=(lo, hi)`` fixes the colour scale (pixels); by default it is taken from the first frame
@@ -91,7 +99,10 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
     throughout and do not pulse with the content. ``frames_dir``: also write ``000000.pfm``, ... there.
     ``fps``: output rate (default: the source's, or :data:`DEFAULT_FPS` for image sequences).
     ``precision``: ``"fp32"`` or ``"bf16"``; ``max_memory``: a budget for each frame's forward pass (both
-    as in :func:`monsterpp.inference.predict`).
+    as in :func:`monsterpp.inference.predict`); ``runtime``: what runs the network (the same).
+    ``mono_path``: also write the monocular branch's disparity (each frame's map aligned to its stereo
+    disparity, :mod:`monsterpp.results`) as a second video in the same colours, and with ``frames_dir``
+    ``000000_mono.pfm`` (relative inverse depth) and ``000000_mono_disp.pfm`` there.
     """
     from monsterpp.viz import colorize_disparity
 
@@ -108,22 +119,32 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
         os.makedirs(frames_dir, exist_ok=True)
     seconds = 0.0
     count = 0
-    with VideoWriter(out_path, rate, codec=codec) as writer:
+    with contextlib.ExitStack() as stack:
+        writer = stack.enter_context(VideoWriter(out_path, rate, codec=codec))
+        mono_writer = None if mono_path is None else stack.enter_context(VideoWriter(os.fspath(mono_path), rate,
+                                                                                     codec=codec))
         it = iter_disparities(model, source, iters=iters, max_disp=max_disp, device=device, warm_start=warm_start,
-                              precision=precision, max_memory=max_memory)
+                              precision=precision, max_memory=max_memory, runtime=runtime, mono=mono_path is not None)
         while True:
             t0 = time.perf_counter()
-            disp = next(it, None)
+            out = next(it, None)
             seconds += time.perf_counter() - t0
-            if disp is None:
+            if out is None:
                 break
+            disp = out.disparity if mono_writer is not None else out
             if disp_range is None:
                 disp_range = fixed_disparity_range(disp)
             writer.write(colorize_disparity(disp, min_disp=disp_range[0], max_disp=disp_range[1]))
+            if mono_writer is not None:
+                mono_writer.write(colorize_disparity(out.mono_disparity, min_disp=disp_range[0], max_disp=disp_range[1]))
             if frames_dir is not None:
+                if mono_writer is not None:
+                    write_pfm(os.path.join(frames_dir, f"{count:06d}_mono.pfm"), out.mono)
+                    write_pfm(os.path.join(frames_dir, f"{count:06d}_mono_disp.pfm"), out.mono_disparity)
                 write_pfm(os.path.join(frames_dir, f"{count:06d}.pfm"), disp)
             count += 1
             if progress is not None:
                 progress(count)
     assert disp_range is not None
-    return VideoResult(out_path, count, rate, disp_range, frames_dir, seconds)
+    return VideoResult(out_path, count, rate, disp_range, frames_dir, seconds,
+                       None if mono_path is None else os.fspath(mono_path))

@@ -78,6 +78,10 @@ def test_sceneflow_and_max_samples(tmp_path, capsys):
     r = json.loads(out.read_text())
     assert r["n_samples"] == 2 and r["metrics"]["epe"] == pytest.approx(2.0)
     assert r["metrics"]["bad1"] == 100.0 and r["metrics"]["bad3"] == 0.0
+    # The ablation table's columns: EPE, >1px and the run time per pair.
+    lines = dict(ln.split(None, 1) for ln in text.splitlines() if ln.split()[:1] in (["epe"], ["bad1"], ["s/pair"]))
+    assert float(lines["epe"]) == pytest.approx(2.0) and float(lines["bad1"]) == 100.0
+    assert float(lines["s/pair"]) == pytest.approx(r["runtime_s"], abs=1e-4) and r["runtime_s"] > 0
 
 
 def test_sgbm_cli_subprocess_matches_in_process(tmp_path):

@@ -20,7 +20,7 @@ from typing import Any, Callable, List, Optional, Tuple
 
 import numpy as np
 
-from monsterpp.errors import InputError
+from monsterpp.errors import InputError, MonsterError
 
 __all__ = ["AppResult", "ModelCache", "estimate", "build_app", "sample_pair", "SAMPLE_DIR", "MAX_VIEW_POINTS"]
 
@@ -38,10 +38,13 @@ def sample_pair() -> Optional[Tuple[str, str]]:
 
 
 class ModelCache:
-    """Loads each weights spec once (a path, or a name ``load_model`` knows) and keeps the latest model.
+    """Loads each weights spec once (a path, or a registered name such as ``default``) and keeps the
+    latest model.
 
-    ``loader(spec, device)`` defaults to :func:`monsterpp.models.factory.load_model`; one model at a time
-    is kept, since two large models would not fit where one barely does.
+    ``loader(spec, device)`` defaults to :func:`monsterpp.models.factory.load_model` of the resolved file
+    (:func:`monsterpp.weights.resolve_weights`), whose path is then :attr:`weights_file` (it keys the
+    graph runtimes' cache); one model at a time is kept, since two large models would not fit where one
+    barely does.
     """
 
     def __init__(self, device: Any = "cpu", loader: Optional[Callable[[str, Any], Any]] = None) -> None:
@@ -50,6 +53,7 @@ class ModelCache:
         self._key: Optional[str] = None
         self._model: Any = None
         self._lock = threading.Lock()
+        self.weights_file: Optional[str] = None
 
     def get(self, spec: str) -> Any:
         spec = (spec or "").strip()
@@ -58,22 +62,25 @@ class ModelCache:
                              "or set MONSTERPP_WEIGHTS before starting the app")
         with self._lock:
             if spec != self._key:
+                path = None
                 if self._loader is not None:
                     model = self._loader(spec, self.device)
                 else:
                     from monsterpp.models.factory import load_model
+                    from monsterpp.weights import resolve_weights
 
-                    if not os.path.exists(spec):
-                        raise FileNotFoundError(f"checkpoint not found: {spec}")
-                    model = load_model(spec, device=self.device)
-                self._key, self._model = spec, model
+                    path = str(resolve_weights(spec))  # a file, or a registered name (monsterpp weights list)
+                    model = load_model(path, device=self.device)
+                self._key, self._model, self.weights_file = spec, model, path
             return self._model
 
 
 @dataclass
 class AppResult:
     """What one run produced: the colour disparity (uint8 ``(H, W, 3)``), the disparity itself (float32
-    ``(H, W)``), the confidence shown as an image (or None), the viewer's GLB, every downloadable file."""
+    ``(H, W)``), the confidence shown as an image (or None), the viewer's GLB, every downloadable file,
+    and the monocular branch's disparity (aligned to the stereo one, :mod:`monsterpp.results`) in the
+    disparity's colours (or None for a model without a monocular branch)."""
 
     color: np.ndarray
     disparity: np.ndarray
@@ -81,6 +88,7 @@ class AppResult:
     glb: Optional[str]
     files: List[str] = field(default_factory=list)
     summary: str = ""
+    mono_image: Optional[np.ndarray] = None
 
 
 def _as_rgb(image: Any, name: str) -> np.ndarray:
@@ -101,13 +109,14 @@ def _as_rgb(image: Any, name: str) -> np.ndarray:
 
 
 def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, focal_px: float = 0.0,
-             baseline: float = 1.0, out_dir: Optional[str] = None) -> AppResult:
+             baseline: float = 1.0, out_dir: Optional[str] = None, runtime: Any = "torch") -> AppResult:
     """Run ``model`` on a pair and write everything the app offers into ``out_dir`` (a new temporary
     folder by default).
 
     ``focal_px`` (0: the image width, a ~53 degree field of view) and ``baseline`` (its unit is the
     cloud's) only scale the point cloud; without a calibration the cloud's shape is right up to scale.
     Pixels with less than 1 px of disparity (farther than ``focal_px * baseline``) are left out of it.
+    ``runtime``: what runs the network (:func:`monsterpp.inference.predict`).
     """
     from monsterpp.data.formats import write_image, write_kitti_disparity, write_pfm
     from monsterpp.data.pointclouds import write_glb, write_ply
@@ -119,11 +128,13 @@ def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, 
         raise InputError(f"the views differ in size: left is {lrgb.shape[0]}x{lrgb.shape[1]}, right is "
                          f"{rrgb.shape[0]}x{rrgb.shape[1]} (HxW); a rectified pair has views of one size")
     iters = int(iters) if iters else None
-    confidence = None
-    if getattr(model, "supports_confidence", False):
-        disp, confidence = predict(model, lrgb, rrgb, iters=iters, confidence=True)
-    else:
-        disp = predict(model, lrgb, rrgb, iters=iters)
+    from monsterpp.precision import resolve_runtime
+
+    # A graph runtime does not export the monocular maps (monsterpp.runtimes): they come with torch only.
+    with_mono = getattr(model, "mono", None) is not None and not getattr(resolve_runtime(runtime), "exported", False)
+    result = predict(model, lrgb, rrgb, iters=iters, confidence=getattr(model, "supports_confidence", False),
+                     mono=with_mono, runtime=runtime)
+    disp, confidence = (result.disparity, result.confidence) if isinstance(result, tuple) else (result, None)
     disp = np.asarray(disp, dtype=np.float32)
 
     out_dir = out_dir or tempfile.mkdtemp(prefix="monsterpp_app_")
@@ -134,6 +145,15 @@ def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, 
     write_kitti_disparity(path("disparity.png"), disp)
     write_image(path("disparity_color.png"), color)
     files = [path("disparity.pfm"), path("disparity.png"), path("disparity_color.png")]
+
+    mono_img = None
+    if with_mono:
+        from monsterpp.camera.outputs import mono_color, write_mono
+
+        names = ("mono.pfm", "mono_disparity.pfm", "mono_color.png")
+        write_mono(out_dir + os.sep, result, names)
+        mono_img = mono_color(result)
+        files += [path(n) for n in names]
 
     conf_img = None
     if confidence is not None:
@@ -161,13 +181,18 @@ def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, 
         files += [path("pointcloud.ply"), glb]
     summary = (f"{w}x{h} pair, disparity {np.nanmin(disp):.2f} to {np.nanmax(disp):.2f} px; "
                f"{len(points)} points (focal {f:g} px, baseline {float(baseline):g})")
-    return AppResult(color, disp, conf_img, glb, files, summary)
+    return AppResult(color, disp, conf_img, glb, files, summary, mono_img)
 
 
-def build_app(weights: Optional[str] = None, *, device: Any = "cpu", cache: Optional[ModelCache] = None) -> Any:
+def build_app(weights: Optional[str] = None, *, device: Any = "cpu", cache: Optional[ModelCache] = None,
+              runtime: str = "torch", threads: Optional[int] = None) -> Any:
     """The Gradio ``Blocks`` of the app (not launched). ``weights``: the checkpoint filled in at start
-    (default ``$MONSTERPP_WEIGHTS``); the page can name another one."""
+    (default ``$MONSTERPP_WEIGHTS``); the page can name another one, or pick a registered name.
+    ``runtime``: the runtime selected at start (the page offers every one); ``threads``: its CPU threads."""
     import gradio as gr
+
+    from monsterpp.registry import weights_names
+    from monsterpp.runtimes import make_runtime, runtime_names
 
     cache = cache or ModelCache(device)
     default_weights = weights or os.environ.get("MONSTERPP_WEIGHTS", "")
@@ -176,17 +201,21 @@ def build_app(weights: Optional[str] = None, *, device: Any = "cpu", cache: Opti
     workdir = tempfile.mkdtemp(prefix="monsterpp_app_")
     runs = [0]
 
-    def run(left, right, spec, iters, focal, baseline):
+    def run(left, right, spec, iters, focal, baseline, runtime_name):
         # Gradio copies returned files into its own cache, so the previous run's folder can go.
         shutil.rmtree(os.path.join(workdir, str(runs[0])), ignore_errors=True)
         runs[0] += 1
         try:
             model = cache.get(spec)
+            options = {"threads": threads}
+            if runtime_name != "torch":
+                options["weights_file"] = cache.weights_file
+            rt = make_runtime(runtime_name or "torch", **options)
             res = estimate(model, left, right, iters=iters, focal_px=focal or 0.0, baseline=baseline or 1.0,
-                           out_dir=os.path.join(workdir, str(runs[0])))
-        except (InputError, OSError, ValueError) as e:
+                           out_dir=os.path.join(workdir, str(runs[0])), runtime=rt)
+        except (MonsterError, OSError, ValueError) as e:
             raise gr.Error(str(e), print_exception=False) from None
-        return [res.color, res.confidence_image, res.glb, res.files, res.summary]
+        return [res.color, res.confidence_image, res.mono_image, res.glb, res.files, res.summary]
 
     with gr.Blocks(title="MonSter++ stereo") as demo:
         gr.Markdown("## MonSter++ stereo\nUpload a rectified stereo pair (left and right views of the same "
@@ -197,8 +226,12 @@ def build_app(weights: Optional[str] = None, *, device: Any = "cpu", cache: Opti
             right = gr.Image(label="right view", type="numpy", image_mode="RGB", sources=["upload", "clipboard"],
                              elem_id="right_image")
         with gr.Row():
-            spec = gr.Textbox(label="weights (checkpoint path)", value=default_weights, elem_id="weights",
-                              placeholder="/path/to/Mix_all_large.pth")
+            spec = gr.Textbox(label="weights (checkpoint path or registered name)", value=default_weights,
+                              elem_id="weights", placeholder="/path/to/Mix_all_large.pth")
+            named = gr.Dropdown(choices=weights_names(), value=None, label="registered weights",
+                                elem_id="weights_names")
+            named.change(lambda name: name or gr.update(), inputs=named, outputs=spec)
+            runtime_box = gr.Dropdown(choices=runtime_names(), value=runtime, label="runtime", elem_id="runtime")
             iters = gr.Slider(0, 64, value=0, step=1, label="iterations (0: the model's default)",
                               elem_id="iters")
         with gr.Accordion("point cloud scale", open=False):
@@ -216,9 +249,11 @@ def build_app(weights: Optional[str] = None, *, device: Any = "cpu", cache: Opti
                                 elem_id="disparity_image")
             conf_img = gr.Image(label="confidence (high = red; models that compute one)", format="png",
                                 interactive=False, elem_id="confidence_image")
+            mono_img = gr.Image(label="monocular branch, aligned to the disparity (same colours)", format="png",
+                                interactive=False, elem_id="mono_image")
         cloud = gr.Model3D(label="point cloud (drag to turn)", display_mode="point_cloud",
                            elem_id="point_cloud", height=420)
         files = gr.File(label="downloads", file_count="multiple", interactive=False, elem_id="downloads")
-        go.click(run, inputs=[left, right, spec, iters, focal, baseline],
-                 outputs=[disp_img, conf_img, cloud, files, status])
+        go.click(run, inputs=[left, right, spec, iters, focal, baseline, runtime_box],
+                 outputs=[disp_img, conf_img, mono_img, cloud, files, status])
     return demo

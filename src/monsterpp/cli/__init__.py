@@ -44,8 +44,9 @@ SUBCOMMANDS: Dict[str, Union[str, Callable[[], ModuleType]]] = {
     "train": "monsterpp.cli.train",
     "app": "monsterpp.cli.app",
     "weights": "monsterpp.cli.weights",
+    "cache": "monsterpp.cli.cache",
 }
-_EXTRAS = "dev,export,eval,train,video,app,docs"
+_EXTRAS = "dev,export,eval,train,video,app,docs,ros,deploy"
 
 
 def _placeholder(name: str, missing: str) -> Callable[[argparse.Namespace, Context], int]:

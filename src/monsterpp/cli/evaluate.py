@@ -8,7 +8,9 @@ import os
 import sys
 from typing import Any, Dict
 
-from .common import Context
+from .common import Context, add_precision_argument
+from .runtime_options import add_runtime_arguments, runtime_device, runtime_from_args
+from .shards import Job, add_evaluate_shard_arguments, check_evaluate_sharding, evaluate_stereo
 
 __all__ = ["add_parser", "run"]
 
@@ -26,8 +28,15 @@ def _benchmark(name: str) -> str:
 
 
 def _method_options(args: argparse.Namespace, ctx: Context) -> Dict[str, Any]:
-    return {"weights": args.weights, "device": args.device, "iters": args.iters, "max_disp": args.max_disp,
-            "num_depths": args.num_depths, "loader": ctx.load_model}
+    options = {"weights": args.weights, "device": runtime_device(args), "iters": args.iters, "max_disp": args.max_disp,
+               "num_depths": args.num_depths, "loader": ctx.load_model}
+    if args.runtime != "torch" or args.precision != "fp32" or args.threads:  # --method model only
+        from monsterpp.eval.mvs_evaluate import MVS_BENCHMARKS
+
+        if args.method != "model" or args.dataset in MVS_BENCHMARKS:
+            raise ValueError("--runtime, --threads and --precision apply to --method model on a stereo benchmark")
+        options.update(precision=args.precision, runtime=runtime_from_args(args) if args.weights else args.runtime)
+    return options
 
 
 def _add_mvs_arguments(p: argparse.ArgumentParser) -> None:
@@ -82,6 +91,9 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--submission", metavar="DIR", help="also write benchmark submission files here")
     p.add_argument("--device", default="cpu", help="cpu (default), cuda, cuda:N")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_precision_argument(p)
+    add_runtime_arguments(p)
+    add_evaluate_shard_arguments(p)
     _add_mvs_arguments(p)
     p.set_defaults(func=run)
 
@@ -102,6 +114,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         raise ValueError(f"--iters must be at least 1, got {args.iters}")
     if args.max_samples is not None and args.max_samples < 1:
         raise ValueError(f"--max-samples must be at least 1, got {args.max_samples}")
+    check_evaluate_sharding(args, stereo=not (args.dataset in MVS_BENCHMARKS or args.suite))
     if args.dataset in MVS_BENCHMARKS:
         if args.suite or args.regions:
             raise ValueError("--suite and --regions are for the stereo benchmarks, not " + args.dataset)
@@ -114,17 +127,19 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
 
 
 def _run_stereo(args: argparse.Namespace, ctx: Context) -> int:
-    from monsterpp.eval.evaluate import evaluate, format_table
+    from monsterpp.eval.evaluate import format_table
     from monsterpp.eval.regions import parse_regions
     from monsterpp.methods import load_method
 
     regions = parse_regions(args.regions)
     if not (args.dataset and args.root):
         raise ValueError("give --dataset and --root (one benchmark) or --suite and --roots (a paper table)")
+    job = Job(args)  # torchrun: this rank's block, scored on rank 0 (monsterpp.eval.sharded)
+    args.device = job.device_name(args.device)
     predictor = load_method(args.method, _method_options(args, ctx), task="stereo")
-    result = evaluate(predictor, args.dataset, args.root, split=args.split, protocol=args.protocol,
-                      max_samples=args.max_samples, progress=not args.no_progress,
-                      submission_dir=args.submission, regions=regions, distance_split=args.distance_split)
+    result = evaluate_stereo(job, args, predictor, regions)
+    if result is None:
+        return 0
     result["method"] = args.method
     print(format_table(result))
     _write(args, result)

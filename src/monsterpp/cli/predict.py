@@ -14,13 +14,21 @@ from typing import Any
 from monsterpp.errors import InputError
 
 from .argtypes import finite_float, memory_size, positive_float, positive_int, unit_float
+from .bags import add_bag_arguments
 from .common import Context, add_device_argument, add_precision_argument, add_weights_argument, load_weights
+from .runtime_options import add_runtime_arguments, runtime_device, runtime_from_args
 
 __all__ = ["add_parser", "run"]
 
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
     """Execute ``predict``; returns the exit status."""
+    from .bags import run_bag, takes_bag
+
+    if takes_bag(args):
+        if args.runtime != "torch":
+            raise InputError("--runtime applies to image pairs and videos; ROS bags run with --runtime torch")
+        return run_bag(args, ctx)
     if args.video:
         if args.left or args.right:
             raise InputError("give either --video or --left/--right, not both")
@@ -33,25 +41,29 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         raise InputError("--side-by-side, --warm-start, --disp-range, --save-frames and --fps apply to --video only")
     from monsterpp.camera.outputs import ExtraOptions, PredictExtras
     from monsterpp.data.inputs import pair_inputs
-    from monsterpp.device import resolve_device
-    from monsterpp.pairs import check_no_overwrite, output_suffixes, predict_pair_files
+    from monsterpp.pairs import check_no_overwrite, output_suffixes, pair_complete, predict_pair_files
 
     from .common import progress_bar
+    from .shards import Job
 
     # Confidence, depth, point clouds, rectification: None unless one of their options is given.
     extras = PredictExtras.from_options(ExtraOptions(**{f.name: getattr(args, f.name) for f in fields(ExtraOptions)}))
-    device = resolve_device(args.device)
+    job = Job(args)  # torchrun: this rank's block of the pairs; --skip-existing: less the complete ones
+    device = job.device(runtime_device(args))
     pairs = pair_inputs(args.left, args.right)
     check_no_overwrite(pairs, args.out, output_suffixes(extras))
+    pairs = job.select(pairs, lambda pair: pair_complete(args.out, pair[0]))
+    runtime = runtime_from_args(args)
     model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
     if extras is not None:
         extras.bind(model, args.max_disp)
     n = predict_pair_files(model, pairs, args.out, extras=extras, color=not args.no_color, save_npy=args.save_npy,
                            progress=progress_bar("pair", disable=True if len(pairs) == 1 else None),
                            iters=args.iters, max_disp=args.max_disp, device=device, precision=args.precision,
-                           max_memory=args.max_memory, strip_rows=args.strip_rows)
-    print(f"monsterpp: wrote {n} disparity map{'s' if n != 1 else ''} to {args.out}")
-    return 0
+                           max_memory=args.max_memory, strip_rows=args.strip_rows, runtime=runtime,
+                           on_error=job.failed if args.skip_existing else None)
+    job.summary.done += n
+    return job.finish("pair", f"monsterpp: wrote {n} disparity map{'s' if n != 1 else ''} to {args.out}")
 
 
 def _add_extra_outputs(p: argparse.ArgumentParser) -> None:
@@ -75,6 +87,10 @@ def _add_extra_outputs(p: argparse.ArgumentParser) -> None:
     g.add_argument("--min-confidence", type=unit_float, metavar="C",
                    help="drop depth and points whose confidence is below C (computes the confidence)")
     g.add_argument("--no-ply", action="store_true", help="do not write the point cloud NAME.ply")
+    g.add_argument("--save-mono", action="store_true",
+                   help="also write the monocular branch's maps: NAME_mono.pfm (relative inverse depth), "
+                        "NAME_mono_disp.pfm (aligned to the disparity, px) and NAME_mono_color.png; with --video, "
+                        "NAME_mono.mp4 (and per-frame PFMs with --save-frames)")
     r = p.add_argument_group("raw (unrectified) cameras")
     r.add_argument("--rectify", metavar="CALIB",
                    help="OpenCV stereo calibration of the raw cameras (K1 D1 K2 D2 R T, YAML/XML/JSON): rectify "
@@ -119,6 +135,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--max-disp", type=positive_int, metavar="D", help="maximum disparity (default: the model's)")
     add_device_argument(p)
     add_precision_argument(p)
+    add_runtime_arguments(p)
     p.add_argument("--max-memory", type=memory_size, metavar="SIZE",
                    help="peak memory budget (runtime + weights + working memory, e.g. 8G or 512M): larger "
                         "pairs run as overlapping full-width row strips that fit it (results close to, not "
@@ -130,4 +147,5 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--save-npy", action="store_true", help="also write NAME.npy (float32 disparity)")
     _add_video(p)
     _add_extra_outputs(p)
+    add_bag_arguments(p)
     p.set_defaults(func=run)

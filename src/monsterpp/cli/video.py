@@ -9,6 +9,7 @@ import sys
 from monsterpp.errors import InputError
 
 from .common import Context, load_weights
+from .runtime_options import runtime_device, runtime_from_args
 
 __all__ = ["run_video"]
 
@@ -27,21 +28,24 @@ def run_video(args: argparse.Namespace, ctx: Context) -> int:
     if args.save_npy or args.no_color:
         raise InputError("--save-npy and --no-color apply to image pairs; a video run writes a colour video "
                          "(and PFM frames with --save-frames)")
-    device = resolve_device(args.device)
+    device = resolve_device(runtime_device(args))
     source = open_stereo_source(args.video[0], args.video[1] if len(args.video) > 1 else None,
                                 side_by_side=args.side_by_side)
     out_video = os.path.join(args.out, source.name + "_disp.mp4")
     if os.path.abspath(out_video) in {os.path.abspath(p) for p in args.video}:
         raise InputError(f"writing {out_video} would overwrite an input video; choose another --out")
     frames_dir = os.path.join(args.out, source.name + "_frames") if args.save_frames else None
+    mono_video = os.path.join(args.out, source.name + "_mono.mp4") if args.save_mono else None
+    runtime = runtime_from_args(args)
     model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
     with tqdm(total=len(source), unit="frame", file=sys.stderr, disable=None) as bar:
         result = predict_video(model, source, out_video, iters=args.iters, max_disp=args.max_disp, device=device,
                                warm_start=args.warm_start, disp_range=args.disp_range, frames_dir=frames_dir,
                                fps=args.fps, progress=lambda n: bar.update(1), precision=args.precision,
-                               max_memory=args.max_memory)
+                               max_memory=args.max_memory, runtime=runtime, mono_path=mono_video)
     lo, hi = result.disp_range
     extra = f" and {result.frames} PFM frames to {frames_dir}" if frames_dir else ""
+    extra += f", the monocular branch's to {mono_video}" if mono_video else ""
     print(f"monsterpp: wrote {result.frames} frames ({result.fps:g} fps, colour range {lo:.2f}..{hi:.2f} px, "
           f"reuse it with --disp-range {lo:.2f} {hi:.2f}) to {result.path}{extra}")
     return 0

@@ -8,7 +8,6 @@ the TensorBoard image logging.
 
 from __future__ import annotations
 
-import os
 import signal
 from typing import Any, Dict, List, Mapping, Tuple
 
@@ -36,7 +35,8 @@ def freeze_batchnorm(model: nn.Module, mode: str = "official") -> None:
 def param_groups(model: nn.Module, lr: float, feature_head_scale: float) -> List[Dict[str, Any]]:
     """Official grouping: the DPT feature head (``mono.feature_head``) at ``lr * scale``, the rest of the
     trainable parameters at ``lr``. Frozen parameters are left out."""
-    head = [p for p in model.mono.feature_head.parameters() if p.requires_grad]
+    mono = getattr(model, "mono", None)
+    head = [] if mono is None else [p for p in mono.feature_head.parameters() if p.requires_grad]
     ids = {id(p) for p in head}
     rest = [p for p in model.parameters() if p.requires_grad and id(p) not in ids]
     return [{"params": head, "lr": lr * feature_head_scale, "name": "feature_head"},
@@ -59,18 +59,19 @@ def build_scheduler(optimizer: torch.optim.Optimizer, optim_cfg: Mapping[str, An
 
 
 def init_distributed(device_pref: str = "auto") -> Tuple[int, int, int, torch.device]:
-    """``(rank, world_size, local_rank, device)``; initialises the process group under torchrun."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    rank = int(os.environ.get("RANK", "0"))
-    local = int(os.environ.get("LOCAL_RANK", "0"))
+    """``(rank, world_size, local_rank, device)``; initialises the process group under torchrun (torchrun's
+    environment as :class:`monsterpp.shards.ShardEnv` reads it for every sharded command)."""
+    from monsterpp.shards import ShardEnv, init_process_group
+
+    env = ShardEnv.from_environ()
+    rank, world, local = env.rank, env.world_size, env.local_rank
     use_cuda = torch.cuda.is_available() if device_pref == "auto" else device_pref.startswith("cuda")
     if use_cuda and not torch.cuda.is_available():
         raise ConfigError("train.device=cuda but CUDA is not available")
     device = torch.device(f"cuda:{local}") if use_cuda else torch.device("cpu")
     if use_cuda:
         torch.cuda.set_device(device)
-    if world > 1 and not dist.is_initialized():
-        dist.init_process_group(backend="nccl" if use_cuda else "gloo", init_method="env://")
+    init_process_group(env, "nccl" if use_cuda else "gloo")
     if dist.is_initialized():
         rank, world = dist.get_rank(), dist.get_world_size()
     return rank, world, local, device
