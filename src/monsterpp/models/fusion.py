@@ -51,7 +51,8 @@ class FusionHourglass(nn.Module):
 def hourglass_width_for(feat_channels: int, target_params: int, widths: Sequence[int] = range(4, 513, 4)) -> int:
     """The :class:`FusionHourglass` width whose parameter count is closest to ``target_params``."""
     def count(w: int) -> int:
-        return sum(p.numel() for p in FusionHourglass(feat_channels, w).parameters())
+        with torch.device("meta"):  # shapes only: no memory, no initialisation
+            return sum(p.numel() for p in FusionHourglass(feat_channels, w).parameters())
 
     return min(widths, key=lambda w: abs(count(w) - target_params))
 
