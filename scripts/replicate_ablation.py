@@ -73,7 +73,9 @@ def _score(path: str, sets: List[Any], iters: int) -> Dict[str, float]:
     n = sum(res[f"val/{s.name}/images"] for s in sets)
     epe = sum(res[f"val/{s.name}/epe"] * res[f"val/{s.name}/images"] for s in sets) / n
     bad = sum(res[f"val/{s.name}/bad1"] * res[f"val/{s.name}/images"] for s in sets) / n
-    return {"epe": epe, "bad1": bad, "images": n, "seconds_per_pair": (time.monotonic() - start) / n}
+    layouts = {s.name: res[f"val/{s.name}/epe"] for s in sets}
+    return {"epe": epe, "bad1": bad, "images": n, "seconds_per_pair": (time.monotonic() - start) / n,
+            "epe_per_layout": layouts}
 
 
 def main(argv: Any = None) -> int:
@@ -129,6 +131,9 @@ def main(argv: Any = None) -> int:
             s = e[f"iters{i}"]
             line += f" {s['epe']:8.3f} {s['bad1']:7.2f}% {s['seconds_per_pair']:9.2f}"
         print(line)
+    for row in rows:
+        s = results["rows"][row][f"iters{iters[-1]}"]["epe_per_layout"]
+        print(f"EPE@{iters[-1]} per layout, {row}: " + ", ".join(f"{k} {v:.3f}" for k, v in s.items()))
     return 0
 
 

@@ -389,7 +389,7 @@ _ABLATION = _r(_TINY, model={"max_disp": 192, "train_mono": False, "mono_weights
                loss={"mono_weight": 0.0},
                data={"train": [_rich(200000, 11, (160, 288), (288, 576), (12, 192))]},
                augment={"crop_size": [128, 256]}, optim={"lr": 4e-4},
-               train={"max_steps": 1200, "seed": 2031},
+               train={"max_steps": 700, "seed": 2031},
                val={"every": 0, "at_end": False})
 RECIPES["tiny_ablation_prior"] = _r(_ABLATION,
     description="the ablation's prior: dav2_vitt trained alone (scale-and-shift-invariant loss) on generated "
