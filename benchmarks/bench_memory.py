@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from _args import size_arg
+
 ROOT = Path(__file__).resolve().parents[1]
 
 _CHILD = r"""
@@ -92,16 +94,6 @@ np.save(args["out"], disp)
 peak = status("VmHWM") if reset else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 print(json.dumps({"before_mib": before, "peak_rss_mib": peak, "wall_s": wall, "cpu_s": cpu}))
 """
-
-
-def _size(text: str):
-    try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected HxW, e.g. 384x1248, got {text!r}") from None
-    if h < 64 or w < 64:
-        raise argparse.ArgumentTypeError(f"H and W must be at least 64, got {text}")
-    return h, w
 
 
 def measure(**kw) -> dict:
@@ -215,13 +207,13 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--iters", type=int, default=4)
-    p.add_argument("--size", type=_size, default=(384, 1248))
-    p.add_argument("--sizes", type=lambda t: [_size(s) for s in t.split(",")],
+    p.add_argument("--size", type=size_arg, default=(384, 1248))
+    p.add_argument("--sizes", type=lambda t: [size_arg(s) for s in t.split(",")],
                    default=[(192, 624), (384, 1248), (768, 2496)])
-    p.add_argument("--big", type=_size, default=(773, 2560))
+    p.add_argument("--big", type=size_arg, default=(773, 2560))
     p.add_argument("--budget", default="3G")
     p.add_argument("--baseline-big", action="store_true", help="also run the baseline path at --big")
-    p.add_argument("--strip-size", type=_size, default=(512, 960))
+    p.add_argument("--strip-size", type=size_arg, default=(512, 960))
     p.add_argument("--strip-rows", type=int, default=256)
     p.add_argument("--scenes", type=int, default=2)
     p.add_argument("--layouts", type=lambda t: t.split(","), default=["monster_vits", "rt_vits"])

@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from _args import size_arg
+
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUTS = {"monster": "monster_vits", "rt": "rt_vits"}
 ALL_CONFIGS = ("torch:fp32", "torch:bf16", "torch+compile:fp32", "onnxruntime:fp32", "openvino:fp32",
@@ -95,16 +97,6 @@ print(json.dumps(out))
 """
 
 
-def _size(text: str):
-    try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected HxW, e.g. 384x1248, got {text!r}") from None
-    if h < 64 or w < 64:
-        raise argparse.ArgumentTypeError(f"H and W must be at least 64, got {text}")
-    return h, w
-
-
 def _child(**kw) -> dict:
     env = dict(os.environ, OMP_NUM_THREADS=str(kw["threads"]), PYTHONPATH=str(ROOT / "src"))
     res = subprocess.run([sys.executable, "-c", _CHILD, json.dumps(kw)], capture_output=True, text=True, env=env)
@@ -152,14 +144,14 @@ def _tensorrt(onnx_path: str, size, repeats: int) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--size", type=_size, default=(384, 1248), help="HxW of the speed runs (default 384x1248)")
+    ap.add_argument("--size", type=size_arg, default=(384, 1248), help="HxW of the speed runs (default 384x1248)")
     ap.add_argument("--models", default="rt,monster", help="rt (RT-MonSter++ ViT-S), monster (MonSter++ ViT-S)")
     ap.add_argument("--iters", default="8,32", help="MonSter++ iterations, comma-separated (RT: its 4)")
     ap.add_argument("--configs", default=",".join(ALL_CONFIGS), help="runtime:precision list")
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per configuration (best is reported)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--accuracy-pairs", type=int, default=8, help="generated scenes for the accuracy table (0: none)")
-    ap.add_argument("--accuracy-size", type=_size, default=(320, 576))
+    ap.add_argument("--accuracy-size", type=size_arg, default=(320, 576))
     ap.add_argument("--calibration-pairs", type=int, default=12, help="int8: generated calibration pairs")
     ap.add_argument("--cache-dir", help="export cache (default: a new temporary folder: every export is timed)")
     ap.add_argument("--tensorrt", action="store_true", help="also the TensorRT fp16 engine (needs a CUDA GPU)")

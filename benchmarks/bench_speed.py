@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from _args import size_arg
+
 ROOT = Path(__file__).resolve().parents[1]
 
 _CHILD = r"""
@@ -64,16 +66,6 @@ print(json.dumps({"wall_s": min(walls), "cpu_s": min(cpus),
 LAYOUTS = {"monster": "monster_vits", "rt": "rt_vits"}
 
 
-def _size(text: str):
-    try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected HxW, e.g. 384x1248, got {text!r}") from None
-    if h < 64 or w < 64 or h % 32 or w % 32:
-        raise argparse.ArgumentTypeError(f"H and W must be multiples of 32 and at least 64, got {text}")
-    return h, w
-
-
 def measure(root: Path, **kw) -> dict:
     env = dict(os.environ, OMP_NUM_THREADS=str(kw["threads"]))
     res = subprocess.run([sys.executable, "-c", _CHILD, json.dumps(dict(kw, root=str(root)))],
@@ -85,7 +77,7 @@ def measure(root: Path, **kw) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--size", type=_size, default=(384, 1248), help="HxW (default 384x1248)")
+    ap.add_argument("--size", type=lambda t: size_arg(t, multiple=32), default=(384, 1248), help="HxW (default 384x1248)")
     ap.add_argument("--repeats", type=int, default=1, help="timed runs per configuration (min is reported)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--iters", type=int, default=32, help="MonSter++ iterations (RT runs its fixed schedule)")
