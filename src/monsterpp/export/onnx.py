@@ -57,12 +57,17 @@ def _optimize(model) -> None:
     ``eps * eps`` ridge of the monocular alignment's normal equations
     (:func:`monsterpp.mono.align_scale_shift`), so that an empty fit, which is 0 / 1e-12 = 0 in PyTorch,
     became 0 / 0 = NaN in the graph (seen on RT-MonSter++ at 384x1248 with the parity weights). Without
-    the private rule tables of another onnxscript version, the full optimisation runs."""
+    the private rule tables of another onnxscript version, the full optimisation runs.
+
+    ``SlicesSplit`` (two slices of one tensor into one split) is left out as well: its two-output pattern
+    is matched against every pair of slices, which took 15 of the 18 s of this optimisation on a
+    3,700-node graph (the MiDaS stand-in model) and changed no node there."""
     from onnxscript import optimizer, rewriter
 
     try:
         no_op = set(rewriter._no_op.rules)
-        rules = [r for r in rewriter._DEFAULT_REWRITE_RULES if r not in no_op]
+        rules = [r for r in rewriter._DEFAULT_REWRITE_RULES
+                 if r not in no_op and getattr(r, "name", None) != "SlicesSplit"]
     except (AttributeError, TypeError):  # another onnxscript: its own full optimisation
         optimizer.optimize_ir(model)
         return
