@@ -28,9 +28,11 @@ from monsterpp.cli import main
 from monsterpp.data.formats import read_pfm, write_image
 from monsterpp.errors import InputError
 from monsterpp.inference import predict
+from monsterpp.registry import WEIGHTS
 from monsterpp.runtimes import CacheEntry, OnnxRuntime, OpenVINORuntime, make_runtime
 from monsterpp.runtimes.build import cache_key, weights_id
 from monsterpp.runtimes.runner import close_sessions
+from monsterpp.weights.env import show_licence_once
 
 from _support.cli import one_error
 from _support.parity import DATA, official_state_dict
@@ -261,7 +263,11 @@ def test_a_damaged_entry_is_refused_where_it_cannot_be_rebuilt(rt, tmp_path):
         DeployedModel(copy, runtime="onnxruntime")
 
 
-def test_a_missing_runtime_package_is_one_line(rt, tmp_path):
+@pytest.mark.parametrize("notice_shown_before", [False, True], ids=["new-machine", "used-machine"])
+def test_a_missing_runtime_package_is_one_line(rt, tmp_path, notice_shown_before):
+    """On a new machine the default's licence notice comes first (once), then the one error line."""
+    if notice_shown_before:
+        show_licence_once(WEIGHTS["default"])
     write_image(tmp_path / "l.png", rt.left)
     write_image(tmp_path / "r.png", rt.right)
     code = ("import sys\n"
@@ -275,8 +281,12 @@ def test_a_missing_runtime_package_is_one_line(rt, tmp_path):
                           "--right", "r.png", "--out", str(tmp_path / "out")], capture_output=True, text=True,
                          timeout=300, cwd=tmp_path)
     assert res.returncode == 2
-    assert one_error(res.stderr) == ("monsterpp: error: --runtime openvino needs the Python package 'openvino', which "
-                                     "is not installed: pip install 'monsterpp[deploy]'")
+    err = res.stderr.strip().splitlines()
+    if not notice_shown_before:
+        assert "monsterpp_tiny" in err[0] and "Apache License 2.0" in err[0] and "(shown once per machine)" in err[0], err
+        err = err[1:]
+    assert one_error("\n".join(err)) == ("monsterpp: error: --runtime openvino needs the Python package 'openvino', "
+                                         "which is not installed: pip install 'monsterpp[deploy]'")
     assert not (tmp_path / "out").exists()
 
 
