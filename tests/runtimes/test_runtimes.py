@@ -2,9 +2,10 @@
 runner, sessions, deployed, quantize).
 
 One module-wide cache folder and checkpoint (RT-MonSter++ of the official layout with the golden case's
-weights, tests/fixtures/parity/rt_vits_96x320.npz), so that the whole file exports two graphs: the
-disparity graph at the golden size (every runtime, command and cache test shares it) and one with a
-confidence output and a warm-start input.
+weights, tests/fixtures/parity/rt_vits_96x320.npz), so that the whole file exports three graphs: the
+disparity graph at the golden size (the fixture's first run, which every runtime, command and cache test
+shares), one with a confidence output and a warm-start input, and the app's, with a confidence output.
+No test depends on another having run before it (``--order reverse`` / ``shuffle``).
 """
 
 import importlib.util
@@ -62,6 +63,22 @@ def rt(tmp_path_factory):
     ns.runtime = lambda name, **kw: make_runtime(name, threads=2, weights_file=ckpt, cache_dir=ns.cache, **kw)
     ns.entry = CacheEntry(ns.cache, cache_key(model, weights_id(model, str(ckpt), str(ns.cache)), (96, 320),
                                               iters=iters, max_disp=None))
+    # The first run of each graph runtime on the empty cache, here so that it is the first whatever order
+    # the tests run in: its results and what it logged (the export, once).
+    records = []
+    handler = logging.Handler()
+    handler.emit = records.append
+    logger = logging.getLogger("monsterpp")
+    level = logger.level
+    logger.setLevel(logging.INFO)
+    logger.addHandler(handler)
+    try:
+        ns.first = {name: predict(model, ns.left, ns.right, iters=iters, runtime=ns.runtime(name))
+                    for name in ["onnxruntime"] + (["openvino"] if HAS_OPENVINO else [])}
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+    ns.first_messages = [r.getMessage() for r in records]
     yield ns
     close_sessions()
 
@@ -76,15 +93,13 @@ def _messages(caplog):
 
 
 # ------------------------------------------------------------------------------ runs, parity, cache
-def test_first_run_exports_then_every_runtime_matches_eager_and_the_golden_output(rt, caplog):
-    caplog.set_level(logging.INFO, logger="monsterpp")
-    out = {}
+def test_first_run_exports_then_every_runtime_matches_eager_and_the_golden_output(rt):
+    out = rt.first  # the first run on the empty cache (the fixture's)
     for name in ["onnxruntime"] + (["openvino"] if HAS_OPENVINO else []):
-        out[name] = predict(rt.model, rt.left, rt.right, iters=rt.iters, runtime=rt.runtime(name))
         _close(out[name], rt.eager)
         _close(out[name], rt.g["disp"], GOLDEN_MEAN_TOL, GOLDEN_MAX_TOL)
     assert np.abs(rt.eager).mean() > 1  # a real disparity map, not a trivially matching constant
-    said = _messages(caplog)
+    said = rt.first_messages
     assert sum("exporting RT-MonSter++ (rt vits, 96x320, 4 iterations" in m for m in said) == 1, said
     assert any(m.startswith("exported in ") and str(rt.entry.path) in m for m in said)
     assert rt.entry.has("onnx") and (rt.entry.has("openvino") or not HAS_OPENVINO)
@@ -121,7 +136,8 @@ def test_another_weights_file_or_setting_is_another_entry(rt, tmp_path):
     for other in (key(changed), key(same, iters=rt.iters + 1), key(same, confidence=True),
                   cache_key(rt.model, same, (128, 320), iters=rt.iters, max_disp=None),
                   cache_key(rt.model, same, (96, 320), iters=rt.iters, max_disp=rt.max_disp + 32)):
-        assert other.name != rt.entry.key.name and not CacheEntry(rt.cache, other).has("onnx")
+        # Another folder (it exists where another test made that graph, e.g. the confidence one).
+        assert other.name != rt.entry.key.name and CacheEntry(rt.cache, other).path != rt.entry.path
     # A model built in Python: a hash of its state dict, which follows an in-place change of a weight.
     model = monsterpp.create_model("monsterpp_tiny")
     before = weights_id(model)
