@@ -14,7 +14,7 @@ context split, the mutual step, the inference options) is :class:`~monsterpp.mod
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import List, Optional, Sequence, Tuple
 
 import torch
@@ -30,7 +30,8 @@ from .common import CNNPyramid, ContextTransfer, ConvexUpsampler, FeatureTransfe
 from .fusion import FusionHourglass, MonoShiftConv, hourglass_width_for
 from .parts import IterationGeometry, StereoParts
 
-__all__ = ["AccuracyParts", "Encoded", "IterationGeometry", "N_MUTUAL_ITERS", "schedule"]
+__all__ = ["AccuracyParts", "Encoded", "IterationGeometry", "N_MUTUAL_ITERS", "Refinement", "schedule", "STEREO",
+           "ALIGN", "MUTUAL"]
 
 # Number of final iterations that run the mutual (SGA + MGR) refinement; the global alignment
 # happens at the first of them. Official schedule: the first ``iters - 7`` iterations are
@@ -40,7 +41,7 @@ N_MUTUAL_ITERS = 7
 
 def schedule(iters: int, mutual: int = N_MUTUAL_ITERS, always_align: bool = False) -> Tuple[int, Optional[int]]:
     """``(number of stereo-only iterations, iteration index of the global alignment or None)``, the
-    schedule :meth:`AccuracyParts.iterate` runs.
+    schedule :meth:`AccuracyParts.step_kinds` lays out.
 
     Follows the official loop exactly: with fewer than ``mutual`` iterations every iteration is
     mutual and the alignment never runs (the monocular map enters the refinement unaligned).
@@ -78,6 +79,40 @@ class Encoded:
     match_other: torch.Tensor
 
 
+#: The kinds of refinement step (:meth:`AccuracyParts.step`).
+STEREO, ALIGN, MUTUAL = "stereo", "align", "mutual"
+
+
+@dataclass
+class Refinement:
+    """The refinement loop's state between stages: ``begin`` -> ``step`` x N -> ``finish`` (maps
+    ``(B, 1, h, w)`` at 1/4 resolution in the iterate's units, hidden states ``(B, C, h_i, w_i)`` per GRU
+    level). A model's ``begin`` returns a subclass that also carries what its ``finish`` needs.
+
+    * ``geometry``: the refinement's view of the scene (:class:`IterationGeometry`).
+    * ``state``: the estimate after the last step (not detached: a training loss reaches it).
+    * ``mono``: the monocular map after the last step (``None`` without a prior).
+    * ``net``, ``net_mono``: the matching and monocular GRUs' hidden states; ``context``: their gates.
+    * ``steps``: steps run; ``delta``: the last step's update, ``mask_feat``/``mask_mono``: its mask
+      features (``mask_mono`` ``None`` after a stereo step).
+    * ``history``: training mode only, ``(state, mask_feat, mono, mask_mono)`` of every step, for the
+      loss's per-step predictions.
+    """
+
+    geometry: Optional[IterationGeometry] = None
+    state: Optional[torch.Tensor] = None
+    mono: Optional[torch.Tensor] = None
+    net: List[torch.Tensor] = field(default_factory=list)
+    net_mono: List[torch.Tensor] = field(default_factory=list)
+    context: List[List[torch.Tensor]] = field(default_factory=list)
+    test_mode: bool = True
+    steps: int = 0
+    delta: Optional[torch.Tensor] = None
+    mask_feat: Optional[torch.Tensor] = None
+    mask_mono: Optional[torch.Tensor] = None
+    history: List[Tuple] = field(default_factory=list)
+
+
 class AccuracyParts(StereoParts):
     """The modules of MonSter++ (accuracy model) and the steps every composition of them runs.
 
@@ -92,6 +127,11 @@ class AccuracyParts(StereoParts):
 
     variant = "monster"
     INFERENCE_OPTIONS = StereoParts.INFERENCE_OPTIONS + ("release_volumes",)
+    #: Whether :meth:`step_kinds` aligns even when every step is mutual (:func:`schedule`).
+    always_align: bool = False
+    #: ``begin`` keeps the prior's map of the reference view at the input's size (``depth_mono``), which is
+    #: the monocular output (:class:`monsterpp.results.MonoRunner`) without a second prior pass.
+    keeps_prior_map = True
 
     def __init__(self, config: MonsterConfig, *, release_volumes: bool = True, lean_inference: bool = True,
                  fused_gru: bool = True) -> None:
@@ -218,58 +258,89 @@ class AccuracyParts(StereoParts):
         """Convex-upsampling weights ``(B, 9, H, W)`` of the initial (volume regression) estimate."""
         return self.init_upsampler.weights(self.init_mask(enc.feats_ref[0]), enc.stem2).float()
 
-    def iterate(self, geometry: IterationGeometry, state: torch.Tensor, mono: Optional[torch.Tensor],
-                net: List[torch.Tensor], context: List[List[torch.Tensor]], iters: int, test_mode: bool,
-                always_align: bool = False
-                ) -> Tuple[torch.Tensor, List[torch.Tensor], torch.Tensor, Optional[torch.Tensor]]:
-        """The refinement loop (:func:`schedule`): ``iters - mutual_iters`` stereo-only GRU updates, the
-        global alignment, then mutual SGA (monocular branch) + MGR (matching branch) updates
-        (:meth:`mutual_step`). ``always_align`` as for :func:`schedule`. The ablation configs
-        (``fusion``, ``mono_update``) replace MGR or SGA (:meth:`_mutual`); ``fusion="conv"`` and the
-        baseline run stereo-only updates throughout (the former fuses at the end, :meth:`_fuse`).
+    # ------------------------------------------------------------------- the refinement loop
+    def step_kinds(self, iters: int) -> Tuple[str, ...]:
+        """The kind of each of ``iters`` refinement steps (:func:`schedule`): ``"stereo"`` steps, then
+        ``"align"`` (the global alignment, then a mutual step) and ``"mutual"`` steps (SGA + MGR). Without
+        the alignment in the schedule (fewer than ``mutual_iters`` steps) every step is ``"mutual"``. The
+        ablation configs ``fusion="conv"`` and the baseline run ``"stereo"`` steps only."""
+        if self.config.fusion != "mgr":
+            return (STEREO,) * iters
+        n_stereo, align_at = schedule(iters, self.config.mutual_iters, self.always_align)
+        return tuple(STEREO if i < n_stereo else ALIGN if i == align_at else MUTUAL for i in range(iters))
 
-        ``state``, ``mono``: ``(B, 1, h, w)`` (``mono`` ``None`` without a prior). Returns the final
-        full-resolution estimate ``(B, 1, H, W)``, every prediction in the official order (test mode: only
-        the last), the final 1/4-resolution state, and the last upsampled monocular estimate
-        ``(B, 1, H, W)`` (``None`` when no mutual iteration ran).
-        """
-        if self.config.fusion == "mgr":
-            n_stereo, align_at = schedule(iters, self.config.mutual_iters, always_align)
+    def begin_refinement(self, refinement: "Refinement", geometry: IterationGeometry, state: torch.Tensor,
+                         mono: Optional[torch.Tensor], net: List[torch.Tensor],
+                         context: List[List[torch.Tensor]], test_mode: bool) -> None:
+        """Fill the loop's fields of ``refinement`` (:class:`Refinement`) from the initial estimate."""
+        refinement.geometry, refinement.state, refinement.mono = geometry, state, mono
+        refinement.net, refinement.net_mono, refinement.context = net, list(net), context
+        refinement.test_mode = test_mode
+
+    def step(self, r: "Refinement", kind: str) -> "Refinement":
+        """One refinement step of kind ``"stereo"``, ``"align"`` or ``"mutual"`` (:meth:`step_kinds`) on
+        ``r`` (updated in place and returned). The stereo GRU updates the estimate alone; a mutual step
+        runs MGR on it and SGA on the monocular map (:meth:`mutual_step`; the ablation configs replace
+        one of them, :meth:`_mutual`), after the global alignment for ``"align"``."""
+        state = r.state.detach()
+        mono = r.mono
+        if r.steps >= 1 and mono is not None:
+            mono = mono.detach()
+        geo = r.geometry.lookup(state)
+        if kind == STEREO:
+            r.net, mask_feat, delta = self.gru_stereo(r.net, r.context, state, geo)
+            mask_mono = None
+        elif kind in (ALIGN, MUTUAL):
+            if mono is None:
+                raise ValueError(f"a {kind!r} step needs the monocular map; this model has no prior")
+            if kind == ALIGN:
+                mono = r.geometry.align(mono, state)
+            r.net, mask_feat, delta, r.net_mono, mono, mask_mono = self._mutual(
+                r.geometry, state, mono, r.net, r.net_mono, r.context, geo)
         else:
-            n_stereo, align_at = iters, None
-        net_mono = list(net)
+            raise ValueError(f"unknown refinement step kind {kind!r}; known: {STEREO}, {ALIGN}, {MUTUAL}")
+        r.state = state + delta
+        r.mono, r.mask_feat, r.mask_mono, r.delta = mono, mask_feat, mask_mono, delta
+        r.steps += 1
+        if not r.test_mode:
+            r.history.append((r.state, mask_feat, mono, mask_mono))
+        return r
+
+    def finish_refinement(self, r: "Refinement"
+                          ) -> Tuple[torch.Tensor, List[torch.Tensor], torch.Tensor, Optional[torch.Tensor]]:
+        """After the last step: the full-resolution estimate ``(B, 1, H, W)`` (convex upsampling, then
+        the final refinement; ``fusion="conv"`` fuses first, :meth:`_fuse`), every prediction in the
+        official order (test mode: only the last; training: each step's, a mutual step's monocular map
+        before its estimate), the final 1/4-resolution estimate ``(B, 1, h, w)`` and the last upsampled
+        monocular map ``(B, 1, H, W)`` (``None`` unless the last step was mutual or fused).
+
+        In test mode the volumes are released first (``release_volumes``), so that the full-resolution
+        stages, the peak of a forward pass, do not run beside them."""
+        if r.steps < 1:
+            raise ValueError("the refinement needs at least one step before finish")
+        geometry = r.geometry
+        fuse_feat = geometry.feat_left if self.config.fusion == "conv" else None  # read before release()
+        if r.test_mode and self.release_volumes:
+            geometry.release()
         preds: List[torch.Tensor] = []
-        state_up = mono_up = None
-        for itr in range(iters):
-            state = state.detach()
-            if itr >= 1 and mono is not None:
-                mono = mono.detach()
-            geo = geometry.lookup(state)
-            last = itr == iters - 1
-            mutual = itr >= n_stereo
-            if not mutual:
-                net, mask_feat, delta = self.gru_stereo(net, context, state, geo)
-            else:
-                if itr == align_at:
-                    mono = geometry.align(mono, state)
-                net, mask_feat, delta, net_mono, mono, mask_mono = self._mutual(
-                    geometry, state, mono, net, net_mono, context, geo)
-            if last and self.config.fusion == "conv":
-                fuse_feat = geometry.feat_left  # the features the fusion reads, before release() drops them
-            if test_mode and last and self.release_volumes:
-                geometry.release()
-            if mutual and (not test_mode or last):
-                mono_up = geometry.upsample(mono, mask_mono)
-                preds.append(mono_up)
-            state = state + delta
-            if test_mode and not last:
-                continue
-            if last and self.config.fusion == "conv":
-                state, mono_up = self._fuse(geometry, state, mono, mask_feat, fuse_feat)
-            state_up = geometry.upsample(state, mask_feat)
-            if last and self.config.fusion == "mgr":
-                state_up = geometry.finish(mono_up, state_up)
-            preds.append(state_up)
+        for state, mask_feat, mono, mask_mono in r.history[:-1]:
+            if mask_mono is not None:
+                preds.append(geometry.upsample(mono, mask_mono))
+            preds.append(geometry.upsample(state, mask_feat))
+        mono_up = None
+        if r.mask_mono is not None:
+            mono_up = geometry.upsample(r.mono, r.mask_mono)
+            preds.append(mono_up)
+        state = r.state
+        if self.config.fusion == "conv":
+            state, mono_up = self._fuse(geometry, state, r.mono, r.mask_feat, fuse_feat)
+        state_up = geometry.upsample(state, r.mask_feat)
+        if self.config.fusion == "mgr":
+            if mono_up is None:
+                raise ValueError("the refinement ended on a stereo step; the final refinement needs a mutual "
+                                 "step last (step_kinds)")
+            state_up = geometry.finish(mono_up, state_up)
+        preds.append(state_up)
         return state_up, preds, state, mono_up
 
     def _mutual(self, geometry: IterationGeometry, state: torch.Tensor, mono: torch.Tensor,

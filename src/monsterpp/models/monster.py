@@ -2,19 +2,34 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Optional, Tuple, Union
 
 import torch
 import torch.nn.functional as F
 
 from ..volume import GeometryEncodingVolume, build_gwc_volume, disparity_regression
-from .base import N_MUTUAL_ITERS, AccuracyParts, Encoded, schedule
+from .base import N_MUTUAL_ITERS, AccuracyParts, Encoded, Refinement, schedule
 from .common import (StereoOutput, check_confidence_call, check_init_disp, context_upsample, downsample_disparity,
                      normalize_image, resolve_call)
 from .confidence import stereo_confidence
 from .parts import StereoGeometry, coords_grid
 
-__all__ = ["MonSter", "StereoGeometry", "schedule", "N_MUTUAL_ITERS"]
+__all__ = ["MonSter", "StereoGeometry", "StereoRefinement", "schedule", "N_MUTUAL_ITERS"]
+
+
+@dataclass
+class StereoRefinement(Refinement):
+    """:class:`~monsterpp.models.base.Refinement` of a rectified pair, with what :meth:`MonSter.finish`
+    needs: the prior's relative inverse depth ``depth_mono (B, 1, H, W)`` (``None`` without a prior), the
+    volume's regression ``(B, 1, h, w)`` and distribution ``vol_prob (B, D, h, w)`` (each ``None`` where
+    unused), the encodings (training only) and whether the confidence was asked for."""
+
+    depth_mono: Optional[torch.Tensor] = None
+    regressed: Optional[torch.Tensor] = None
+    vol_prob: Optional[torch.Tensor] = None
+    enc: Optional[Encoded] = None
+    return_confidence: bool = False
 
 
 class MonSter(AccuracyParts):
@@ -57,6 +72,22 @@ class MonSter(AccuracyParts):
         check_confidence_call(return_confidence, test_mode)
         # The 1/32 feature level needs at least 2x2 pixels (instance norm over one pixel is undefined).
         iters, max_disp = resolve_call(self.config, left, right, iters, max_disp, min_size=64)
+        st = self.begin(left, right, max_disp=max_disp, init_disp=init_disp, test_mode=test_mode,
+                        return_confidence=return_confidence)
+        for kind in self.step_kinds(iters):
+            self.step(st, kind)
+        return self.finish(st)
+
+    # ------------------------------------------------------------------------------ stages
+    def begin(self, left: torch.Tensor, right: torch.Tensor, *, max_disp: Optional[int] = None,
+              init_disp: Optional[torch.Tensor] = None, test_mode: bool = True,
+              return_confidence: bool = False) -> "StereoRefinement":
+        """The stages before the refinement loop: the monocular prior, the encoders, the geometry encoding
+        volume, the GRU context and the initial estimate (the volume's regression, or ``init_disp``
+        area-averaged to 1/4). ``left``, ``right``, ``init_disp`` as for ``forward``. Returns the loop's
+        state (:class:`StereoRefinement`) for :meth:`step` and :meth:`finish`."""
+        check_confidence_call(return_confidence, test_mode)
+        _, max_disp = resolve_call(self.config, left, right, None, max_disp, min_size=64)
         check_init_disp(init_disp, left)
 
         image1 = normalize_image(left)
@@ -74,17 +105,22 @@ class MonSter(AccuracyParts):
         # that its release() before the full-resolution refinement frees them (test mode; in training
         # autograd keeps them for the backward pass anyway).
         del geo_volume
-        if test_mode:
-            enc = None
-
+        st = StereoRefinement(depth_mono=enc.depth_mono, regressed=regressed, vol_prob=vol_prob,
+                              enc=None if test_mode else enc, return_confidence=return_confidence)
         start = regressed if init_disp is None else downsample_disparity(init_disp, 4)
-        disp_up, disp_preds, _, disp_mono_up = self.iterate(geometry, start, disp_mono, net, context, iters, test_mode)
-        if test_mode:
-            if return_confidence:
-                return disp_up, stereo_confidence(vol_prob, disp_up, disp_mono_up, scale=4)
+        self.begin_refinement(st, geometry, start, disp_mono, net, context, test_mode)
+        return st
+
+    def finish(self, st: "StereoRefinement") -> Union[torch.Tensor, Tuple[torch.Tensor, torch.Tensor], StereoOutput]:
+        """The stages after the loop (:meth:`finish_refinement`): the disparity ``(B, 1, H, W)``, with the
+        confidence when :meth:`begin` was asked for it; in training a :class:`StereoOutput`."""
+        disp_up, disp_preds, _, disp_mono_up = self.finish_refinement(st)
+        if st.test_mode:
+            if st.return_confidence:
+                return disp_up, stereo_confidence(st.vol_prob, disp_up, disp_mono_up, scale=4)
             return disp_up
-        init_up = context_upsample(regressed * 4.0, self.init_weights(enc))
-        return StereoOutput(disp=disp_up, init_disp=init_up, disp_preds=disp_preds, depth_mono=enc.depth_mono)
+        init_up = context_upsample(st.regressed * 4.0, self.init_weights(st.enc))
+        return StereoOutput(disp=disp_up, init_disp=init_up, disp_preds=disp_preds, depth_mono=st.enc.depth_mono)
 
     def _volume(self, enc: Encoded, d4: int, classify: bool, keep_prob: bool
                 ) -> Tuple[torch.Tensor, Optional[torch.Tensor], Optional[torch.Tensor]]:

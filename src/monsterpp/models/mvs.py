@@ -31,10 +31,10 @@ from ..mono import align_scale_shift
 from ..volume import (GeometryEncodingVolume, disparity_regression, fill_unseen, hypothesis_mass,
                       log_depth_hypotheses, plane_sweep_variance, relative_pose, scale_intrinsics, warp_residual)
 from ..volume.homography import check_mvs_inputs
-from .base import AccuracyParts, Encoded
+from .base import AccuracyParts, Encoded, Refinement
 from .common import context_upsample, normalize_image
 
-__all__ = ["MonSterMVS", "MVSOutput", "MVSGeometry", "check_mvs_inputs", "CONFIDENCE_RADIUS"]
+__all__ = ["MonSterMVS", "MVSOutput", "MVSGeometry", "MVSRefinement", "check_mvs_inputs", "CONFIDENCE_RADIUS"]
 
 #: Half-width (in hypothesis bins) of the window whose initial-volume probability mass is the confidence.
 CONFIDENCE_RADIUS = 2.0
@@ -123,6 +123,21 @@ class MVSGeometry:
         return self.model.refinement.from_flaws(mono_up, index_up, self.image_ref, flaw_mono, flaw)
 
 
+@dataclass
+class MVSRefinement(Refinement):
+    """:class:`~monsterpp.models.base.Refinement` of posed views, with what :meth:`MonSterMVS.finish` needs:
+    the prior's relative inverse depth ``depth_mono (B, 1, H, W)``, the initial volume's distribution
+    ``prob (B, D, h, w)`` (only for the confidence), the initial index ``(B, 1, h, w)``, the encodings
+    (training only), whether the confidence was asked for and the image size ``(H, W)``."""
+
+    depth_mono: Optional[torch.Tensor] = None
+    prob: Optional[torch.Tensor] = None
+    init_index: Optional[torch.Tensor] = None
+    enc: Optional[Encoded] = None
+    return_confidence: bool = False
+    size: Tuple[int, int] = (0, 0)
+
+
 class MonSterMVS(AccuracyParts):
     """MonSter++ multi-view stereo model (config variant ``"mvs"``).
 
@@ -148,6 +163,8 @@ class MonSterMVS(AccuracyParts):
 
     variant = "mvs"
     task = "mvs"
+    # The iterate is in hypothesis-index units, where an unaligned monocular map means nothing.
+    always_align = True
 
     @classmethod
     def _check_config(cls, config) -> None:
@@ -170,6 +187,20 @@ class MonSterMVS(AccuracyParts):
         iters = self.config.iters if iters is None else int(iters)
         if iters < 1:
             raise InputError(f"iters must be >= 1, got {iters}")
+        st = self.begin(images, intrinsics, poses, depth_range, test_mode=test_mode,
+                        return_confidence=return_confidence)
+        for kind in self.step_kinds(iters):
+            self.step(st, kind)
+        return self.finish(st)
+
+    # ------------------------------------------------------------------------------ stages
+    def begin(self, images: torch.Tensor, intrinsics: torch.Tensor, poses: torch.Tensor, depth_range: torch.Tensor,
+              *, test_mode: bool = True, return_confidence: bool = False) -> "MVSRefinement":
+        """The stages before the refinement loop: the prior, the encoders, the plane-sweep volume and its
+        aggregation, the GRU context and the initial hypothesis index (the volume's regression). Inputs as
+        for ``forward``. Returns the loop's state (:class:`MVSRefinement`) for :meth:`step` and
+        :meth:`finish`."""
+        check_mvs_inputs(images, intrinsics, poses, depth_range)
         b, n, _, h, w = images.shape
         rel, K, K4, depth_range = self._cameras(intrinsics, poses, depth_range)
         imgs = normalize_image(images.reshape(b * n, 3, h, w)).view(b, n, 3, h, w)
@@ -181,26 +212,31 @@ class MonSterMVS(AccuracyParts):
         volume = self._sweep(enc, K4, rel, depth_range)
         geo_volume, prob = self.aggregate(volume, enc.feats_ref)
         init_index = disparity_regression(prob, self.config.num_depths)
-        if not return_confidence:
-            del prob
         net, context = self.context(enc)
         geometry = self._geometry(enc, geo_volume, volume, K4, K, rel, depth_range, image_ref, image_src)
-        # The geometry object alone owns the volumes from here (see MonSter.forward).
+        # The geometry object alone owns the volumes from here (see MonSter.begin).
         del geo_volume, volume
-        if test_mode:
-            enc = None
-        index_up, preds, index, _ = self.iterate(geometry, init_index, mono, net, context, iters, test_mode,
-                                                 always_align=True)
+        st = MVSRefinement(depth_mono=enc.depth_mono, prob=prob if return_confidence else None,
+                           init_index=init_index, enc=None if test_mode else enc,
+                           return_confidence=return_confidence, size=(h, w))
+        self.begin_refinement(st, geometry, init_index, mono, net, context, test_mode)
+        return st
+
+    def finish(self, st: "MVSRefinement") -> Union[torch.Tensor, Tuple[torch.Tensor, torch.Tensor], MVSOutput]:
+        """The stages after the loop: the reference view's metric depth ``(B, 1, H, W)``, with the
+        confidence when :meth:`begin` was asked for it; in training an :class:`MVSOutput`."""
+        index_up, preds, index, _ = self.finish_refinement(st)
+        geometry = st.geometry
         depth = geometry.depth(index_up)
-        if test_mode:
-            if not return_confidence:
+        if st.test_mode:
+            if not st.return_confidence:
                 return depth
-            conf = hypothesis_mass(prob.float(), index, CONFIDENCE_RADIUS)
-            conf = F.interpolate(conf, size=(h, w), mode="bilinear", align_corners=False).clamp(0.0, 1.0)
+            conf = hypothesis_mass(st.prob.float(), index, CONFIDENCE_RADIUS)
+            conf = F.interpolate(conf, size=st.size, mode="bilinear", align_corners=False).clamp(0.0, 1.0)
             return depth, conf
-        init_up = context_upsample(init_index, self.init_weights(enc))
+        init_up = context_upsample(st.init_index, self.init_weights(st.enc))
         return MVSOutput(depth=depth, init_depth=geometry.depth(init_up),
-                         depth_preds=[geometry.depth(p) for p in preds], depth_mono=enc.depth_mono)
+                         depth_preds=[geometry.depth(p) for p in preds], depth_mono=st.enc.depth_mono)
 
     @staticmethod
     def _cameras(intrinsics: torch.Tensor, poses: torch.Tensor, depth_range: torch.Tensor

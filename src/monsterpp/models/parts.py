@@ -127,6 +127,9 @@ class StereoParts(nn.Module):
     task: ClassVar[str] = "stereo"
     #: Whether ``forward`` takes ``return_confidence=True`` (checked by :func:`monsterpp.inference.predict`).
     supports_confidence: ClassVar[bool] = True
+    #: Whether ``begin`` keeps the prior's map of the left view at the input's size, so that the monocular
+    #: output needs no second prior pass (RT-MonSter++'s prior sees a square half-width resize instead).
+    keeps_prior_map: ClassVar[bool] = False
     #: The keyword options this model takes (module docstring); each is stored as an attribute.
     INFERENCE_OPTIONS: ClassVar[Tuple[str, ...]] = ("lean_inference", "fused_gru")
 

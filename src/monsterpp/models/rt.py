@@ -36,7 +36,7 @@ IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
-def rt_schedule(iters: int, test_mode: bool = False) -> Tuple[int, int, int]:
+def rt_schedule(iters: int, test_mode: bool = False, stacklevel: int = 3) -> Tuple[int, int, int]:
     """GRU iterations at (1/16, 1/8, 1/4), as the official model runs them.
 
     Training: ``(iters // 4, iters // 4, iters // 2)``. Inference: always ``(1, 1, 2)``, the
@@ -46,7 +46,7 @@ def rt_schedule(iters: int, test_mode: bool = False) -> Tuple[int, int, int]:
     if test_mode:
         if iters != 4:
             warnings.warn(f"RT-MonSter++ runs its fixed (1, 1, 2) inference schedule; iters={iters} "
-                          "only changes training-mode (test_mode=False) forwards", stacklevel=3)
+                          "only changes training-mode (test_mode=False) forwards", stacklevel=stacklevel)
         return 1, 1, 2
     if iters < 4:
         raise InputError(f"RT-MonSter++ needs iters >= 4 (one update per coarse stage), got {iters}")
@@ -73,17 +73,49 @@ class RTEncoded:
     context: List[List[torch.Tensor]]
 
 
-@dataclass
-class RTState:
-    """What the stages hand on: GRU hidden states (matching ``net``, monocular ``net_mono``), their
-    context, every prediction so far and the latest full-resolution disparity / monocular map."""
+#: The kinds of refinement step of RT-MonSter++ (:meth:`RTMonSter.step`): a GRU update at 1/16, 1/8 or 1/4,
+#: and the final mutual (SGA + MGR) update at 1/4.
+RT_STEP_KINDS = ("s16", "s8", "s4", "mutual")
 
+
+@dataclass
+class RTRefinement:
+    """RT-MonSter++ between its stages (:meth:`RTMonSter.begin` -> :meth:`RTMonSter.step` x N ->
+    :meth:`RTMonSter.finish`); maps ``(B, 1, h, w)`` at the current stage's resolution.
+
+    * ``enc``: the pair's encodings (:class:`RTEncoded`); ``max_disp``, ``size`` ``(H, W)``: the call's.
+    * ``stage`` (0: 1/16, 1: 1/8, 2: 1/4), ``geometry``: its lookup; ``disp``: the estimate, ``mono``: the
+      monocular map aligned to it; ``mask_feat``: the last update's mask features.
+    * ``net``, ``net_mono``: the matching and monocular GRUs' hidden states; ``context``: their gates.
+    * ``preds``: every prediction so far (test mode: the last only); ``disp_up``, ``mono_up``: the latest
+      full-resolution disparity and monocular map.
+    * ``regressed``: the 1/16 volume's regression (``None`` where unused), ``vol_prob``: its distribution
+      (confidence only); ``depth_mono``: the prior's relative inverse depth ``(B, 1, H/2, W/2)``.
+    """
+
+    enc: RTEncoded
+    max_disp: int
+    size: Tuple[int, int]
+    geometry: StereoGeometry
+    disp: torch.Tensor
+    mono: torch.Tensor
     net: List[torch.Tensor]
     net_mono: List[torch.Tensor]
     context: List[List[torch.Tensor]]
+    test_mode: bool = True
+    return_confidence: bool = False
+    regressed: Optional[torch.Tensor] = None
+    vol_prob: Optional[torch.Tensor] = None
+    stage: int = 0
+    steps: int = 0
+    mask_feat: Optional[torch.Tensor] = None
     preds: List[torch.Tensor] = field(default_factory=list)
     disp_up: Optional[torch.Tensor] = None
     mono_up: Optional[torch.Tensor] = None
+
+    @property
+    def depth_mono(self) -> torch.Tensor:
+        return self.enc.depth_mono
 
 
 class RTMonSter(StereoParts):
@@ -173,28 +205,69 @@ class RTMonSter(StereoParts):
     ) -> Union[torch.Tensor, Tuple[torch.Tensor, torch.Tensor], StereoOutput]:
         check_confidence_call(return_confidence, test_mode)
         iters, max_disp = resolve_call(self.config, left, right, iters, max_disp)
-        check_init_disp(init_disp, left)
-        n_iters = rt_schedule(iters, test_mode)
-        size = left.shape[-2:]
-        enc = self._encode(left, right)
-        st = RTState(net=enc.net, net_mono=list(enc.net), context=enc.context)
-        disp = regressed = vol_prob = None
-        for i in range(3):
-            geometry, geo_volume = self._stage_volume(i, enc, max_disp, disp)
-            if i == 0:
-                disp, regressed, vol_prob = self._initial_disparity(geo_volume, max_disp, init_disp, test_mode,
-                                                                    return_confidence)
-            del geo_volume
-            disp, mask_feat = self._run_stage(i, geometry, disp, enc.monos[i], st, n_iters[i], test_mode, size)
-            if i < 2:
-                disp = self._upsample2(i, disp, mask_feat, enc.stems[i + 1][:left.shape[0]])
+        kinds = self.step_kinds(iters, test_mode)
+        st = self.begin(left, right, max_disp=max_disp, init_disp=init_disp, test_mode=test_mode,
+                        return_confidence=return_confidence)
+        for kind in kinds:
+            self.step(st, kind)
+        return self.finish(st)
 
-        if test_mode:
-            if return_confidence:
-                return st.disp_up, stereo_confidence(vol_prob, st.disp_up, st.mono_up, scale=16)
+    # ------------------------------------------------------------------------------ stages
+    def step_kinds(self, iters: int, test_mode: bool = True) -> Tuple[str, ...]:
+        """The kind of each refinement step (:data:`RT_STEP_KINDS`) of :func:`rt_schedule`: the 1/16,
+        1/8 and 1/4 updates, the last 1/4 one mutual. Test mode: always ``("s16", "s8", "s4", "mutual")``."""
+        n16, n8, n4 = rt_schedule(iters, test_mode, stacklevel=4)
+        return ("s16",) * n16 + ("s8",) * n8 + ("s4",) * (n4 - 1) + ("mutual",)
+
+    def begin(self, left: torch.Tensor, right: torch.Tensor, *, max_disp: Optional[int] = None,
+              init_disp: Optional[torch.Tensor] = None, test_mode: bool = True,
+              return_confidence: bool = False) -> RTRefinement:
+        """The stages before the refinement: the prior, the encoders, the GRU context, the 1/16 volume and
+        its initial disparity (or ``init_disp`` area-averaged to 1/16). Inputs as for ``forward``."""
+        check_confidence_call(return_confidence, test_mode)
+        _, max_disp = resolve_call(self.config, left, right, None, max_disp)
+        check_init_disp(init_disp, left)
+        enc = self._encode(left, right)
+        geometry, geo_volume = self._stage_volume(0, enc, max_disp, None)
+        disp, regressed, vol_prob = self._initial_disparity(geo_volume, max_disp, init_disp, test_mode,
+                                                            return_confidence)
+        del geo_volume
+        return RTRefinement(enc=enc, max_disp=max_disp, size=tuple(left.shape[-2:]), geometry=geometry, disp=disp,
+                            mono=enc.monos[0], net=enc.net, net_mono=list(enc.net), context=enc.context,
+                            test_mode=test_mode, return_confidence=return_confidence, regressed=regressed,
+                            vol_prob=vol_prob)
+
+    def step(self, st: RTRefinement, kind: str) -> RTRefinement:
+        """One GRU update of kind ``kind`` (:data:`RT_STEP_KINDS`) on ``st`` (updated in place and
+        returned). The first update of a finer stage first carries the estimate there (convex x2
+        upsampling) and builds that stage's local volume around it. The monocular map is aligned to the
+        estimate before every update; ``"mutual"`` (the last 1/4 update) runs SGA + MGR."""
+        if kind not in RT_STEP_KINDS:
+            raise ValueError(f"unknown RT-MonSter++ step kind {kind!r}; known: {', '.join(RT_STEP_KINDS)}")
+        i = min(RT_STEP_KINDS.index(kind), 2)
+        if i not in (st.stage, st.stage + 1) or (i == st.stage + 1 and st.steps == 0):
+            raise ValueError(f"a {kind!r} step cannot follow stage {st.stage} after {st.steps} steps")
+        if i != st.stage:
+            b = st.enc.stem2.shape[0]
+            st.disp = self._upsample2(st.stage, st.disp, st.mask_feat, st.enc.stems[i][:b])
+            st.geometry, geo_volume = self._stage_volume(i, st.enc, st.max_disp, st.disp)
+            del geo_volume
+            st.stage, st.mono = i, st.enc.monos[i]
+        self._update(st, i, last=kind == "mutual")
+        st.steps += 1
+        return st
+
+    def finish(self, st: RTRefinement) -> Union[torch.Tensor, Tuple[torch.Tensor, torch.Tensor], StereoOutput]:
+        """After the last (mutual) step: the disparity ``(B, 1, H, W)``, with the confidence when
+        :meth:`begin` was asked for it; in training a :class:`StereoOutput`."""
+        if st.disp_up is None or st.mono_up is None:
+            raise ValueError("RT-MonSter++ finishes after its mutual step (step_kinds)")
+        if st.test_mode:
+            if st.return_confidence:
+                return st.disp_up, stereo_confidence(st.vol_prob, st.disp_up, st.mono_up, scale=16)
             return st.disp_up
-        init_up = F.interpolate(regressed * 16, size=size, mode="bilinear", align_corners=True)
-        return StereoOutput(disp=st.disp_up, init_disp=init_up, disp_preds=st.preds, depth_mono=enc.depth_mono)
+        init_up = F.interpolate(st.regressed * 16, size=st.size, mode="bilinear", align_corners=True)
+        return StereoOutput(disp=st.disp_up, init_disp=init_up, disp_preds=st.preds, depth_mono=st.enc.depth_mono)
 
     # ------------------------------------------------------------------------------ steps
     def _mono_inputs(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
@@ -270,33 +343,30 @@ class RTMonSter(StereoParts):
         disp = regressed if init_disp is None else downsample_disparity(init_disp, 16)
         return disp, regressed, vol_prob
 
-    def _run_stage(self, i: int, geometry: StereoGeometry, disp: torch.Tensor, mono: torch.Tensor, st: RTState,
-                   n_iters: int, test_mode: bool, size: Tuple[int, int]) -> Tuple[torch.Tensor, torch.Tensor]:
-        """The GRU iterations of stage ``i`` from ``disp`` with the monocular map ``mono`` (both
-        ``(B, 1, h, w)``), aligned to the estimate at every iteration. Updates ``st``; returns the stage's
-        disparity and its last mask features ``(B, 32, h, w)``."""
-        for itr in range(n_iters):
-            disp = disp.detach()
-            geo = geometry.lookup(disp)
-            mono = geometry.align(mono, disp)
-            # The mutual (SGA + MGR) step is the last 1/4 iteration, the one test mode returns.
-            last = i == 2 and itr == n_iters - 1
-            if not last:
-                st.net, mask_feat, delta = self.gru_stages[i](i, st.net, st.context, disp, mono, geo)
-            else:
-                st.net, mask_feat, delta, st.net_mono, mono, mask_mono = self.mutual_step(
-                    geometry, disp, mono, st.net, st.net_mono, st.context, geo, update_coarse=False)
-                st.mono_up = geometry.upsample(mono, mask_mono)
-                st.preds.append(st.mono_up)
-            disp = disp + delta
-            if test_mode and not last:
-                continue
-            if i < 2:
-                st.disp_up = F.interpolate(disp * (2 ** (4 - i)), size=size, mode="bilinear", align_corners=True)
-            else:
-                st.disp_up = geometry.upsample(disp, mask_feat)
-            st.preds.append(st.disp_up)
-        return disp, mask_feat
+    def _update(self, st: RTRefinement, i: int, last: bool) -> None:
+        """One GRU update of stage ``i`` on ``st``: the monocular map aligned to the estimate, then the
+        stage's GRU (``last``: the mutual SGA + MGR step) and, where this update's prediction is kept
+        (training; test mode: the last), the full-resolution disparity."""
+        geometry = st.geometry
+        disp = st.disp.detach()
+        geo = geometry.lookup(disp)
+        mono = geometry.align(st.mono, disp)
+        if not last:
+            st.net, mask_feat, delta = self.gru_stages[i](i, st.net, st.context, disp, mono, geo)
+        else:
+            st.net, mask_feat, delta, st.net_mono, mono, mask_mono = self.mutual_step(
+                geometry, disp, mono, st.net, st.net_mono, st.context, geo, update_coarse=False)
+            st.mono_up = geometry.upsample(mono, mask_mono)
+            st.preds.append(st.mono_up)
+        disp = disp + delta
+        st.disp, st.mono, st.mask_feat = disp, mono, mask_feat
+        if st.test_mode and not last:
+            return
+        if i < 2:
+            st.disp_up = F.interpolate(disp * (2 ** (4 - i)), size=st.size, mode="bilinear", align_corners=True)
+        else:
+            st.disp_up = geometry.upsample(disp, mask_feat)
+        st.preds.append(st.disp_up)
 
     def _upsample2(self, i: int, disp: torch.Tensor, mask_feat: torch.Tensor, stem_next: torch.Tensor) -> torch.Tensor:
         """Stage ``i``'s disparity ``(B, 1, h, w)`` to the next level ``(B, 1, 2h, 2w)`` (pixels of that
