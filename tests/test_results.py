@@ -52,6 +52,21 @@ def test_the_monocular_maps_are_the_priors_and_their_global_fit(model):
     assert abs(np.median(res.mono_disparity) - np.median(res.disparity)) < abs(np.median(res.mono) - np.median(res.disparity))
 
 
+def test_the_prior_runs_once_per_pair(model):
+    """The monocular output is the map the model's own first stage computed: one prior pass (both views
+    in one batch), not a second one on the left view."""
+    left, right = _pair(seed=4)
+    batches = []
+    hook = model.mono.encoder.patch_embed.register_forward_hook(lambda m, i, o: batches.append(i[0].shape[0]))
+    try:
+        res = monsterpp.predict(model, left, right, mono=True)
+        plain = monsterpp.predict(model, left, right)
+    finally:
+        hook.remove()
+    assert batches == [2, 2]  # left and right together, once per call, with or without `mono`
+    np.testing.assert_allclose(res.disparity, plain, atol=1e-5)
+
+
 def test_the_result_is_still_the_pair_it_was(model):
     left, right = _pair(seed=1)
     res = monsterpp.predict(model, left, right, confidence=True)

@@ -291,9 +291,28 @@ class TorchRunner:
         if not self.confidence:
             return self.model(left, right, **call, **kw), None
         out, conf = self.model(left, right, return_confidence=True, **call, **kw)
+        return out, self._lr_checked(left, right, out, conf)
+
+    def with_prior(self, left: torch.Tensor, right: torch.Tensor, init: Optional[torch.Tensor]
+                   ) -> Tuple[torch.Tensor, Optional[torch.Tensor], torch.Tensor]:
+        """The same pass through the model's stages (``begin`` -> ``step`` x N -> ``finish``), also
+        returning the prior's relative inverse depth of the left view ``(B, 1, H, W)`` that ``begin``
+        computed (for a model that declares ``keeps_prior_map``)."""
+        model = self.model
+        kw: Dict[str, Any] = {} if init is None else {"init_disp": init}
+        st = model.begin(left, right, max_disp=self.max_disp, test_mode=True, return_confidence=self.confidence,
+                         **kw)
+        for kind in model.step_kinds(model.config.iters if self.iters is None else int(self.iters)):
+            model.step(st, kind)
+        out = model.finish(st)
+        out, conf = out if self.confidence else (out, None)
+        return out, self._lr_checked(left, right, out, conf), st.depth_mono
+
+    def _lr_checked(self, left: torch.Tensor, right: torch.Tensor, out: torch.Tensor,
+                    conf: Optional[torch.Tensor]) -> Optional[torch.Tensor]:
         if self.lr_check:
             conf = conf * _lr_factor(self.model, left, right, out, iters=self.iters, max_disp=self.max_disp)
-        return out, conf
+        return conf
 
 
 def run_network(runner: Callable[..., Tuple[torch.Tensor, Optional[torch.Tensor]]], pair: PreparedPair,

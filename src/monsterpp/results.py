@@ -75,21 +75,29 @@ def check_mono_model(model: torch.nn.Module) -> None:
 class MonoRunner:
     """A runner (:class:`monsterpp.inference.TorchRunner` or a runtime's) plus the prior's maps of the left
     view: ``runner(left, right, init) -> (maps (B, 3, H, W): disparity, mono_disparity, mono; confidence)``,
-    so that row strips blend the three like one map (:func:`monsterpp.tiling.predict_in_strips`)."""
+    so that row strips blend the three like one map (:func:`monsterpp.tiling.predict_in_strips`).
+
+    The prior's map is the one the model's own ``begin`` computed where the runner can return it
+    (``runner.with_prior``) and the model declares ``keeps_prior_map`` (the prior saw the left view as the
+    output promises it: at the input's size); otherwise the prior runs once more on the left view."""
 
     def __init__(self, runner: Runner, model: torch.nn.Module) -> None:
         check_mono_model(model)
         self.runner, self.prior = runner, model.mono
+        self.from_begin = hasattr(runner, "with_prior") and getattr(model, "keeps_prior_map", False)
 
     def __call__(self, left: torch.Tensor, right: torch.Tensor, init: Optional[torch.Tensor]
                  ) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
         from monsterpp.models.common import normalize_image
         from monsterpp.mono import align_scale_shift
 
-        disp, conf = self.runner(left, right, init)
-        depth = self.prior.depth(normalize_image(left))
-        # The models resize the prior's map to the input the same way before aligning it.
-        depth = F.interpolate(depth, size=left.shape[-2:], mode="bilinear", align_corners=False)
+        if self.from_begin:
+            disp, conf, depth = self.runner.with_prior(left, right, init)
+        else:
+            disp, conf = self.runner(left, right, init)
+            depth = self.prior.depth(normalize_image(left))
+            # The models resize the prior's map to the input the same way before aligning it.
+            depth = F.interpolate(depth, size=left.shape[-2:], mode="bilinear", align_corners=False)
         aligned = align_scale_shift(depth, disp.float())
         return torch.cat((disp.float(), aligned, depth), 1), conf
 
