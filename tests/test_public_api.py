@@ -6,7 +6,7 @@ import monsterpp
 def test_public_names_are_pinned():
     assert sorted(monsterpp.__all__) == sorted([
         "__version__", "CheckpointError", "InputError", "MonsterConfig", "MonsterError", "RELEASES", "convert_checkpoint",
-        "create_model", "load_model", "model_config", "monster_config", "predict", "resolve_weights", "rt_config",
+        "create_model", "load_model", "model_config", "monster_config", "predict", "Predictor", "resolve_weights", "rt_config",
         "save_model"])
     for name in monsterpp.__all__:
         assert getattr(monsterpp, name) is not None, name

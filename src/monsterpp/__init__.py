@@ -6,6 +6,8 @@ Public API::
     model = monsterpp.load_model("Mix_all_large")              # a release by name: downloaded once, cached
     model = monsterpp.load_model("path/to/file.pth")           # official .pth or our .safetensors
     disp = monsterpp.predict(model, left_rgb, right_rgb)        # (H, W) float32 disparity in px
+    predictor = monsterpp.Predictor(model, runtime="openvino")  # bound once, called per pair
+    result = predictor(left_rgb, right_rgb, iters=8)            # StereoResult: disparity, iterations, ...
 
 Every public name is loaded on first use (PEP 562), so that ``import monsterpp`` imports neither torch
 nor PIL: a deployment image with only numpy and a runtime (:mod:`monsterpp.runtimes.deployed`) can
@@ -28,6 +30,7 @@ _LAZY = {
     "RELEASES": ".registry", "model_config": ".registry",
     "resolve_weights": ".weights",
     "predict": ".inference", "disparity_to_depth": ".inference", "disparity_to_pointcloud": ".inference",
+    "Predictor": ".predictor",
 }
 
 #: The submodules that ``import monsterpp`` used to import eagerly (still reachable as attributes).
@@ -51,5 +54,6 @@ def __dir__():
 
 __all__ = [
     "__version__", "CheckpointError", "InputError", "MonsterError", "MonsterConfig", "RELEASES", "convert_checkpoint",
-    "create_model", "load_model", "model_config", "monster_config", "predict", "resolve_weights", "rt_config", "save_model",
+    "create_model", "load_model", "model_config", "monster_config", "predict", "Predictor", "resolve_weights",
+    "rt_config", "save_model",
 ]

@@ -9,11 +9,9 @@ of the lookups and warps, and the disparity iterate itself (every residual is ad
 state). The documentation's performance page ("Speed and precision") has the measured differences.
 
 ``int8`` (:data:`ALL_PRECISIONS`) is post-training quantisation, which only an exported-graph runtime
-does (OpenVINO with NNCF, :mod:`monsterpp.runtimes`). Which runtime runs which precisions is declared
-in :data:`RUNTIMES`, the table of execution back-ends that :func:`monsterpp.inference.predict` picks
-its runner from (``runtime="torch"``, ``"onnxruntime"``, ``"openvino"``); :mod:`monsterpp.runtimes`
-fills it in when it is imported (``import monsterpp`` does). This module imports torch only inside
-the functions that need it, so that a deployment without torch can read these tables.
+does (OpenVINO with NNCF). Which runtime runs which precisions each runtime declares
+(:data:`monsterpp.runtimes.RUNTIMES`; :func:`monsterpp.runtimes.check_precision`). This module imports
+torch only inside the functions that need it, so that a deployment without torch can read these tables.
 """
 
 from __future__ import annotations
@@ -23,13 +21,12 @@ import warnings
 from typing import TYPE_CHECKING, Any, ContextManager, Sequence, Tuple, Union
 
 from .errors import InputError
-from .registry import Registry
 
 if TYPE_CHECKING:
     import torch
     import torch.nn as nn
 
-__all__ = ["PRECISIONS", "ALL_PRECISIONS", "RUNTIMES", "check_precision", "resolve_runtime", "autocast",
+__all__ = ["PRECISIONS", "ALL_PRECISIONS", "check_precision", "autocast",
            "channels_last_", "bf16_is_native", "warn_if_emulated", "SlowPrecisionWarning"]
 
 #: What eager PyTorch runs (``runtime="torch"``).
@@ -37,34 +34,20 @@ PRECISIONS: Tuple[str, ...] = ("fp32", "bf16")
 #: Every precision some runtime runs: ``int8`` is OpenVINO's post-training quantisation.
 ALL_PRECISIONS: Tuple[str, ...] = ("fp32", "bf16", "int8")
 
-#: Execution back-ends by name: each entry is a factory of a runtime object (``name``, ``precisions``,
-#: ``runner(model, ...)``; :class:`monsterpp.runtimes.Runtime`), filled in by :mod:`monsterpp.runtimes`.
-RUNTIMES: Registry = Registry("runtime", normalize=lambda name: str(name).strip().lower())
 
-
-def check_precision(precision: str, allowed: Sequence[str] = PRECISIONS, runtime: str = "torch") -> str:
+def check_precision(precision: str, allowed: Sequence[str] = PRECISIONS, runtime: str = "torch",
+                    elsewhere: Sequence[str] = ()) -> str:
     """Return ``precision`` if it is one of ``allowed`` (default :data:`PRECISIONS`), else raise
-    :class:`InputError` naming it: a precision another runtime runs says which one does."""
+    :class:`InputError` naming it: a precision of :data:`ALL_PRECISIONS` says which runtimes run it
+    (``elsewhere``; :func:`monsterpp.runtimes.check_precision` passes the registered ones)."""
     if not isinstance(precision, str) or precision not in allowed:
         if precision in ALL_PRECISIONS:
-            others = [n for n in RUNTIMES.names() if precision in getattr(RUNTIMES.get(n), "precisions", ())]
+            others = [n for n in elsewhere if n != runtime]
             where = f" (`runtime` {' or '.join(others)})" if others else ""
             raise InputError(f"`runtime` {runtime} does not run `precision` {precision}{where}; it runs "
                              f"{', '.join(allowed)}")
         raise InputError(f"precision must be one of {', '.join(allowed)}, got {precision!r}")
     return precision
-
-
-def resolve_runtime(runtime: Any) -> Any:
-    """The runtime object of ``runtime``: a name of :data:`RUNTIMES` (``"torch"``, ``"openvino"``, ...;
-    built with its defaults), or a runtime object passed as it is (``None``: ``"torch"``)."""
-    if runtime is None:
-        runtime = "torch"
-    if isinstance(runtime, str):
-        if runtime.strip().lower() == "torch" and "torch" not in RUNTIMES:
-            return None  # monsterpp.runtimes not imported: predict's own TorchRunner
-        return RUNTIMES.get(runtime)()
-    return runtime
 
 
 class SlowPrecisionWarning(UserWarning):

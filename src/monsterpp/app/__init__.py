@@ -128,10 +128,7 @@ def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, 
         raise InputError(f"the views differ in size: left is {lrgb.shape[0]}x{lrgb.shape[1]}, right is "
                          f"{rrgb.shape[0]}x{rrgb.shape[1]} (HxW); a rectified pair has views of one size")
     iters = int(iters) if iters else None
-    from monsterpp.precision import resolve_runtime
-
-    # A graph runtime does not export the monocular maps (monsterpp.runtimes): they come with torch only.
-    with_mono = getattr(model, "mono", None) is not None and not getattr(resolve_runtime(runtime), "exported", False)
+    with_mono = getattr(model, "mono", None) is not None
     result = predict(model, lrgb, rrgb, iters=iters, confidence=getattr(model, "supports_confidence", False),
                      mono=with_mono, runtime=runtime)
     disp, confidence = (result.disparity, result.confidence) if isinstance(result, tuple) else (result, None)

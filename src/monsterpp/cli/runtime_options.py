@@ -8,15 +8,19 @@ from typing import Any, Optional
 
 from .argtypes import positive_int
 
-__all__ = ["add_runtime_arguments", "runtime_from_args", "runtime_device", "RUNTIME_CHOICES"]
+__all__ = ["add_runtime_arguments", "runtime_from_args", "runtime_device", "runtime_choices"]
 
-RUNTIME_CHOICES = ("torch", "onnxruntime", "openvino")
+def runtime_choices() -> list:
+    """The registered runtime names (:data:`monsterpp.runtimes.RUNTIMES`)."""
+    from monsterpp.runtimes import runtime_names
+
+    return runtime_names()
 
 
 def add_runtime_arguments(p: argparse.ArgumentParser) -> None:
     """``--runtime``, ``--threads`` and ``--dynamic-shape`` (predict, demo, evaluate, app)."""
     g = p.add_argument_group("runtime", "what runs the network (docs: deployment)")
-    g.add_argument("--runtime", choices=RUNTIME_CHOICES, default="torch",
+    g.add_argument("--runtime", choices=runtime_choices(), default="torch",
                    help="torch (default: eager PyTorch), onnxruntime or openvino: the exported graph on the CPU, "
                         "exported once into $MONSTERPP_CACHE (monsterpp cache list) and reused")
     g.add_argument("--threads", type=positive_int, metavar="N", help="CPU threads of the runtime (default: all cores)")
@@ -44,11 +48,11 @@ def runtime_from_args(args: argparse.Namespace, weights_file: Optional[str] = No
     keys a graph runtime's cache by its sha256."""
     from monsterpp.runtimes import make_runtime
 
-    from monsterpp.precision import RUNTIMES, check_precision
+    from monsterpp.runtimes import check_precision
 
     name = getattr(args, "runtime", "torch")
     if getattr(args, "precision", None) is not None:  # said before any weights are resolved or loaded
-        check_precision(args.precision, RUNTIMES.get(name).precisions, name)
+        check_precision(args.precision, name)
     options: dict = {"threads": getattr(args, "threads", None)}
     if name != "torch":
         if weights_file is None:

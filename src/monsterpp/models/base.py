@@ -15,7 +15,7 @@ context split, the mutual step, the inference options) is :class:`~monsterpp.mod
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import List, Optional, Sequence, Tuple
+from typing import ClassVar, List, Optional, Sequence, Tuple
 
 import torch
 import torch.nn as nn
@@ -112,6 +112,11 @@ class Refinement:
     mask_mono: Optional[torch.Tensor] = None
     history: List[Tuple] = field(default_factory=list)
 
+    #: The fields a step changes (what a step graph returns, :mod:`monsterpp.export.staged`).
+    loop_fields: ClassVar[Tuple[str, ...]] = ("state", "mono", "net", "net_mono", "mask_feat", "mask_mono", "delta")
+    #: The fields a step writes without reading them (cleared before a step graph's inputs are named).
+    step_writes: ClassVar[Tuple[str, ...]] = ("mask_feat", "mask_mono", "delta")
+
 
 class AccuracyParts(StereoParts):
     """The modules of MonSter++ (accuracy model) and the steps every composition of them runs.
@@ -132,6 +137,9 @@ class AccuracyParts(StereoParts):
     #: ``begin`` keeps the prior's map of the reference view at the input's size (``depth_mono``), which is
     #: the monocular output (:class:`monsterpp.results.MonoRunner`) without a second prior pass.
     keeps_prior_map = True
+    #: The iteration count is the caller's per call (``iters``, and the anytime modes of
+    #: :class:`monsterpp.Predictor`): the schedule is stereo steps, then the mutual ones.
+    iterations_at_run_time = True
 
     def __init__(self, config: MonsterConfig, *, release_volumes: bool = True, lean_inference: bool = True,
                  fused_gru: bool = True) -> None:

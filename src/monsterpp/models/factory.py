@@ -12,7 +12,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any, Optional, Tuple, Union
 
 import torch
 import torch.nn as nn
@@ -118,7 +118,24 @@ def load_model(
                 raise
     model = build_model(config)
     load_state_dict_into(model, sd, source=path)
-    return model.to(device).eval()
+    model = model.to(device).eval()
+    model._loaded_from = (path, state_stamp(model))
+    return model
+
+
+def state_stamp(model: nn.Module) -> Tuple[int, ...]:
+    """Where every tensor of the state dict lives and its in-place version counter: changes whenever a
+    weight is replaced or modified in place (not a content hash: equal weights elsewhere differ)."""
+    return tuple(v for t in model.state_dict().values() for v in (t.data_ptr(), t._version))
+
+
+def loaded_from(model: nn.Module) -> Optional[str]:
+    """The weights file :func:`load_model` read into ``model``, while none of its tensors has changed since
+    (:func:`state_stamp`); else ``None``."""
+    record = getattr(model, "_loaded_from", None)
+    if record is None or record[1] != state_stamp(model):
+        return None
+    return record[0]
 
 
 def convert_checkpoint(src: PathLike, dst: PathLike, **overrides: Any) -> Path:

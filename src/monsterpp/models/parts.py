@@ -130,6 +130,9 @@ class StereoParts(nn.Module):
     #: Whether ``begin`` keeps the prior's map of the left view at the input's size, so that the monocular
     #: output needs no second prior pass (RT-MonSter++'s prior sees a square half-width resize instead).
     keeps_prior_map: ClassVar[bool] = False
+    #: Whether the iteration count may change per call (the accuracy models); RT-MonSter++ runs its fixed
+    #: coarse-to-fine schedule.
+    iterations_at_run_time: ClassVar[bool] = False
     #: The keyword options this model takes (module docstring); each is stored as an attribute.
     INFERENCE_OPTIONS: ClassVar[Tuple[str, ...]] = ("lean_inference", "fused_gru")
 

@@ -1,12 +1,12 @@
 """Deployment runtimes: eager PyTorch, onnxruntime and OpenVINO behind ``predict(..., runtime=...)``.
 
-* :mod:`~monsterpp.runtimes.base`: the runtime objects and what each declares it supports
-  (:class:`TorchRuntime`, :class:`OnnxRuntime`, :class:`OpenVINORuntime`), registered by name in
-  :data:`monsterpp.precision.RUNTIMES` when this package is imported (``import monsterpp`` does);
+* :mod:`~monsterpp.runtimes.base`: the runtime objects and what each declares
+  (:class:`TorchRuntime`, :class:`OnnxRuntime`, :class:`OpenVINORuntime`), by name in :data:`RUNTIMES`;
 * :mod:`~monsterpp.runtimes.cache`: the export cache under ``$MONSTERPP_CACHE/runtimes`` (keys,
   entries, manifests, ``list``/``clear``);
 * :mod:`~monsterpp.runtimes.build`: exporting into the cache (ONNX, OpenVINO IR, int8 with NNCF);
-* :mod:`~monsterpp.runtimes.runner`: the network step of ``predict`` on a cached graph;
+* :mod:`~monsterpp.runtimes.runner`: a predictor's stage runner on cached graphs;
+* :mod:`~monsterpp.runtimes.staged`: the refinement loop over stage graphs (numpy only);
 * :mod:`~monsterpp.runtimes.deployed`: a cached graph run with numpy and the runtime only (no torch).
 
 Importing this package imports neither torch nor numpy.
@@ -17,22 +17,36 @@ from __future__ import annotations
 from importlib import import_module
 from typing import Any
 
-from monsterpp.precision import RUNTIMES
+from monsterpp.precision import ALL_PRECISIONS, check_precision as _check_precision
 
-from .base import DEFAULT_CALIBRATION_PAIRS, GraphRuntime, OnnxRuntime, OpenVINORuntime, Runtime, TorchRuntime
+from .base import (DEFAULT_CALIBRATION_PAIRS, RUNTIMES, GraphRuntime, OnnxRuntime, OpenVINORuntime, Runtime,
+                   TorchRuntime)
 
 __all__ = ["RUNTIMES", "Runtime", "TorchRuntime", "GraphRuntime", "OnnxRuntime", "OpenVINORuntime",
-           "DEFAULT_CALIBRATION_PAIRS", "make_runtime", "runtime_names", "CacheKey", "CacheEntry",
-           "CacheCorruptError", "cache_root", "list_entries", "clear_entries", "DeployedModel"]
-
-for _cls in (TorchRuntime, OnnxRuntime, OpenVINORuntime):
-    if _cls.name not in RUNTIMES:
-        RUNTIMES.register(_cls.name, _cls)
+           "DEFAULT_CALIBRATION_PAIRS", "make_runtime", "resolve_runtime", "check_precision", "runtime_names",
+           "CacheKey", "CacheEntry", "CacheCorruptError", "cache_root", "list_entries", "clear_entries",
+           "DeployedModel"]
 
 
 def runtime_names() -> list:
     """The registered runtime names (sorted)."""
     return RUNTIMES.names()
+
+
+def resolve_runtime(runtime: Any) -> Runtime:
+    """The runtime object of ``runtime``: a name of :data:`RUNTIMES` (``"torch"``, ``"openvino"``, ...;
+    built with its defaults), or a runtime object passed as it is (``None``: ``"torch"``)."""
+    if runtime is None or isinstance(runtime, str):
+        return RUNTIMES.get("torch" if runtime is None else runtime)()
+    return runtime
+
+
+def check_precision(precision: str, runtime: Any = "torch") -> str:
+    """``precision`` if ``runtime`` (a name or an object) runs it, else one line naming the runtimes that do."""
+    cls = RUNTIMES.get(runtime) if isinstance(runtime, str) else type(runtime)
+    elsewhere = [n for n in RUNTIMES.names() if precision in RUNTIMES.get(n).precisions]
+    return _check_precision(precision, cls.precisions, cls.name,
+                            elsewhere if precision in ALL_PRECISIONS else ())
 
 
 def make_runtime(name: str, **options: Any) -> Runtime:

@@ -1,12 +1,12 @@
-"""The runtime objects: what each execution back-end declares it supports, and the runner it makes.
+"""The runtime objects, what each execution back-end declares, and :data:`RUNTIMES`, the table of them by name.
 
-A runtime is an object with a ``name``, the ``precisions`` it runs, its declared capabilities and
-``runner(model, iters=, max_disp=, confidence=, lr_check=, precision=)``, which returns the network
-step of :func:`monsterpp.inference.predict` (``runner(left, right, init) -> (disp, conf or None)`` on
-padded ``(B, 3, H, W)`` tensors). :func:`monsterpp.inference.predict` takes one as ``runtime=`` (or its
-name, :data:`monsterpp.precision.RUNTIMES`, built with the defaults).
+A runtime is an object with a ``name``, the ``precisions`` it runs, the ``devices`` it runs on, whether
+it runs an ``exported`` graph, and ``stages(model, precision=, max_disp=)``, which returns the stage
+runner a :class:`monsterpp.Predictor` drives (``begin`` -> ``step`` -> ``finish``:
+:class:`monsterpp.predictor.TorchStages`, :class:`monsterpp.runtimes.runner.GraphStages`). A predictor
+and :func:`monsterpp.predict` take one as ``runtime=``, or its name, built with the defaults.
 
-This module is torch-free at import: the runners import torch when they are made.
+This module is torch-free at import: the stage runners import torch when they are made.
 """
 
 from __future__ import annotations
@@ -15,35 +15,33 @@ import os
 from typing import Any, ClassVar, Optional, Tuple, Union
 
 from monsterpp.errors import InputError
+from monsterpp.registry import Registry
 
-__all__ = ["Runtime", "TorchRuntime", "GraphRuntime", "OnnxRuntime", "OpenVINORuntime", "DEFAULT_CALIBRATION_PAIRS"]
+__all__ = ["RUNTIMES", "Runtime", "TorchRuntime", "GraphRuntime", "OnnxRuntime", "OpenVINORuntime",
+           "DEFAULT_CALIBRATION_PAIRS"]
+
+#: Execution back-ends by name: each entry is a runtime class (:class:`Runtime`), built with its defaults
+#: for a name (filled in below).
+RUNTIMES: Registry = Registry("runtime", normalize=lambda name: str(name).strip().lower())
 
 #: Generated pairs NNCF calibrates int8 on (:mod:`monsterpp.runtimes.quantize`).
 DEFAULT_CALIBRATION_PAIRS = 12
 
 
 class Runtime:
-    """Base of the runtimes. Capabilities are class attributes (declared, never probed):
+    """Base of the runtimes. What a runtime declares is class attributes, read by :class:`monsterpp.Predictor`:
 
     * ``precisions``: what ``precision=`` may be;
-    * ``exported``: it runs an exported graph (the export cache) rather than the model's forward;
-    * ``supports_confidence``, ``supports_warm_start``, ``supports_strips``, ``supports_lr_check``:
-      whether ``predict``'s ``confidence``, ``init_disp``, ``max_memory``/``strip_rows`` and ``lr_check``
-      work with it (an exported graph gets a confidence output or a warm-start input when asked for);
-    * ``supports_mono_output``: the monocular branch's maps (``predict(..., mono=True)``): eager PyTorch
-      only; no graph exports them, and a graph runtime refuses them in one line;
+    * ``exported``: it runs exported graphs (the export cache) rather than the model's own code;
     * ``devices``: the device types it runs on (``None``: any the model runs on).
 
-    ``threads``: CPU threads (``None``: the runtime's default)."""
+    Every runtime runs every per-call option of a predictor (confidence, warm start, row strips, the
+    left-right check, the monocular maps, the iteration count and the anytime modes): the predictor
+    writes them around the stages. ``threads``: CPU threads (``None``: the runtime's default)."""
 
     name: ClassVar[str] = ""
     precisions: ClassVar[Tuple[str, ...]] = ("fp32",)
     exported: ClassVar[bool] = False
-    supports_confidence: ClassVar[bool] = True
-    supports_warm_start: ClassVar[bool] = True
-    supports_strips: ClassVar[bool] = True
-    supports_lr_check: ClassVar[bool] = True
-    supports_mono_output: ClassVar[bool] = False
     devices: ClassVar[Optional[Tuple[str, ...]]] = None
 
     def __init__(self, *, threads: Optional[int] = None) -> None:
@@ -60,7 +58,8 @@ class Runtime:
             raise InputError(f"`runtime` {self.name} runs on the CPU, not on `device` {device}; "
                              "use `runtime` torch for a GPU")
 
-    def runner(self, model: Any, **call: Any) -> Any:
+    def stages(self, model: Any, *, precision: str = "fp32", max_disp: Optional[int] = None) -> Any:
+        """The stage runner of ``model`` on this runtime (module docstring)."""
         raise NotImplementedError
 
     def __repr__(self) -> str:
@@ -68,32 +67,34 @@ class Runtime:
 
 
 class TorchRuntime(Runtime):
-    """Eager PyTorch (:class:`monsterpp.inference.TorchRunner`): every option of ``predict``, on any
-    device. ``threads`` sets ``torch.set_num_threads`` when a runner is made. ``compile=True`` was
-    measured (``torch.compile``, inductor) and is not offered: see the deployment page."""
+    """Eager PyTorch (:class:`monsterpp.predictor.TorchStages`), on any device. ``threads`` sets
+    ``torch.set_num_threads`` when the stages are made. ``torch.compile`` was measured (inductor) and
+    is not offered: see the deployment page."""
 
     name = "torch"
     precisions = ("fp32", "bf16")
 
-    def runner(self, model: Any, **call: Any) -> Any:
-        from monsterpp.inference import TorchRunner
+    def stages(self, model: Any, *, precision: str = "fp32", max_disp: Optional[int] = None) -> Any:
+        from monsterpp.predictor import TorchStages
 
         if self.threads:
             import torch
 
             torch.set_num_threads(self.threads)
-        call.pop("precision", None)
-        return TorchRunner(model, **call)
+        return TorchStages(model, max_disp)
 
 
 class GraphRuntime(Runtime):
-    """A runtime over the exported ONNX graph (:mod:`monsterpp.runtimes.runner`): the graph is exported
-    once per key into the cache (:mod:`monsterpp.runtimes.cache`) and reused.
+    """A runtime over exported ONNX graphs (:mod:`monsterpp.runtimes.runner`): the graphs are exported
+    once per key into the cache (:mod:`monsterpp.runtimes.cache`) and reused. The accuracy models run
+    as stage graphs (``begin``, one per step kind, ``finish``: any iteration count from one entry);
+    RT-MonSter++ (a fixed schedule), a dynamic shape and int8 run the one unrolled graph.
 
-    ``weights_file``: the checkpoint the model was loaded from (its sha256 keys the cache; without it a
-    hash of the model's state dict does). ``cache_dir``: the cache (default ``$MONSTERPP_CACHE/runtimes``).
-    ``dynamic_shape``: one graph with symbolic height and width for every input size, instead of one
-    per padded size. ``calibration_pairs``: generated pairs for int8 calibration."""
+    ``weights_file``: the checkpoint the model was loaded from (its sha256 keys the cache; without it, the
+    file :func:`monsterpp.load_model` read, or a hash of the model's state dict). ``cache_dir``: the
+    cache (default ``$MONSTERPP_CACHE/runtimes``). ``dynamic_shape``: one graph with symbolic height and
+    width for every input size, instead of one per padded size. ``calibration_pairs``: generated pairs
+    for int8 calibration."""
 
     exported = True
     devices = ("cpu",)
@@ -117,11 +118,11 @@ class GraphRuntime(Runtime):
 
         require(self.package, self.name, self.extra)
 
-    def runner(self, model: Any, **call: Any) -> Any:
-        from .runner import GraphRunner
+    def stages(self, model: Any, *, precision: str = "fp32", max_disp: Optional[int] = None) -> Any:
+        from .runner import GraphStages
 
         self.check_available()
-        return GraphRunner(self, model, **call)
+        return GraphStages(self, model, precision=precision, max_disp=max_disp)
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(threads={self.threads}, weights_file={self.weights_file!r}, "
@@ -144,3 +145,7 @@ class OpenVINORuntime(GraphRuntime):
     name = "openvino"
     package = "openvino"
     precisions = ("fp32", "bf16", "int8")
+
+
+for _cls in (TorchRuntime, OnnxRuntime, OpenVINORuntime):
+    RUNTIMES.register(_cls.name, _cls)

@@ -6,8 +6,9 @@ the entry's lock. The first build logs (``monsterpp`` logger) that it is exporti
 took; later calls find everything in place and log nothing.
 
 :func:`weights_id` is the weights' content hash of the cache key: the checkpoint file's sha256 when the
-file is known, else a hash of the model's state dict (names, dtypes, shapes and bytes), remembered per
-model until one of its tensors changes (PyTorch's in-place version counters).
+file is known (given, or the one :func:`monsterpp.load_model` read, while no tensor has changed since),
+else a hash of the model's state dict (names, dtypes, shapes and bytes). So a model loaded by name in
+Python and the command line's ``--weights`` of that name share one entry.
 """
 
 from __future__ import annotations
@@ -18,24 +19,22 @@ import logging
 import shutil
 import time
 import warnings
-import weakref
 from typing import Iterator, Optional, Tuple
 
 import torch
 
 
+from monsterpp.models.factory import loaded_from, state_stamp
+
 from .cache import CacheCorruptError, CacheEntry, CacheKey, cache_root, file_sha256_cached
 from .sessions import artefact_for, require
 
-__all__ = ["weights_id", "state_dict_sha256", "cache_key", "ensure_artefact"]
+__all__ = ["weights_id", "state_dict_sha256", "state_stamp", "cache_key", "ensure_artefact"]
 
 log = logging.getLogger("monsterpp")
 
 #: Artefact -> those made from it (removed when it is rebuilt).
 _DERIVED = {"onnx": ("openvino", "openvino-int8", "openvino-blobs"), "openvino": ("openvino-int8", "openvino-blobs")}
-
-_STATE_HASHES: "weakref.WeakKeyDictionary[torch.nn.Module, Tuple[Tuple[int, ...], str]]" = weakref.WeakKeyDictionary()
-
 
 def state_dict_sha256(model: torch.nn.Module) -> str:
     """sha256 over the model's state dict: every key, dtype, shape and the tensor bytes, in key order."""
@@ -49,25 +48,21 @@ def state_dict_sha256(model: torch.nn.Module) -> str:
 
 def weights_id(model: torch.nn.Module, weights_file: Optional[str] = None, cache_dir: Optional[str] = None) -> str:
     """The content hash that keys the model's exports (module docstring)."""
+    if weights_file is None:
+        weights_file = loaded_from(model)
     if weights_file is not None:
         return file_sha256_cached(weights_file, cache_dir)
-    tensors = list(model.state_dict().values())
-    stamp = tuple(v for t in tensors for v in (t.data_ptr(), t._version))
-    known = _STATE_HASHES.get(model)
-    if known is not None and known[0] == stamp:
-        return known[1]
-    digest = state_dict_sha256(model)
-    _STATE_HASHES[model] = (stamp, digest)
-    return digest
+    return state_dict_sha256(model)
 
 
 def cache_key(model: torch.nn.Module, weights: str, shape: Optional[Tuple[int, int]], *, iters: Optional[int],
-              max_disp: Optional[int], confidence: bool = False, warm_start: bool = False, opset: int = 18
-              ) -> CacheKey:
-    """The key of ``model``'s graph for a padded ``shape`` (``None``: dynamic)."""
+              max_disp: Optional[int], confidence: bool = False, warm_start: bool = False, opset: int = 18,
+              staged: bool = False) -> CacheKey:
+    """The key of ``model``'s graph for a padded ``shape`` (``None``: dynamic). ``staged``: the stage graphs
+    (:mod:`monsterpp.export.staged`), which serve every iteration count (``iters`` is not part of the key)."""
     cfg = model.config
     return CacheKey(weights=weights, variant=str(cfg.variant), encoder=str(cfg.encoder),
-                    iters=int(cfg.iters if iters is None else iters),
+                    iters=0 if staged else int(cfg.iters if iters is None else iters), staged=bool(staged),
                     max_disp=int(cfg.max_disp if max_disp is None else max_disp),
                     shape=None if shape is None else (int(shape[0]), int(shape[1])), opset=int(opset),
                     confidence=bool(confidence), warm_start=bool(warm_start))
@@ -104,19 +99,33 @@ def _build_onnx(entry: CacheEntry, model: torch.nn.Module) -> None:
     log.info("exporting %s to ONNX for the runtime cache (once; later runs reuse it) ...", _label(model, key))
     with entry.building("onnx", exporter="torch.onnx (dynamo)", torch=torch.__version__) as tmp, _quiet():
         with torch.inference_mode(False):
+            if key.staged:
+                from monsterpp.export.staged import export_stages
+
+                export_stages(model, tmp, h, w, max_disp=key.max_disp, confidence=key.confidence,
+                              warm_start=key.warm_start, opset=key.opset)
+                return _logged_export(entry, t0)
             export_onnx(model, tmp / "model.onnx", h, w, iters=key.iters, max_disp=key.max_disp,
                         dynamic_shape=key.shape is None, batch_size=key.batch, opset=key.opset,
                         confidence=key.confidence, warm_start=key.warm_start)
+    _logged_export(entry, t0)
+
+
+def _logged_export(entry: CacheEntry, t0: float) -> None:
     log.info("exported in %.1f s into %s", time.perf_counter() - t0, entry.path)
 
 
 def _build_openvino(entry: CacheEntry) -> None:
     ov = require("openvino", "openvino")
     t0 = time.perf_counter()
-    src = entry.artefact("onnx") / "model.onnx"
+    src = entry.artefact("onnx")
     with entry.building("openvino", openvino=ov.__version__) as tmp:
-        ov_model = ov.convert_model(str(src))
-        ov.save_model(ov_model, str(tmp / "model.xml"), compress_to_fp16=False)  # float32 weights, as exported
+        for graph in sorted(src.glob("*.onnx")):  # model.onnx, or a staged entry's stage graphs
+            ov_model = ov.convert_model(str(graph))
+            # float32 weights, as exported
+            ov.save_model(ov_model, str(tmp / f"{graph.stem}.xml"), compress_to_fp16=False)
+        if (src / "stages.json").exists():
+            shutil.copyfile(src / "stages.json", tmp / "stages.json")
     log.info("converted to OpenVINO IR in %.1f s", time.perf_counter() - t0)
 
 

@@ -5,7 +5,9 @@ An **entry** is one exported graph, a folder named after its key::
     $MONSTERPP_CACHE/runtimes/
       monster-vitt-128x256-it6-3f9c0a1be2d45c77/     the entry (variant, encoder, shape, iterations, key hash)
         key.json                                    the key, readable (CacheKey.to_dict)
-        onnx/         model.onnx  manifest.json     the ONNX graph (every runtime starts from it)
+        onnx/         model.onnx  manifest.json     the ONNX graph (every runtime starts from it); a staged
+                                                     entry (``-staged-``) holds begin.onnx, step-<kind>.onnx,
+                                                     finish.onnx and stages.json instead
         openvino/     model.xml model.bin manifest.json     OpenVINO IR, float32 weights (fp32 and bf16 run it)
         openvino-int8/  model.xml model.bin manifest.json   the NNCF-quantised IR
         openvino-blobs/fp32-t2/ ...                  OpenVINO's compiled-model cache (CACHE_DIR), per precision
@@ -13,7 +15,7 @@ An **entry** is one exported graph, a folder named after its key::
 
 The **key** (:class:`CacheKey`) is everything the graph depends on: the weights' content hash (the
 file's sha256, or a hash of the state dict for a model built in Python), variant and encoder,
-iterations, ``max_disp``, opset, the padded input size (or ``dynamic``), batch, and the graph's
+iterations (none for a staged entry, whose stage graphs serve every count), ``max_disp``, opset, the padded input size (or ``dynamic``), batch, and the graph's
 interface (a confidence output, a warm-start input); a change to any of them is another entry, so
 a graph is never reused for what it was not built from. The precision keys the compiled artefacts
 inside an entry (``openvino``, ``openvino-int8``).
@@ -46,7 +48,7 @@ __all__ = ["CacheKey", "CacheEntry", "CacheCorruptError", "EXPORT_FORMAT", "cach
            "clear_entries", "file_sha256_cached", "MANIFEST"]
 
 #: Bumped whenever the export's graph changes for the same key (older entries are then misses).
-EXPORT_FORMAT = 2
+EXPORT_FORMAT = 3
 MANIFEST = "manifest.json"
 STATE_ENV = "MONSTERPP_CACHE"  # the same variable as monsterpp.weights.hub.STATE_ENV
 
@@ -83,6 +85,7 @@ class CacheKey:
     batch: int = 1
     confidence: bool = False
     warm_start: bool = False
+    staged: bool = False
     format: int = EXPORT_FORMAT
 
     def to_dict(self) -> Dict[str, Any]:
@@ -106,11 +109,13 @@ class CacheKey:
         """The entry's folder name: readable fields, then the key's hash."""
         size = "dyn" if self.shape is None else f"{self.shape[0]}x{self.shape[1]}"
         extra = ("-conf" if self.confidence else "") + ("-warm" if self.warm_start else "")
-        return f"{self.variant}-{self.encoder}-{size}-it{self.iters}{extra}-{self.digest}"
+        iters = "staged" if self.staged else f"it{self.iters}"
+        return f"{self.variant}-{self.encoder}-{size}-{iters}{extra}-{self.digest}"
 
     def describe(self) -> str:
         size = "dynamic shape" if self.shape is None else f"{self.shape[0]}x{self.shape[1]}"
-        what = [f"{self.variant} {self.encoder}", size, f"{self.iters} iterations", f"max_disp {self.max_disp}"]
+        iters = "stage graphs (any iteration count)" if self.staged else f"{self.iters} iterations"
+        what = [f"{self.variant} {self.encoder}", size, iters, f"max_disp {self.max_disp}"]
         if self.confidence:
             what.append("with confidence")
         if self.warm_start:

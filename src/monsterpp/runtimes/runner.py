@@ -1,45 +1,37 @@
-"""The network step of :func:`monsterpp.inference.predict` on a cached graph (:class:`GraphRunner`).
+"""A predictor's stage runner on cached graphs (:class:`GraphStages`).
 
-``runner(left, right, init) -> (disparity, confidence or None)`` on padded ``(B, 3, H, W)`` tensors, as
-:class:`monsterpp.inference.TorchRunner`: the graph of the right key (weights, iterations, ``max_disp``,
-padded size, confidence output, warm-start input) is exported into the cache on first use
-(:func:`monsterpp.runtimes.build.ensure_artefact`) and opened once per process (a small table of open
-sessions), so a video or an evaluation opens it once for all its frames. Batches run item by item
-through the batch-1 graph. ``lr_check`` runs the mirrored, swapped pair through the disparity-only
-graph and multiplies the confidence by :func:`monsterpp.models.confidence.left_right_consistency`.
+The accuracy models (``iterations_at_run_time``) run as **stage graphs** (:mod:`monsterpp.export.staged`):
+``begin``, one graph per step kind and ``finish``, exported once per weights, padded size and interface
+(a confidence output, a warm-start input) into one cache entry that serves every iteration count; the
+:class:`~monsterpp.Predictor` runs the loop over them (:class:`~monsterpp.runtimes.staged.StageGraphs`).
+RT-MonSter++ (a fixed schedule), a dynamic-shape graph and int8 run the one **unrolled** graph of the
+key instead (``fused``: the whole pass is one call).
+
+A :class:`GraphStages` owns its open sessions (a few per predictor, the most recently used kept) and the
+weights' content hash, recomputed only when one of the model's tensors changes in place. Batches run
+item by item through the batch-1 graphs.
 """
 
 from __future__ import annotations
 
 import collections
 import logging
-from typing import Any, Optional, Tuple
+from dataclasses import dataclass
+from typing import Any, List, Optional, Tuple
 
 import numpy as np
 import torch
 
-from monsterpp.errors import InputError
+from .build import cache_key, ensure_artefact, state_stamp, weights_id
+from .sessions import Session, artefact_for, open_session
+from .staged import StageGraphs, read_stages
 
-from .build import cache_key, ensure_artefact, weights_id
-from .sessions import Session, open_session
-
-__all__ = ["GraphRunner", "open_sessions", "close_sessions", "openvino_extra_bytes"]
+__all__ = ["GraphStages", "openvino_extra_bytes"]
 
 log = logging.getLogger("monsterpp")
 
+#: Open graphs kept per predictor (padded sizes x interfaces).
 _MAX_OPEN = 4
-_SESSIONS: "collections.OrderedDict[Tuple[Any, ...], Session]" = collections.OrderedDict()
-
-
-def open_sessions() -> int:
-    """How many graph sessions this process keeps open."""
-    return len(_SESSIONS)
-
-
-def close_sessions() -> None:
-    """Close every open session (they are reopened from the cache on next use)."""
-    _SESSIONS.clear()
-
 
 #: What OpenVINO's CPU plugin keeps per unrolled GRU iteration of the accuracy model's graph (measured on
 #: MonSter++ ViT-S at 96x320 and 192x640, 2 and 8 iterations, OpenVINO 2026.5: docs, deployment, "Memory").
@@ -48,79 +40,169 @@ OPENVINO_BYTES_PER_PIXEL_ITERATION = 800
 
 
 def openvino_extra_bytes(iters: int, height: int, width: int) -> int:
-    """The estimated memory OpenVINO needs beyond eager PyTorch's for the accuracy model's graph."""
+    """The estimated memory OpenVINO needs beyond eager PyTorch's for the accuracy model's unrolled graph."""
     return int(iters * (OPENVINO_BYTES_PER_ITERATION + OPENVINO_BYTES_PER_PIXEL_ITERATION * height * width))
 
 
-def _warn_openvino_memory(model: torch.nn.Module, key: Any, shape: Tuple[int, int]) -> None:
+def _warn_openvino_memory(model: torch.nn.Module, iters: int, shape: Tuple[int, int]) -> None:
     from monsterpp.tiling import estimate_bytes
 
     h, w = shape
     eager = estimate_bytes(model, h, w)
-    extra = openvino_extra_bytes(key.iters, h, w)
+    extra = openvino_extra_bytes(iters, h, w)
     if extra > eager:  # more than twice eager's peak
         log.warning("OpenVINO keeps every unrolled iteration's working memory of this graph: about %.1f GiB for "
-                    "%d iterations at %dx%d against %.1f GiB in eager PyTorch; `runtime` torch needs far less "
-                    "(docs: deployment, memory)", (eager + extra) / 2 ** 30, key.iters, h, w,
-                    eager / 2 ** 30)
+                    "%d iterations at %dx%d against %.1f GiB in eager PyTorch; the stage graphs (fp32 or bf16 "
+                    "at a fixed size) need far less (docs: deployment, memory)", (eager + extra) / 2 ** 30,
+                    iters, h, w, eager / 2 ** 30)
 
 
-class GraphRunner:
-    """The graph runtime ``runtime`` (:class:`~monsterpp.runtimes.base.GraphRuntime`) running ``model``'s
-    exported graph; the arguments are :class:`monsterpp.inference.TorchRunner`'s and ``precision``."""
+@dataclass
+class _State:
+    """The loop's state on the graphs: one ``{name: array}`` table per batch item."""
 
-    def __init__(self, runtime: Any, model: torch.nn.Module, *, iters: Optional[int] = None,
-                 max_disp: Optional[int] = None, confidence: bool = False, lr_check: bool = False,
-                 precision: str = "fp32") -> None:
-        if confidence and not getattr(model, "supports_confidence", False):
-            raise InputError(f"{type(model).__name__} does not compute a confidence")
-        self.runtime, self.model = runtime, model
-        self.iters, self.max_disp, self.precision = iters, max_disp, precision
-        self.confidence, self.lr_check = confidence or lr_check, lr_check
-        self.weights = weights_id(model, runtime.weights_file, runtime.cache_dir)
+    graphs: StageGraphs
+    items: List[dict]
+    device: torch.device
 
-    def session(self, shape: Tuple[int, int], *, confidence: bool, warm_start: bool) -> Session:
-        """The open session of the graph for a padded ``shape`` (exported and compiled if need be)."""
-        key = cache_key(self.model, self.weights, None if self.runtime.dynamic_shape else shape, iters=self.iters,
-                        max_disp=self.max_disp, confidence=confidence, warm_start=warm_start)
-        memo = (self.runtime.cache_dir, key, self.runtime.name, self.precision, self.runtime.threads)
-        sess = _SESSIONS.get(memo)
-        if sess is not None:
-            _SESSIONS.move_to_end(memo)
-            return sess
-        if self.runtime.name == "openvino" and key.variant == "monster":
-            _warn_openvino_memory(self.model, key, shape)
-        entry = ensure_artefact(self.model, key, self.runtime.name, self.precision, self.runtime.cache_dir,
-                                self.runtime.calibration_pairs)
-        sess = open_session(entry, self.runtime.name, self.precision, self.runtime.threads)
-        _SESSIONS[memo] = sess
-        while len(_SESSIONS) > _MAX_OPEN:
-            _SESSIONS.popitem(last=False)
-        return sess
 
-    def _run(self, left: torch.Tensor, right: torch.Tensor, init: Optional[torch.Tensor], confidence: bool
-             ) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
+def _np(t: torch.Tensor) -> np.ndarray:
+    return t.detach().float().cpu().numpy()
+
+
+class GraphStages:
+    """``runtime`` (:class:`~monsterpp.runtimes.base.GraphRuntime`) running ``model``'s exported graphs at
+    ``precision``; the stage-runner interface of :class:`monsterpp.predictor.TorchStages`, plus ``fused``
+    (the unrolled graph: :meth:`run` does the whole pass) and ``sessions_opened`` (how many graphs this
+    runner has opened, i.e. compiled or loaded)."""
+
+    exported = True
+
+    def __init__(self, runtime: Any, model: torch.nn.Module, *, precision: str = "fp32",
+                 max_disp: Optional[int] = None) -> None:
+        self.runtime, self.model, self.precision, self.max_disp = runtime, model, precision, max_disp
+        self.fused = not (getattr(model, "iterations_at_run_time", False) and not runtime.dynamic_shape
+                          and precision != "int8")
+        self._open: "collections.OrderedDict[Tuple[Any, ...], Any]" = collections.OrderedDict()
+        self._weights: Optional[Tuple[Tuple[int, ...], str]] = None
+        self.sessions_opened = 0
+
+    # ------------------------------------------------------------------------------ graphs
+    def weights(self) -> str:
+        """The weights' content hash of the cache key (recomputed only after an in-place change)."""
+        stamp = state_stamp(self.model)
+        if self._weights is None or self._weights[0] != stamp:
+            self._weights = (stamp, weights_id(self.model, self.runtime.weights_file, self.runtime.cache_dir))
+        return self._weights[1]
+
+    def _key(self, shape: Tuple[int, int], confidence: bool, warm_start: bool, iters: int) -> Any:
+        return cache_key(self.model, self.weights(), None if self.runtime.dynamic_shape else shape, iters=iters,
+                         max_disp=self.max_disp, confidence=confidence, warm_start=warm_start,
+                         staged=not self.fused)
+
+    def _cached(self, key: Any, make) -> Any:
+        memo = (key, self.precision)
+        opened = self._open.get(memo)
+        if opened is None:
+            opened = self._open[memo] = make()
+            while len(self._open) > _MAX_OPEN:
+                self._open.popitem(last=False)
+        self._open.move_to_end(memo)
+        return opened
+
+    def _open_session(self, entry: Any, graph: str = "model", verified: Any = None) -> Session:
+        self.sessions_opened += 1
+        return open_session(entry, self.runtime.name, self.precision, self.runtime.threads, graph, verified)
+
+    def stage_graphs(self, shape: Tuple[int, int], confidence: bool, warm_start: bool) -> StageGraphs:
+        """The stage graphs of a padded ``shape`` (exported into the cache and opened if need be)."""
+        key = self._key(shape, confidence, warm_start, 0)
+
+        def make() -> StageGraphs:
+            entry = ensure_artefact(self.model, key, self.runtime.name, self.precision, self.runtime.cache_dir,
+                                    self.runtime.calibration_pairs)
+            name = artefact_for(self.runtime.name, self.precision)
+            verified = entry.verify(name)
+            manifest = read_stages(entry.artefact(name))
+            return StageGraphs(manifest, lambda graph: self._open_session(entry, graph, verified))
+
+        return self._cached(key, make)
+
+    def session(self, shape: Tuple[int, int], confidence: bool, warm_start: bool, iters: int) -> Session:
+        """The unrolled graph of ``iters`` steps at a padded ``shape`` (exported and opened if need be)."""
+        key = self._key(shape, confidence, warm_start, iters)
+
+        def make() -> Session:
+            if self.runtime.name == "openvino" and key.variant == "monster":
+                _warn_openvino_memory(self.model, key.iters, shape)
+            entry = ensure_artefact(self.model, key, self.runtime.name, self.precision, self.runtime.cache_dir,
+                                    self.runtime.calibration_pairs)
+            return self._open_session(entry)
+
+        return self._cached(key, make)
+
+    def prepare(self, height: int, width: int, confidence: bool, warm_start: bool) -> None:
+        """Export and open (compile) every graph of a padded size now."""
+        if self.fused:
+            self.session((height, width), confidence, warm_start, len(self.kinds(None)))
+        else:
+            self.stage_graphs((height, width), confidence, warm_start).open_all()
+
+    def close(self) -> None:
+        self._open.clear()
+
+    # ------------------------------------------------------------------------------ the stages
+    def kinds(self, iters: Optional[int]) -> Tuple[str, ...]:
+        return tuple(self.model.step_kinds(self.model.config.iters if iters is None else int(iters)))
+
+    def run(self, left: torch.Tensor, right: torch.Tensor, init: Optional[torch.Tensor], confidence: bool,
+            iters: Optional[int]) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
+        """The whole pass through the unrolled graph of ``iters`` steps (``fused``)."""
         b, _, h, w = left.shape
-        sess = self.session((h, w), confidence=confidence, warm_start=init is not None)
+        sess = self.session((h, w), confidence, init is not None, len(self.kinds(iters)))
         disps, confs = [], []
         for i in range(b):
-            feeds = {"left": left[i:i + 1].float().cpu().numpy(), "right": right[i:i + 1].float().cpu().numpy()}
+            feeds = {"left": _np(left[i:i + 1]), "right": _np(right[i:i + 1])}
             if init is not None:
-                feeds["init_disp"] = init[i:i + 1].float().cpu().numpy()
+                feeds["init_disp"] = _np(init[i:i + 1])
             out = sess.run(feeds)
             disps.append(out["disparity"])
             if confidence:
                 confs.append(out["confidence"])
-        disp = torch.from_numpy(np.concatenate(disps)).to(left.device)
-        conf = torch.from_numpy(np.concatenate(confs)).to(left.device) if confidence else None
+        return _torch(disps, left.device), _torch(confs, left.device) if confidence else None
+
+    def begin(self, left: torch.Tensor, right: torch.Tensor, init: Optional[torch.Tensor], confidence: bool
+              ) -> _State:
+        b, _, h, w = left.shape
+        graphs = self.stage_graphs((h, w), confidence, init is not None)
+        items = []
+        for i in range(b):
+            feeds = {"left": _np(left[i:i + 1]), "right": _np(right[i:i + 1])}
+            if init is not None:
+                feeds["init_disp"] = _np(init[i:i + 1])
+            items.append(graphs.begin(feeds))
+        return _State(graphs, items, left.device)
+
+    def step(self, state: _State, kind: str) -> None:
+        for item in state.items:
+            state.graphs.step(item, kind)
+
+    @staticmethod
+    def update_size(state: _State) -> float:
+        return float(np.mean([StageGraphs.update_size(item) for item in state.items]))
+
+    def finish(self, state: _State) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
+        outs = [state.graphs.finish(item) for item in state.items]
+        disp = _torch([o["disparity"] for o in outs], state.device)
+        conf = _torch([o["confidence"] for o in outs], state.device) if "confidence" in outs[0] else None
         return disp, conf
 
-    def __call__(self, left: torch.Tensor, right: torch.Tensor, init: Optional[torch.Tensor]
-                 ) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
-        disp, conf = self._run(left, right, init, self.confidence)
-        if self.lr_check:
-            from monsterpp.models.confidence import left_right_consistency
+    def prior(self, state: _State) -> Optional[torch.Tensor]:
+        name = state.graphs.manifest.get("prior_map")
+        if name is None or name not in state.items[0]:
+            return None
+        return _torch([item[name] for item in state.items], state.device)
 
-            flipped, _ = self._run(right.flip(-1), left.flip(-1), None, False)
-            conf = conf * left_right_consistency(disp, flipped.flip(-1))
-        return disp, conf
+
+def _torch(arrays: List[np.ndarray], device: torch.device) -> torch.Tensor:
+    return torch.from_numpy(np.concatenate(arrays)).to(device)

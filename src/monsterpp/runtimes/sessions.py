@@ -27,7 +27,7 @@ from monsterpp.errors import MonsterError
 
 from .cache import CacheEntry
 
-__all__ = ["Session", "open_session", "require", "openvino_bf16_is_native", "PACKAGES", "OPENVINO_CONFIG"]
+__all__ = ["Session", "open_session", "open_graph", "require", "openvino_bf16_is_native", "PACKAGES", "OPENVINO_CONFIG"]
 
 #: Runtime name -> the Python package it needs.
 PACKAGES = {"onnxruntime": "onnxruntime", "openvino": "openvino"}
@@ -85,20 +85,34 @@ def artefact_for(runtime: str, precision: str) -> str:
     return "openvino-int8" if precision == "int8" else "openvino"
 
 
-def open_session(entry: CacheEntry, runtime: str, precision: str = "fp32", threads: Optional[int] = None) -> Session:
-    """Open ``entry``'s graph for ``runtime`` at ``precision`` (after checking it against its manifest:
-    :class:`~monsterpp.runtimes.cache.CacheCorruptError` when it does not match). ``threads``: CPU
-    threads (``None``: the runtime's default, every core)."""
+def open_session(entry: CacheEntry, runtime: str, precision: str = "fp32", threads: Optional[int] = None,
+                 graph: str = "model", verified: Optional[Dict[str, Any]] = None) -> Session:
+    """Open ``entry``'s graph ``graph`` (``model``, the whole network; or a stage's, ``begin``,
+    ``step-stereo``, ...: :mod:`monsterpp.runtimes.staged`) for ``runtime`` at ``precision``, after checking
+    the artefact against its manifest (:class:`~monsterpp.runtimes.cache.CacheCorruptError` when it does not
+    match; ``verified``: that manifest, already checked). ``threads``: CPU threads (``None``: the runtime's
+    default, every core)."""
     name = artefact_for(runtime, precision)
-    manifest = entry.verify(name)
+    manifest = entry.verify(name) if verified is None else verified
     folder = entry.artefact(name)
+    if runtime == "onnxruntime":
+        return open_graph(folder / f"{graph}.onnx", runtime, precision, threads)
+    # One compiled-model cache per precision and thread count: OpenVINO 2026.5 keys its cache on the model
+    # alone, and an fp32 blob loaded under the bf16 hint returns NaN everywhere.
+    blobs = entry.path / "openvino-blobs" / f"{precision}-t{threads or 0}"
+    return open_graph(folder / f"{graph}.xml", runtime, precision, threads, blobs, manifest.get("openvino_config"))
+
+
+def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optional[int] = None,
+               blobs: Optional[Path] = None, openvino_config: Optional[Dict[str, Any]] = None) -> Session:
+    """Open one graph file (``.onnx``; for OpenVINO also ``.xml``) in ``runtime``; ``blobs``: OpenVINO's
+    compiled-model cache folder (``None``: none)."""
     if runtime == "onnxruntime":
         ort = require("onnxruntime", runtime, extra="export")
         opts = ort.SessionOptions()
         if threads:
             opts.intra_op_num_threads = int(threads)
             opts.inter_op_num_threads = 1
-        path = folder / "model.onnx"
         try:
             sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         except Exception as e:  # onnxruntime raises its own exception types
@@ -110,20 +124,19 @@ def open_session(entry: CacheEntry, runtime: str, precision: str = "fp32", threa
         raise MonsterError(f"no graph session for `runtime` {runtime}")
     ov = require("openvino", runtime)
     core = ov.Core()
-    # One compiled-model cache per precision and thread count: OpenVINO 2026.5 keys its cache on the model
-    # alone, and an fp32 blob loaded under the bf16 hint returns NaN everywhere.
-    blobs = entry.path / "openvino-blobs" / f"{precision}-t{threads or 0}"
-    core.set_property({"CACHE_DIR": str(blobs)})
+    if blobs is not None:
+        core.set_property({"CACHE_DIR": str(blobs)})
     if precision == "bf16":
         _warn_bf16(core)
     config: Dict[str, Any] = dict(OPENVINO_CONFIG, INFERENCE_PRECISION_HINT="bf16" if precision == "bf16" else "f32")
-    config.update(manifest.get("openvino_config", {}))
+    config.update(openvino_config or {})
     if threads:
         config["INFERENCE_NUM_THREADS"] = int(threads)
-    path = folder / "model.xml"
     try:
         compiled = core.compile_model(str(path), "CPU", config)
-    except Exception:  # OpenVINO raises RuntimeError subclasses of its own
+    except Exception as e:  # OpenVINO raises RuntimeError subclasses of its own
+        if blobs is None:
+            raise MonsterError(f"OpenVINO cannot compile {path}: {str(e).splitlines()[0]}") from None
         # A damaged compiled blob (the IR itself was checked against its manifest): compile afresh.
         shutil.rmtree(blobs, ignore_errors=True)
         try:
@@ -134,11 +147,9 @@ def open_session(entry: CacheEntry, runtime: str, precision: str = "fp32", threa
     outputs = [o.get_any_name() for o in compiled.outputs]
 
     def run(feeds: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
-        res = request.infer(feeds)
+        # Inputs are read in place (a stage graph takes the volumes on every step); outputs are copied out
+        # of the request's buffers, which its next run overwrites.
+        res = request.infer(feeds, share_inputs=True)
         return {n: np.array(res[compiled.output(n)], copy=True) for n in outputs}
 
     return Session(runtime, run, [i.get_any_name() for i in compiled.inputs], outputs, path)
-
-
-def input_names(confidence: bool, warm_start: bool) -> List[str]:
-    return ["left", "right"] + (["init_disp"] if warm_start else [])
