@@ -80,6 +80,8 @@ def predict(
     strip_overlap: Optional[int] = None,
     runtime: Any = "torch",
     mono: bool = False,
+    until: Optional[float] = None,
+    time_budget: Optional[float] = None,
 ) -> Union[np.ndarray, StereoResult]:
     """Estimate left-view disparity for a rectified stereo pair.
 
@@ -120,6 +122,9 @@ def predict(
         mono: also return the monocular branch's maps of the left view: the prior's relative inverse
             depth and that map globally aligned to the disparity (:mod:`monsterpp.results`; in row strips
             the maps are aligned per strip). Needs a model with a monocular prior; every runtime.
+        until, time_budget: the anytime modes of the accuracy models (:class:`monsterpp.Predictor`): stop the
+            stereo-only steps once the mean update falls below ``until`` pixels, or fit the pair into
+            ``time_budget`` milliseconds; ``iters`` is then the most steps.
 
     Returns:
         float32 disparity in pixels: ``(H, W)`` for unbatched inputs, ``(B, H, W)`` for ``(B, 3, H, W)`` tensors;
@@ -132,11 +137,14 @@ def predict(
             device = torch.device(device)
         except (RuntimeError, TypeError) as e:
             raise InputError(f"invalid device {device!r}: {e}") from None
-    predictor = _predictor(model, runtime, device, precision, iters, max_disp)
+    # The accuracy models take the count per call (one predictor, one set of graphs for every count).
+    per_call = getattr(model, "iterations_at_run_time", False)
+    predictor = _predictor(model, runtime, device, precision, None if per_call else iters, max_disp)
     if device is not None:
         model.to(device)
     result = predictor(left, right, confidence=confidence, mono=mono, init_disp=init_disp, lr_check=lr_check,
-                       max_memory=max_memory, strip_rows=strip_rows, strip_overlap=strip_overlap)
+                       max_memory=max_memory, strip_rows=strip_rows, strip_overlap=strip_overlap,
+                       iters=iters if per_call else None, until=until, time_budget=time_budget)
     return result if confidence or lr_check or mono else result.disparity
 
 

@@ -204,7 +204,8 @@ def predict_in_strips(run: Callable[..., Tuple[torch.Tensor, Optional[torch.Tens
                       init_disp: Optional[torch.Tensor] = None
                       ) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
     """Run ``run(left_strip, right_strip, init_strip) -> (disp, conf or None)`` on row strips of the
-    padded ``(B, 3, H, W)`` views and blend the ``(B, 1, rows, W)`` results into ``(B, 1, H, W)``.
+    padded ``(B, 3, H, W)`` views and blend the ``(B, C, rows, W)`` results (the confidence ``(B, 1, rows, W)``)
+    into ``(B, C, H, W)``.
 
     ``rows`` must be a multiple of 32 (the models' input granularity); so must ``H``.
     """
@@ -223,7 +224,8 @@ def predict_in_strips(run: Callable[..., Tuple[torch.Tensor, Optional[torch.Tens
         w = w.to(d.device).view(1, 1, -1, 1)
         if disp is None:
             disp = d.new_zeros(d.shape[:2] + (h, d.shape[-1]), dtype=torch.float32)
-            conf = None if c is None else d.new_zeros(disp.shape, dtype=torch.float32)
+            # The maps may carry more channels than the confidence (the monocular maps ride along).
+            conf = None if c is None else d.new_zeros(c.shape[:2] + (h, c.shape[-1]), dtype=torch.float32)
         disp[..., s:e, :] += d.float() * w
         if c is not None:
             conf[..., s:e, :] += c.float() * w

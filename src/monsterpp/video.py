@@ -48,12 +48,13 @@ def iter_disparities(model: Any, source: Union[StereoSource, Sequence[Tuple[Fram
                      iters: Optional[int] = None, max_disp: Optional[int] = None, device: Any = None,
                      warm_start: bool = False, precision: str = "fp32",
                      max_memory: Optional[Union[int, str]] = None, runtime: Any = "torch",
-                     mono: bool = False) -> Iterator[Any]:
+                     mono: bool = False, until: Optional[float] = None,
+                     time_budget: Optional[float] = None) -> Iterator[Any]:
     """Disparity ``(H, W)`` float32 of every frame pair, in order. With ``warm_start`` each frame's
     iterations start from the previous frame's result (``predict(init_disp=...)``) instead of the
     cost volume's regression: fewer iterations reach the same error on smooth motion, and the
     estimate flickers less. A scene cut is then corrected by the iterations alone, so start a new
-    run at cuts. ``precision``, ``max_memory``, ``runtime``, ``mono``: as in
+    run at cuts. ``precision``, ``max_memory``, ``runtime``, ``mono``, ``until``, ``time_budget``: as in
     :func:`monsterpp.inference.predict`; with ``mono`` each item is a :class:`~monsterpp.results.StereoResult`
     (each frame's monocular map aligned to that frame's disparity)."""
     from monsterpp.inference import predict
@@ -63,7 +64,7 @@ def iter_disparities(model: Any, source: Union[StereoSource, Sequence[Tuple[Fram
         try:
             out = predict(model, left, right, iters=iters, max_disp=max_disp, device=device,
                           init_disp=prev if warm_start else None, precision=precision, max_memory=max_memory,
-                          runtime=runtime, mono=mono)
+                          runtime=runtime, mono=mono, until=until, time_budget=time_budget)
         except InputError as e:
             raise InputError(f"frame {i}: {e}") from e
         prev = out.disparity if mono else out
@@ -91,7 +92,8 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
                   fps: Optional[float] = None, codec: str = "h264",
                   progress: Optional[Callable[[int], None]] = None, precision: str = "fp32",
                   max_memory: Optional[Union[int, str]] = None, runtime: Any = "torch",
-                  mono_path: Optional[PathLike] = None) -> VideoResult:
+                  mono_path: Optional[PathLike] = None, until: Optional[float] = None,
+                  time_budget: Optional[float] = None) -> VideoResult:
     """Run ``model`` on every frame pair of ``source`` and write the disparity as a Turbo-coloured video.
 
     ``disp_range=(lo, hi)`` fixes the colour scale (pixels); by default it is taken from the first frame
@@ -99,7 +101,8 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
     throughout and do not pulse with the content. ``frames_dir``: also write ``000000.pfm``, ... there.
     ``fps``: output rate (default: the source's, or :data:`DEFAULT_FPS` for image sequences).
     ``precision``: ``"fp32"`` or ``"bf16"``; ``max_memory``: a budget for each frame's forward pass (both
-    as in :func:`monsterpp.inference.predict`); ``runtime``: what runs the network (the same).
+    as in :func:`monsterpp.inference.predict`); ``runtime``: what runs the network, ``until``, ``time_budget``:
+    the anytime modes (the same).
     ``mono_path``: also write the monocular branch's disparity (each frame's map aligned to its stereo
     disparity, :mod:`monsterpp.results`) as a second video in the same colours, and with ``frames_dir``
     ``000000_mono.pfm`` (relative inverse depth) and ``000000_mono_disp.pfm`` there.
@@ -124,7 +127,8 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
         mono_writer = None if mono_path is None else stack.enter_context(VideoWriter(os.fspath(mono_path), rate,
                                                                                      codec=codec))
         it = iter_disparities(model, source, iters=iters, max_disp=max_disp, device=device, warm_start=warm_start,
-                              precision=precision, max_memory=max_memory, runtime=runtime, mono=mono_path is not None)
+                              precision=precision, max_memory=max_memory, runtime=runtime, mono=mono_path is not None,
+                              until=until, time_budget=time_budget)
         while True:
             t0 = time.perf_counter()
             out = next(it, None)

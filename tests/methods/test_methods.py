@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from monsterpp.errors import CheckpointError, InputError
-from monsterpp.methods import (MVS_METHODS, STEREO_METHODS, MVSModelPredictor, PlaneSweepPredictor, Predictor,
+from monsterpp.methods import (MVS_METHODS, STEREO_METHODS, MVSModelPredictor, PlaneSweepPredictor, Method,
                                SGBMPredictor, load_method)
 
 
@@ -31,7 +31,7 @@ def test_plug_ins_a_predictor_a_class_with_options_and_one_without(monkeypatch):
         def __call__(self, left, right):
             return np.zeros(left.shape[:2], np.float32)
 
-    class WithoutOptions(Predictor):
+    class WithoutOptions(Method):
         def __call__(self, left, right):
             return np.ones(left.shape[:2], np.float32)
 
@@ -64,7 +64,7 @@ def test_registered_names_per_task_and_errors_naming_the_parameter():
 
 
 def test_capabilities_are_declared():
-    assert SGBMPredictor.uses_ndisp and not Predictor.uses_ndisp
+    assert SGBMPredictor.uses_ndisp and not Method.uses_ndisp
     assert MVSModelPredictor.task == PlaneSweepPredictor.task == "mvs" and MVSModelPredictor.multiple == 32
     assert isinstance(load_method("planesweep", {"device": "cpu", "num_depths": 24}, task="mvs"), PlaneSweepPredictor)
 

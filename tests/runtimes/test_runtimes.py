@@ -32,7 +32,7 @@ from monsterpp.inference import predict
 from monsterpp.registry import WEIGHTS
 from monsterpp.runtimes import CacheEntry, OnnxRuntime, OpenVINORuntime, make_runtime
 from monsterpp.runtimes.build import cache_key, weights_id
-from monsterpp.runtimes.runner import close_sessions
+from monsterpp.inference import clear_predictors as close_sessions
 from monsterpp.weights.env import show_licence_once
 
 from _support.cli import one_error
@@ -176,9 +176,6 @@ def test_what_a_runtime_does_not_run_is_refused_in_one_line(rt):
         run(runtime="onnxruntime", precision="bf16")
     with pytest.raises(InputError, match=r"^`runtime` openvino runs on the CPU, not on `device` cuda"):
         run(runtime=OpenVINORuntime(), device="cuda")
-    with pytest.raises(InputError, match=r"^`runtime` onnxruntime does not export the monocular branch's maps; they "
-                                         r"need `runtime` torch$"):
-        run(runtime=rt.runtime("onnxruntime"), mono=True)
     with pytest.raises(monsterpp.MonsterError, match=r"unknown runtime 'tensorrt'; known: onnxruntime, openvino, torch"):
         run(runtime="tensorrt")
     with pytest.raises(ValueError, match=r"`runtime` torch takes no `weights_file`"):
@@ -262,8 +259,8 @@ def test_a_cached_graph_runs_with_numpy_and_the_runtime_only(rt):
     assert out["modules"] == []
     for runtime in runtimes:
         _close(np.array(out[runtime], dtype=np.float32), rt.eager)
-    assert out["error"] == ("InputError: this cache entry was exported for a padded size of 96x320 (HxW); these "
-                            "images are 64x320, padded 64x320: export one for their size (any runtime run with "
+    assert out["error"] == ("InputError: these graphs were exported for a padded size of 96x320 (HxW); these "
+                            "images are 64x320, padded 64x320: export them for this size (any runtime run with "
                             "torch does) or use a dynamic-shape entry")
 
 

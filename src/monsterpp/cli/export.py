@@ -1,4 +1,5 @@
-"""``monsterpp export``: write a deployable ONNX graph of a checkpoint (:mod:`monsterpp.export.onnx`)."""
+"""``monsterpp export``: write a deployable ONNX graph of a checkpoint (:mod:`monsterpp.export.onnx`), or its
+stage graphs (``--staged DIR``: :mod:`monsterpp.export.staged`)."""
 
 from __future__ import annotations
 
@@ -18,6 +19,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
 
     weights = resolve_weights(args.weights, kind="stereo")
     model = ctx.load_model(str(weights), device="cpu", max_disp=args.max_disp, iters=args.iters)
+    if args.staged is not None:
+        return _run_staged(args, model)
     suffix = f".{args.height}x{args.width}{'.dyn' if args.dynamic_shape else ''}.onnx"
     # Next to a file the user named; in the working folder for a registered name (not inside the HF cache).
     given = Path(args.weights)
@@ -32,6 +35,54 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
               f"max {r['max_abs_diff']:.2e} px")
     print(f"wrote {out}")
     return 0
+
+
+def _run_staged(args: argparse.Namespace, model: Any) -> int:
+    from monsterpp.errors import InputError
+    from monsterpp.export.staged import export_stages, verify_stages
+
+    if args.dynamic_shape or args.out:
+        raise InputError("--staged DIR writes stage graphs of one fixed size into DIR; --dynamic-shape and --out "
+                         "apply to the single graph")
+    name = "RT-MonSter++" if model.config.variant == "rt" else "MonSter++"
+    print(f"exporting the stages of {name} ({model.config.encoder}, max_disp={model.config.max_disp}) at "
+          f"{args.height}x{args.width} -> {args.staged}")
+    manifest = _export_into(Path(args.staged), lambda tmp: export_stages(model, tmp, args.height, args.width,
+                                                                          opset=args.opset))
+    print(f"graphs: {', '.join(g['file'] for g in manifest['graphs'].values())}")
+    if args.verify:
+        r = verify_stages(args.staged, model, args.height, args.width)
+        print(f"onnxruntime vs PyTorch on a fresh input ({r['iters']} iterations): mean |diff| "
+              f"{r['mean_abs_diff']:.2e} px, max {r['max_abs_diff']:.2e} px")
+    print(f"wrote {args.staged}")
+    return 0
+
+
+def _export_into(folder: Path, write: Any) -> Any:
+    """``write(tmp)`` into a new folder beside ``folder``, renamed into place once complete; an earlier staged
+    export there is replaced, any other folder with files in it is refused (nothing already written is lost)."""
+    import shutil
+    import tempfile
+
+    from monsterpp.errors import InputError
+
+    if folder.exists() and any(folder.iterdir()) and not (folder / "stages.json").is_file():
+        raise InputError(f"{folder} already holds files that are not a staged export; choose an empty or new folder")
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.", suffix=".tmp"))
+    try:
+        result = write(tmp)
+        if folder.exists():
+            old = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.", suffix=".old"))
+            folder.rename(old / "previous")
+            tmp.rename(folder)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(folder)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return result
 
 
 def add_parser(subparsers: Any) -> None:
@@ -50,6 +101,10 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--max-disp", type=int, default=None, help="disparity range baked into the graph")
     p.add_argument("--opset", type=int, default=18)
     p.add_argument("--out", default=None, help="output .onnx path (default: next to the weights)")
+    p.add_argument("--staged", metavar="DIR", default=None,
+                   help="write the model's stages instead (begin, one graph per step kind, finish, and "
+                        "stages.json) into DIR: the iteration count is then chosen at run time "
+                        "(monsterpp.runtimes.deployed.DeployedModel; docs: deployment)")
     p.add_argument("--no-verify", dest="verify", action="store_false",
                    help="skip the onnxruntime-vs-PyTorch check on a fresh input")
     p.set_defaults(func=run)

@@ -16,7 +16,7 @@ from monsterpp.errors import InputError
 from .argtypes import finite_float, memory_size, positive_float, positive_int, unit_float
 from .bags import add_bag_arguments
 from .common import Context, add_device_argument, add_precision_argument, add_weights_argument, load_weights
-from .runtime_options import add_runtime_arguments, runtime_device, runtime_from_args
+from .runtime_options import add_runtime_arguments, anytime_options, runtime_device, runtime_from_args
 
 __all__ = ["add_parser", "run"]
 
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
                            progress=progress_bar("pair", disable=True if len(pairs) == 1 else None),
                            iters=args.iters, max_disp=args.max_disp, device=device, precision=args.precision,
                            max_memory=args.max_memory, strip_rows=args.strip_rows, runtime=runtime,
-                           on_error=job.failed if args.skip_existing else None)
+                           on_error=job.failed if args.skip_existing else None, **anytime_options(args))
     job.summary.done += n
     return job.finish("pair", f"monsterpp: wrote {n} disparity map{'s' if n != 1 else ''} to {args.out}")
 
@@ -133,6 +133,12 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
     p.add_argument("--iters", type=positive_int, metavar="N", help="refinement iterations (default: the model's)")
     p.add_argument("--max-disp", type=positive_int, metavar="D", help="maximum disparity (default: the model's)")
+    p.add_argument("--until", type=positive_float, metavar="PX",
+                   help="MonSter++: stop the stereo-only iterations once the mean update falls below PX pixels "
+                        "(at 1/4 resolution); the mutual iterations still run (--iters: the most)")
+    p.add_argument("--time-budget", type=positive_float, metavar="MS",
+                   help="MonSter++: as many stereo-only iterations as fit in MS milliseconds per pair, from "
+                        "the step times measured as it runs; the mutual iterations still run")
     add_device_argument(p)
     add_precision_argument(p)
     add_runtime_arguments(p)

@@ -8,7 +8,7 @@ from typing import Any, Optional
 
 from .argtypes import positive_int
 
-__all__ = ["add_runtime_arguments", "runtime_from_args", "runtime_device", "runtime_choices"]
+__all__ = ["add_runtime_arguments", "runtime_from_args", "runtime_device", "runtime_choices", "anytime_options"]
 
 def runtime_choices() -> list:
     """The registered runtime names (:data:`monsterpp.runtimes.RUNTIMES`)."""
@@ -68,3 +68,9 @@ def runtime_from_args(args: argparse.Namespace, weights_file: Optional[str] = No
     if name != "torch":
         runtime.check_available()  # a missing package is said before any model is loaded
     return runtime
+
+
+def anytime_options(args: argparse.Namespace) -> dict:
+    """``until`` / ``time_budget`` of ``--until`` / ``--time-budget``, where given."""
+    return {k: v for k, v in (("until", getattr(args, "until", None)),
+                              ("time_budget", getattr(args, "time_budget", None))) if v is not None}

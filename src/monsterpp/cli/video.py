@@ -9,7 +9,7 @@ import sys
 from monsterpp.errors import InputError
 
 from .common import Context, load_weights
-from .runtime_options import runtime_device, runtime_from_args
+from .runtime_options import anytime_options, runtime_device, runtime_from_args
 
 __all__ = ["run_video"]
 
@@ -42,7 +42,8 @@ def run_video(args: argparse.Namespace, ctx: Context) -> int:
         result = predict_video(model, source, out_video, iters=args.iters, max_disp=args.max_disp, device=device,
                                warm_start=args.warm_start, disp_range=args.disp_range, frames_dir=frames_dir,
                                fps=args.fps, progress=lambda n: bar.update(1), precision=args.precision,
-                               max_memory=args.max_memory, runtime=runtime, mono_path=mono_video)
+                               max_memory=args.max_memory, runtime=runtime, mono_path=mono_video,
+                               **anytime_options(args))
     lo, hi = result.disp_range
     extra = f" and {result.frames} PFM frames to {frames_dir}" if frames_dir else ""
     extra += f", the monocular branch's to {mono_video}" if mono_video else ""

@@ -38,11 +38,11 @@ from monsterpp.data.formats import atomic_write
 from monsterpp.eval import metrics as M
 from monsterpp.registry import Registry
 
-__all__ = ["Predictor", "BENCHMARKS", "BENCHMARK_ALIASES", "REGION_PRESETS", "resolve_benchmark", "evaluate",
+__all__ = ["StereoFn", "BENCHMARKS", "BENCHMARK_ALIASES", "REGION_PRESETS", "resolve_benchmark", "evaluate",
            "format_table", "write_json", "run_predictor"]
 
-#: A stereo predictor: ``(left, right) -> disparity`` (:mod:`monsterpp.methods`).
-Predictor = Callable[[np.ndarray, np.ndarray], np.ndarray]
+#: A stereo method: ``(left, right) -> disparity`` (:mod:`monsterpp.methods`).
+StereoFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 # ----------------------------------------------------------------------------- protocols
@@ -197,7 +197,7 @@ def resolve_benchmark(name: str) -> str:
 
 
 # ----------------------------------------------------------------------------- harness
-def run_predictor(predictor: Predictor, s: Dict[str, Any]) -> "tuple[np.ndarray, float]":
+def run_predictor(predictor: StereoFn, s: Dict[str, Any]) -> "tuple[np.ndarray, float]":
     """``(disparity, seconds)`` of ``predictor`` on sample ``s`` (its ``ndisp`` too when it ``uses_ndisp``)."""
     t0 = time.perf_counter()
     if getattr(predictor, "uses_ndisp", False):
@@ -212,7 +212,7 @@ def run_predictor(predictor: Predictor, s: Dict[str, Any]) -> "tuple[np.ndarray,
     return pred, dt
 
 
-def evaluate(predictor: Predictor, benchmark: str, root: str, split: Optional[str] = None,
+def evaluate(predictor: StereoFn, benchmark: str, root: str, split: Optional[str] = None,
              protocol: str = "official", max_samples: Optional[int] = None, progress: bool = True,
              submission_dir: Optional[str] = None, regions: Sequence[str] = (),
              distance_split: float = 20.0,

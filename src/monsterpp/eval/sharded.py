@@ -14,12 +14,12 @@ from typing import Any, Dict, Optional, Sequence, Tuple
 
 from monsterpp.shards import ProcessGroup, ResultStore, RunSummary, shard_range
 
-from .evaluate import BENCHMARKS, Predictor, evaluate, resolve_benchmark, run_predictor
+from .evaluate import BENCHMARKS, StereoFn, evaluate, resolve_benchmark, run_predictor
 
 __all__ = ["evaluate_sharded"]
 
 
-def evaluate_sharded(predictor: Predictor, benchmark: str, root: str, *, store: ResultStore, group: ProcessGroup,
+def evaluate_sharded(predictor: StereoFn, benchmark: str, root: str, *, store: ResultStore, group: ProcessGroup,
                      split: Optional[str] = None, protocol: str = "official", max_samples: Optional[int] = None,
                      skip_existing: bool = False, progress: bool = True, submission_dir: Optional[str] = None,
                      regions: Sequence[str] = (), distance_split: float = 20.0

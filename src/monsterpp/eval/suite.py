@@ -36,7 +36,7 @@ from monsterpp.data.datasets.base import DatasetLayoutError
 
 from monsterpp.registry import Registry
 
-from .evaluate import Predictor, evaluate
+from .evaluate import StereoFn, evaluate
 
 __all__ = ["SUITES", "read_roots", "run_suite", "format_suite"]
 
@@ -93,7 +93,7 @@ def read_roots(path: str) -> Dict[str, str]:
     return {str(k): v if os.path.isabs(v) else os.path.join(base, v) for k, v in data.items()}
 
 
-def run_suite(predictor: Predictor, suite: str, roots: Mapping[str, str], max_samples: Optional[int] = None,
+def run_suite(predictor: StereoFn, suite: str, roots: Mapping[str, str], max_samples: Optional[int] = None,
               progress: bool = True) -> Dict[str, Any]:
     """Run every column of ``suite`` whose root exists. Returns ``{"suite", "title", "columns":
     [{"column", "benchmark", "split", "protocol", "metric", "value" | None, "note"?, "result"?}],

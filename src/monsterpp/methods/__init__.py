@@ -1,6 +1,6 @@
 """Evaluation methods: what ``--method`` names, for the stereo benchmarks and for multi-view depth.
 
-A method is a *predictor*: a callable, with capabilities declared as attributes (see :class:`Predictor`).
+A method is a *predictor*: a callable, with capabilities declared as attributes (see :class:`Method`).
 
 * stereo (``monsterpp evaluate`` on a stereo benchmark): ``predictor(left, right) -> disparity``,
   uint8 ``(H, W, 3)`` RGB views in, float32 ``(H, W)`` left disparity out, ``inf`` where it makes no
@@ -23,16 +23,17 @@ options dict when its constructor takes an argument and with none otherwise. ``o
 from __future__ import annotations
 
 import importlib
+import warnings
 from typing import Any, Callable, Dict
 
 from monsterpp.errors import InputError
 from monsterpp.registry import Registry
 
-from .base import Predictor, construct_plugin
+from .base import Method, construct_plugin
 from .mvs import MVSModelPredictor, PlaneSweepPredictor
 from .stereo import ModelPredictor, SGBMPredictor
 
-__all__ = ["Predictor", "ModelPredictor", "SGBMPredictor", "MVSModelPredictor", "PlaneSweepPredictor",
+__all__ = ["Method", "ModelPredictor", "SGBMPredictor", "MVSModelPredictor", "PlaneSweepPredictor",
            "STEREO_METHODS", "MVS_METHODS", "METHODS", "load_method"]
 
 Factory = Callable[[Dict[str, Any]], Callable[..., Any]]
@@ -67,3 +68,11 @@ def load_method(spec: str, options: Dict[str, Any], *, task: str = "stereo") -> 
     except (ImportError, AttributeError) as e:
         raise InputError(f"`method` {spec}: cannot load {attr!r} from {mod!r} ({e})") from None
     return construct_plugin(obj, options)
+
+
+def __getattr__(name: str) -> Any:
+    if name == "Predictor":  # deprecated: the name now means monsterpp.Predictor, a model bound to a runtime
+        warnings.warn("monsterpp.methods.Predictor is monsterpp.methods.Method; the old name will be removed",
+                      DeprecationWarning, stacklevel=2)
+        return Method
+    raise AttributeError(f"module 'monsterpp.methods' has no attribute {name!r}")

@@ -1,13 +1,13 @@
-"""The predictor base class: what a method declares about itself."""
+"""The method base class: what a method declares about itself."""
 
 from __future__ import annotations
 
 from typing import Any, ClassVar, Dict
 
-__all__ = ["Predictor", "construct_plugin"]
+__all__ = ["Method", "construct_plugin"]
 
 
-class Predictor:
+class Method:
     """Base of the package's methods; plug-ins may derive from it or be plain callables.
 
     Capabilities are declared, never probed: the harnesses read these attributes (a plain function
@@ -25,7 +25,7 @@ class Predictor:
     multiple: ClassVar[int] = 1
 
     @classmethod
-    def from_options(cls, options: Dict[str, Any]) -> "Predictor":
+    def from_options(cls, options: Dict[str, Any]) -> "Method":
         """Build from the options dict of :func:`monsterpp.methods.load_method`."""
         raise NotImplementedError
 

@@ -10,7 +10,7 @@ import torch
 from monsterpp.device import resolve_device
 from monsterpp.errors import CheckpointError, InputError, MonsterError
 
-from .base import Predictor
+from .base import Method
 
 __all__ = ["MVSModelPredictor", "PlaneSweepPredictor", "Prediction"]
 
@@ -24,7 +24,7 @@ def _as_pair(out: Any) -> Prediction:
     return depth, conf
 
 
-class MVSModelPredictor(Predictor):
+class MVSModelPredictor(Method):
     """An MVS checkpoint (:func:`monsterpp.load_model`), called through the model's forward contract
     ``(images, intrinsics, poses, depth_range, iters, test_mode=True, return_confidence=True)``.
 
@@ -63,7 +63,7 @@ class MVSModelPredictor(Predictor):
         return _as_pair(out)
 
 
-class PlaneSweepPredictor(Predictor):
+class PlaneSweepPredictor(Method):
     """The classical plane-sweep baseline over the same log-depth hypotheses
     (:func:`monsterpp.volume.planesweep.plane_sweep_depth`)."""
 

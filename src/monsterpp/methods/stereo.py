@@ -9,12 +9,12 @@ import numpy as np
 
 from monsterpp.errors import InputError, MonsterError
 
-from .base import Predictor
+from .base import Method
 
 __all__ = ["ModelPredictor", "SGBMPredictor"]
 
 
-class ModelPredictor(Predictor):
+class ModelPredictor(Method):
     """A MonSter++ / RT-MonSter++ checkpoint as a stereo predictor (:func:`monsterpp.load_model`, then
     :func:`monsterpp.inference.predict`: padding to a multiple of 32, centred and replicated).
 
@@ -47,7 +47,7 @@ class ModelPredictor(Predictor):
                        precision=self.precision, runtime=self.runtime)
 
 
-class SGBMPredictor(Predictor):
+class SGBMPredictor(Method):
     """OpenCV semi-global block matching (``cv2.StereoSGBM``, 3-way mode) as a baseline.
 
     Search range: ``num_disparities`` when given (``max_disp``), else the sample's calibration
