@@ -4,7 +4,9 @@ For each model (RT-MonSter++ ViT-S and MonSter++ ViT-S, weights of the official 
 rule, :func:`monsterpp.testing.parity_model`) at one size (default 384x1248) on N threads (default 2),
 each configuration runs in its own subprocess, so that its peak resident memory (``ru_maxrss``) is its
 own: ``torch`` fp32 (the baseline of every ratio) and bf16, ``torch+compile`` (``torch.compile``,
-inductor), ``onnxruntime`` fp32 and ``openvino`` fp32, bf16 and int8. A graph runtime's graph is exported
+inductor), ``onnxruntime`` fp32 and ``openvino`` fp32, bf16 and int8. The graph runtimes run MonSter++ as
+its stage graphs (fp32 and bf16; int8 runs the unrolled graph), ``openvino+unrolled`` as the one graph
+with every iteration unrolled, for comparison. A graph runtime's graph is exported
 (and converted, quantised) into the cache by a preparation subprocess first, so that the timed process
 only loads it, as a later run of ``monsterpp predict --runtime ...`` does. Printed per configuration:
 wall time (best of ``--repeats``), peak RSS, mean/max |diff| of the disparity against eager float32 on
@@ -15,8 +17,9 @@ Then the accuracy with the shipped default model (``monsterpp_tiny``) on held-ou
 other seeds, :mod:`monsterpp.runtimes.quantize`): EPE against the ground truth and its ratio to eager
 float32, and the mean |diff| to eager float32.
 
-TensorRT (``--tensorrt``): an fp16 engine built from the same ONNX graph with the ``tensorrt`` package,
-timed on a CUDA GPU; it says "unrun" where there is no GPU or no ``tensorrt``.
+TensorRT (``--tensorrt``): fp16 engines built with the ``tensorrt`` package from the same ONNX graphs, timed
+on a CUDA GPU: RT-MonSter++'s one graph, and MonSter++'s stage graphs run as a loop at each ``--iters``
+(``monsterpp export --staged``'s graphs); it says "unrun" where there is no GPU or no ``tensorrt``.
 
     python benchmarks/bench_runtimes.py [--size 384x1248] [--models rt,monster] [--iters 8,32]
         [--configs torch:fp32,torch:bf16,torch+compile:fp32,onnxruntime:fp32,openvino:fp32,openvino:bf16,openvino:int8]
@@ -40,7 +43,7 @@ from _args import size_arg
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUTS = {"monster": "monster_vits", "rt": "rt_vits"}
 ALL_CONFIGS = ("torch:fp32", "torch:bf16", "torch+compile:fp32", "onnxruntime:fp32", "openvino:fp32",
-               "openvino:bf16", "openvino:int8")
+               "openvino+unrolled:fp32", "openvino:bf16", "openvino:int8")
 
 _CHILD = r"""
 import json, logging, os, resource, sys, time
@@ -51,14 +54,15 @@ import monsterpp
 from monsterpp.inference import predict
 from monsterpp.runtimes import make_runtime
 from monsterpp.testing import parity_model
-name, _, compile_ = a["runtime"].partition("+")
+name, _, variant = a["runtime"].partition("+")
+compile_ = variant == "compile"
 if a["model"] == "default":
     model = monsterpp.load_model("default")
 else:
     model = parity_model(a["layout"], 0)
 options = {"threads": a["threads"]}
 if name != "torch":
-    options.update(cache_dir=a["cache_dir"], calibration_pairs=a["calibration_pairs"])
+    options.update(cache_dir=a["cache_dir"], calibration_pairs=a["calibration_pairs"], staged=variant != "unrolled")
 runtime = make_runtime(name, **options)
 if compile_:  # the lean path's direct oneDNN 3-D convolutions do not trace under fake tensors: the plain path
     model.set_inference_options(lean_inference=False)
@@ -105,8 +109,37 @@ def _child(**kw) -> dict:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def _tensorrt(onnx_path: str, size, repeats: int) -> str:
-    """Time an fp16 TensorRT engine of ``onnx_path`` on the GPU, or say why it is unrun."""
+def _trt_engine(trt, logger, onnx_path: str):
+    builder = trt.Builder(logger)
+    network = builder.create_network(0)
+    parser = trt.OnnxParser(network, logger)
+    if not parser.parse_from_file(onnx_path):
+        raise RuntimeError("; ".join(str(parser.get_error(i)) for i in range(parser.num_errors))[:300])
+    config = builder.create_builder_config()
+    config.set_flag(trt.BuilderFlag.FP16)
+    engine = trt.Runtime(logger).deserialize_cuda_engine(builder.build_serialized_network(network, config))
+    return engine, engine.create_execution_context()
+
+
+def _trt_run(trt, engine, context, tensors: dict, stream) -> dict:
+    """One engine run on CUDA tensors by name (the inputs from ``tensors``; new outputs returned)."""
+    import torch
+
+    out = {}
+    for i in range(engine.num_io_tensors):
+        name = engine.get_tensor_name(i)
+        if engine.get_tensor_mode(name) == trt.TensorIOMode.INPUT:
+            context.set_tensor_address(name, tensors[name].data_ptr())
+        else:
+            out[name] = torch.empty(tuple(engine.get_tensor_shape(name)), device="cuda")
+            context.set_tensor_address(name, out[name].data_ptr())
+    context.execute_async_v3(stream.cuda_stream)
+    return out
+
+
+def _tensorrt(onnx_path: str, size, repeats: int, staged_dir: str = None, iters=()) -> str:
+    """Time fp16 TensorRT engines of ``onnx_path`` (one graph), or of the stage graphs in ``staged_dir`` looped
+    over each of ``iters``, on the GPU; or say why it is unrun."""
     try:
         import tensorrt as trt  # noqa: F401
         import torch
@@ -117,29 +150,42 @@ def _tensorrt(onnx_path: str, size, repeats: int) -> str:
     import time
 
     logger = trt.Logger(trt.Logger.WARNING)
-    builder = trt.Builder(logger)
-    network = builder.create_network(0)
-    parser = trt.OnnxParser(network, logger)
-    if not parser.parse_from_file(onnx_path):
-        return "failed: " + "; ".join(str(parser.get_error(i)) for i in range(parser.num_errors))[:300]
-    config = builder.create_builder_config()
-    config.set_flag(trt.BuilderFlag.FP16)
-    engine = trt.Runtime(logger).deserialize_cuda_engine(builder.build_serialized_network(network, config))
-    context = engine.create_execution_context()
     h, w = size
     left = torch.rand(1, 3, h, w, device="cuda") * 255
-    tensors = {"left": left, "right": torch.roll(left, -8, -1), "disparity": torch.empty(1, 1, h, w, device="cuda")}
-    for name, t in tensors.items():
-        context.set_tensor_address(name, t.data_ptr())
+    feeds = {"left": left, "right": torch.roll(left, -8, -1)}
     stream = torch.cuda.Stream()
-    times = []
-    for _ in range(repeats + 1):
-        torch.cuda.synchronize()
-        t = time.perf_counter()
-        context.execute_async_v3(stream.cuda_stream)
-        stream.synchronize()
-        times.append(time.perf_counter() - t)
-    return f"fp16 engine: {min(times[1:]) * 1000:.1f} ms on {torch.cuda.get_device_name()}"
+    try:
+        if staged_dir is None:
+            engine, context = _trt_engine(trt, logger, onnx_path)
+            runs = {"one graph": lambda: _trt_run(trt, engine, context, feeds, stream)}
+        else:
+            from monsterpp.runtimes.staged import OUTPUT_PREFIX, read_stages, step_kinds
+
+            manifest = read_stages(staged_dir)
+            engines = {g: _trt_engine(trt, logger, str(Path(staged_dir) / spec["file"]))
+                       for g, spec in manifest["graphs"].items()}
+
+            def loop(n):
+                state = dict(feeds)
+                for graph in ["begin"] + [f"step-{k}" for k in step_kinds(manifest["schedule"], n)] + ["finish"]:
+                    out = _trt_run(trt, *engines[graph], state, stream)
+                    state.update({k[len(OUTPUT_PREFIX):]: v for k, v in out.items()})
+                return state
+
+            runs = {f"stages, {n} iters": (lambda n=n: loop(n)) for n in iters}
+    except RuntimeError as e:
+        return f"failed: {e}"
+    said = []
+    for label, run in runs.items():
+        times = []
+        for _ in range(repeats + 1):
+            torch.cuda.synchronize()
+            t = time.perf_counter()
+            run()
+            stream.synchronize()
+            times.append(time.perf_counter() - t)
+        said.append(f"{label}: {min(times[1:]) * 1000:.1f} ms")
+    return f"fp16 engines on {torch.cuda.get_device_name()}: " + ", ".join(said)
 
 
 def main(argv=None) -> int:
@@ -200,13 +246,19 @@ def main(argv=None) -> int:
                   f"{d.mean():.2e} / {d.max():.2e}", flush=True)
     if args.tensorrt:
         from monsterpp.export import export_onnx
+        from monsterpp.export.staged import export_stages
         from monsterpp.testing import parity_model
 
         onnx_path = str(tmp / "rt.onnx")
         export_onnx(parity_model("rt_vits", 0), onnx_path, h, w)
         print(f"\nTensorRT, RT-MonSter++ ViT-S {h}x{w}: {_tensorrt(onnx_path, (h, w), args.repeats)}")
+        stages = tmp / "monster_stages"
+        export_stages(parity_model("monster_vits", 0), stages, h, w)
+        iters = [int(i) for i in args.iters.split(",")]
+        print(f"TensorRT, MonSter++ ViT-S {h}x{w}: {_tensorrt('', (h, w), args.repeats, str(stages), iters)}")
     else:
-        print("\nTensorRT fp16 (RT-MonSter++ ViT-S): unrun (pass --tensorrt on a machine with a CUDA GPU)")
+        print("\nTensorRT fp16 (RT-MonSter++ ViT-S; MonSter++ ViT-S stage graphs): unrun (pass --tensorrt on a "
+              "machine with a CUDA GPU)")
     if args.accuracy_pairs:
         ah, aw = args.accuracy_size
         print(f"\nshipped default model on {args.accuracy_pairs} held-out generated scenes ({ah}x{aw}): "

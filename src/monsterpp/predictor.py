@@ -8,8 +8,8 @@
     result.disparity, result.confidence, result.iterations, result.step_times
 
 A predictor is built once and owns what running the model needs: the model on its device, the
-runtime's stage runner (eager PyTorch, or the graph runtimes' sessions of the cached stage graphs,
-:mod:`monsterpp.runtimes.runner`) and the step times it has measured. Each call runs the model's stages
+runtime's stage runner (eager PyTorch, :class:`monsterpp.runtimes.eager.TorchStages`, or the graph
+runtimes' sessions of the cached stage graphs, :class:`monsterpp.runtimes.runner.GraphStages`) and the step times it has measured. Each call runs the model's stages
 (:mod:`monsterpp.models.base`): ``begin`` -> ``step`` x N -> ``finish``. For the accuracy models
 (``iterations_at_run_time``) N is the caller's per call: ``iters``, or one of the anytime modes, which
 shorten the stereo-only steps and always run the schedule's mutual steps at the end:
@@ -46,64 +46,10 @@ from monsterpp.pipeline import ImageInput, _eval_mode, _model_device, finish_out
 from monsterpp.precision import autocast
 from monsterpp.results import StereoResult, check_mono_model
 
-__all__ = ["Predictor", "TorchStages", "PassStats"]
+__all__ = ["Predictor", "PassStats"]
 
 #: Relative cost of a step kind before this predictor has timed one (a mutual step runs two GRUs).
 _PRIOR_COST = {"stereo": 1.0, "align": 2.0, "mutual": 2.0, "finish": 1.0}
-
-
-class TorchStages:
-    """The model's own stages in eager PyTorch: what a :class:`Predictor` drives for ``runtime="torch"``.
-
-    ``begin(left, right, init, confidence) -> state``; ``step(state, kind)``; ``finish(state) -> (disparity,
-    confidence or None)`` ``(B, 1, H, W)``; ``prior(state)``: the prior's map ``(B, 1, H, W)`` or ``None``;
-    ``update_size(state)``: the last step's mean absolute update (a host synchronisation)."""
-
-    exported = False
-
-    def __init__(self, model: torch.nn.Module, max_disp: Optional[int] = None) -> None:
-        self.model, self.max_disp = model, max_disp
-        #: A model without stages (a plug-in that has only ``forward``): the whole pass is one call, :meth:`run`.
-        self.fused = not all(hasattr(model, n) for n in ("begin", "step", "finish", "step_kinds"))
-
-    def kinds(self, iters: Optional[int]) -> Tuple[str, ...]:
-        if self.fused:
-            return ()
-        return tuple(self.model.step_kinds(self.model.config.iters if iters is None else int(iters)))
-
-    def run(self, left: torch.Tensor, right: torch.Tensor, init: Optional[torch.Tensor], confidence: bool,
-            iters: Optional[int]) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
-        """The model's ``forward`` (the contract of :mod:`monsterpp.inference`), for a model without stages."""
-        kw: Dict[str, Any] = {} if init is None else {"init_disp": init}
-        if confidence:
-            kw["return_confidence"] = True
-        out = self.model(left, right, iters=iters, test_mode=True, max_disp=self.max_disp, **kw)
-        return out if confidence else (out, None)
-
-    def begin(self, left: torch.Tensor, right: torch.Tensor, init: Optional[torch.Tensor], confidence: bool) -> Any:
-        return self.model.begin(left, right, max_disp=self.max_disp, init_disp=init, test_mode=True,
-                                return_confidence=confidence)
-
-    def step(self, state: Any, kind: str) -> None:
-        self.model.step(state, kind)
-
-    def finish(self, state: Any) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
-        out = self.model.finish(state)
-        return out if isinstance(out, tuple) else (out, None)
-
-    def prior(self, state: Any) -> Optional[torch.Tensor]:
-        return state.depth_mono if getattr(self.model, "keeps_prior_map", False) else None
-
-    @staticmethod
-    def update_size(state: Any) -> float:
-        delta = getattr(state, "delta", None)
-        return float("nan") if delta is None else float(delta.abs().mean())
-
-    def prepare(self, height: int, width: int, confidence: bool, warm_start: bool) -> None:
-        """Nothing to build: the first call's allocations are the predictor's warm-up pass."""
-
-    def close(self) -> None:
-        """Nothing to release beyond the model, which the caller owns."""
 
 
 @dataclass

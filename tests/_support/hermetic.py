@@ -53,11 +53,11 @@ Snapshot = Dict[str, Tuple[bool, int, int]]
 _REAL: Dict[str, object] = {}
 
 
-def real_state_roots(environ=None) -> Tuple[List[Path], List[Path]]:
+def real_state_roots() -> Tuple[List[Path], List[Path]]:
     """``(walked, listed)``: the folders whose whole tree is compared (the Hugging Face home, the library's
-    state folder) and those compared one level deep (``HOME``, its cache and config folders), as ``environ``
-    names them."""
-    env = os.environ if environ is None else environ
+    state folder) and those compared one level deep (``HOME``, its cache and config folders), as the
+    environment names them."""
+    env = os.environ
     home = Path(env.get("HOME") or os.path.expanduser("~"))
     cache = Path(env.get("XDG_CACHE_HOME") or home / ".cache")
     hf_home = Path(env.get("HF_HOME") or cache / "huggingface")

@@ -328,3 +328,35 @@ def test_predict_with_a_real_random_weight_rt_checkpoint(capsys, monkeypatch, tm
     disp = read_pfm(tmp_path / "o" / "left.pfm")
     assert disp.shape == (70, 100) and np.isfinite(disp).all()
     assert np.asarray(Image.open(tmp_path / "o" / "left_color.png")).shape == (70, 100, 3)
+
+
+def test_until_and_time_budget_on_the_command_line(capsys, monkeypatch, tmp_path):
+    """``--until`` and ``--time-budget`` reach the predictor: the default model's disparity with a threshold no
+    update reaches is the one of its first stereo step and the mutual ones; RT-MonSter++ refuses them."""
+    import torch
+
+    import monsterpp
+    from _support.parity import official_state_dict
+
+    monkeypatch.delenv(cli.WEIGHTS_ENV, raising=False)
+    left = os.path.join(SAMPLE_DIR, "left.png")
+    right = os.path.join(SAMPLE_DIR, "right.png")
+    model = monsterpp.load_model("default")
+    mutual = model.config.mutual_iters
+    rc, _, err = run_cli(capsys, None, "predict", "--left", left, "--right", right, "--out", tmp_path / "u",
+                         "--iters", 12, "--until", "1e9")
+    assert rc == 0, err
+    want = monsterpp.predict(model, left, right, iters=mutual + 1)
+    np.testing.assert_allclose(read_pfm(tmp_path / "u" / "left.pfm"), want, atol=1e-4)
+    rc, _, err = run_cli(capsys, None, "predict", "--left", left, "--right", right, "--out", tmp_path / "t",
+                         "--iters", 12, "--time-budget", "0.001")
+    assert rc == 0, err
+    want = monsterpp.predict(model, left, right, iters=mutual)  # no stereo step fits: the mutual ones only
+    np.testing.assert_allclose(read_pfm(tmp_path / "t" / "left.pfm"), want, atol=1e-4)
+    torch.save(official_state_dict("rt_vits", 0), tmp_path / "rt.pth")
+    rc, _, err = run_cli(capsys, None, "predict", "--weights", tmp_path / "rt.pth", "--left", left, "--right", right,
+                         "--out", tmp_path / "rt", "--until", "0.1")
+    assert rc != 0
+    assert assert_one_error_line(err) == ("monsterpp: error: --until applies to models whose iterations are chosen "
+                                          "at run time (MonSter++); RTMonSter runs a fixed schedule")
+    assert not (tmp_path / "rt" / "left.pfm").exists()

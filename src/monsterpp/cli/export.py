@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import Any, Dict, Optional
 
 from .common import Context
 
@@ -17,6 +17,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from monsterpp.export.onnx import export_onnx, verify_onnx
     from monsterpp.weights import resolve_weights
 
+    if args.staged is not None:
+        _check_staged(args)  # said before any weights are loaded
     weights = resolve_weights(args.weights, kind="stereo")
     model = ctx.load_model(str(weights), device="cpu", max_disp=args.max_disp, iters=args.iters)
     if args.staged is not None:
@@ -37,21 +39,32 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     return 0
 
 
-def _run_staged(args: argparse.Namespace, model: Any) -> int:
+def _check_staged(args: argparse.Namespace) -> None:
     from monsterpp.errors import InputError
-    from monsterpp.export.staged import export_stages, verify_stages
 
     if args.dynamic_shape or args.out:
         raise InputError("--staged DIR writes stage graphs of one fixed size into DIR; --dynamic-shape and --out "
                          "apply to the single graph")
+    folder = Path(args.staged)
+    if folder.exists() and any(folder.iterdir()) and not (folder / "stages.json").is_file():
+        raise InputError(f"{folder} already holds files that are not a staged export; choose an empty or new folder")
+
+
+def _run_staged(args: argparse.Namespace, model: Any) -> int:
+    from monsterpp.export.staged import export_stages
+
+    folder = Path(args.staged)
     name = "RT-MonSter++" if model.config.variant == "rt" else "MonSter++"
     print(f"exporting the stages of {name} ({model.config.encoder}, max_disp={model.config.max_disp}) at "
           f"{args.height}x{args.width} -> {args.staged}")
-    manifest = _export_into(Path(args.staged), lambda tmp: export_stages(model, tmp, args.height, args.width,
-                                                                          opset=args.opset))
+    from monsterpp.runtimes.build import quiet_exporter
+
+    with quiet_exporter():
+        manifest = _export_into(folder, lambda tmp: export_stages(model, tmp, args.height, args.width,
+                                                                  opset=args.opset))
     print(f"graphs: {', '.join(g['file'] for g in manifest['graphs'].values())}")
     if args.verify:
-        r = verify_stages(args.staged, model, args.height, args.width)
+        r = _verify_stages(folder, model, args.height, args.width)
         print(f"onnxruntime vs PyTorch on a fresh input ({r['iters']} iterations): mean |diff| "
               f"{r['mean_abs_diff']:.2e} px, max {r['max_abs_diff']:.2e} px")
     print(f"wrote {args.staged}")
@@ -59,15 +72,11 @@ def _run_staged(args: argparse.Namespace, model: Any) -> int:
 
 
 def _export_into(folder: Path, write: Any) -> Any:
-    """``write(tmp)`` into a new folder beside ``folder``, renamed into place once complete; an earlier staged
-    export there is replaced, any other folder with files in it is refused (nothing already written is lost)."""
+    """``write(tmp)`` into a new folder beside ``folder``, renamed into place once complete (an earlier staged
+    export there is replaced only then)."""
     import shutil
     import tempfile
 
-    from monsterpp.errors import InputError
-
-    if folder.exists() and any(folder.iterdir()) and not (folder / "stages.json").is_file():
-        raise InputError(f"{folder} already holds files that are not a staged export; choose an empty or new folder")
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.", suffix=".tmp"))
     try:
@@ -83,6 +92,29 @@ def _export_into(folder: Path, write: Any) -> Any:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return result
+
+
+def _verify_stages(folder: Path, model: Any, height: int, width: int, *, iters: Optional[int] = None,
+                    seed: int = 123) -> Dict[str, float]:
+    """Run the stage graphs in ``folder`` with onnxruntime (:class:`monsterpp.runtimes.deployed.DeployedModel`)
+    and the PyTorch model on a fresh random pair: ``{"mean_abs_diff", "max_abs_diff", "iters"}`` (pixels)."""
+    import numpy as np
+    import torch
+
+    from monsterpp.runtimes.deployed import DeployedModel
+
+    rng = np.random.default_rng(seed)
+    left = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+    right = np.roll(left, -6, axis=1)
+    deployed = DeployedModel(folder, runtime="onnxruntime")
+    steps = None if not getattr(model, "iterations_at_run_time", False) else iters
+    out = deployed.predict(left, right, iters=steps)
+    to = lambda a: torch.from_numpy(a).permute(2, 0, 1)[None].float()
+    with torch.inference_mode():
+        ref = model(to(left), to(right), iters=steps, test_mode=True)[0, 0].numpy()
+    diff = np.abs(out - ref)
+    n = len(deployed.stages.kinds(steps))
+    return {"mean_abs_diff": float(diff.mean()), "max_abs_diff": float(diff.max()), "iters": n}
 
 
 def add_parser(subparsers: Any) -> None:

@@ -28,6 +28,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     if takes_bag(args):
         if args.runtime != "torch":
             raise InputError("--runtime applies to image pairs and videos; ROS bags run with --runtime torch")
+        if anytime_options(args):
+            raise InputError("--until and --time-budget apply to image pairs and videos, not to ROS bags")
         return run_bag(args, ctx)
     if args.video:
         if args.left or args.right:
@@ -55,13 +57,14 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     pairs = job.select(pairs, lambda pair: pair_complete(args.out, pair[0]))
     runtime = runtime_from_args(args)
     model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
+    anytime = anytime_options(args, model)
     if extras is not None:
         extras.bind(model, args.max_disp)
     n = predict_pair_files(model, pairs, args.out, extras=extras, color=not args.no_color, save_npy=args.save_npy,
                            progress=progress_bar("pair", disable=True if len(pairs) == 1 else None),
                            iters=args.iters, max_disp=args.max_disp, device=device, precision=args.precision,
                            max_memory=args.max_memory, strip_rows=args.strip_rows, runtime=runtime,
-                           on_error=job.failed if args.skip_existing else None, **anytime_options(args))
+                           on_error=job.failed if args.skip_existing else None, **anytime)
     job.summary.done += n
     return job.finish("pair", f"monsterpp: wrote {n} disparity map{'s' if n != 1 else ''} to {args.out}")
 

@@ -38,12 +38,13 @@ def run_video(args: argparse.Namespace, ctx: Context) -> int:
     mono_video = os.path.join(args.out, source.name + "_mono.mp4") if args.save_mono else None
     runtime = runtime_from_args(args)
     model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
+    anytime = anytime_options(args, model)
     with tqdm(total=len(source), unit="frame", file=sys.stderr, disable=None) as bar:
         result = predict_video(model, source, out_video, iters=args.iters, max_disp=args.max_disp, device=device,
                                warm_start=args.warm_start, disp_range=args.disp_range, frames_dir=frames_dir,
                                fps=args.fps, progress=lambda n: bar.update(1), precision=args.precision,
                                max_memory=args.max_memory, runtime=runtime, mono_path=mono_video,
-                               **anytime_options(args))
+                               **anytime)
     lo, hi = result.disp_range
     extra = f" and {result.frames} PFM frames to {frames_dir}" if frames_dir else ""
     extra += f", the monocular branch's to {mono_video}" if mono_video else ""

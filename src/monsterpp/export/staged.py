@@ -32,7 +32,7 @@ import torch.nn as nn
 
 from ..errors import InputError
 
-__all__ = ["flatten", "unflatten", "Slot", "export_stages", "verify_stages", "schedule_rule", "STAGES_MANIFEST", "STAGES_FORMAT"]
+__all__ = ["flatten", "unflatten", "Slot", "export_stages", "schedule_rule", "STAGES_MANIFEST", "STAGES_FORMAT"]
 
 STAGES_MANIFEST = "stages.json"
 #: A graph's output ``X`` is named ``out.X`` (an ONNX value has one name, and a step returns the names it takes).
@@ -114,6 +114,7 @@ class _Stage(nn.Module):
         super().__init__()
         self.model, self.run = model, run
         self.in_names, self.out_names = list(in_names), list(out_names)
+        self.eval()
 
     def forward(self, inputs: List[torch.Tensor]) -> Tuple[torch.Tensor, ...]:
         out = self.run(dict(zip(self.in_names, inputs)))
@@ -270,24 +271,3 @@ def _write_json(path: Path, data: Dict[str, Any]) -> None:
         json.dump(data, f, indent=1)
     os.replace(tmp, path)
 
-
-def verify_stages(folder: Union[str, "os.PathLike[str]"], model: nn.Module, height: int, width: int, *,
-                  iters: Optional[int] = None, seed: int = 123) -> Dict[str, float]:
-    """Run the stage graphs in ``folder`` with onnxruntime (:class:`monsterpp.runtimes.deployed.DeployedModel`)
-    and the PyTorch model on a fresh random pair: ``{"mean_abs_diff", "max_abs_diff", "iters"}`` (pixels)."""
-    import numpy as np
-
-    from ..runtimes.deployed import DeployedModel
-
-    rng = np.random.default_rng(seed)
-    left = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
-    right = np.roll(left, -6, axis=1)
-    deployed = DeployedModel(folder, runtime="onnxruntime")
-    steps = None if not getattr(model, "iterations_at_run_time", False) else iters
-    out = deployed.predict(left, right, iters=steps)
-    to = lambda a: torch.from_numpy(a).permute(2, 0, 1)[None].float()
-    with torch.inference_mode():
-        ref = model(to(left), to(right), iters=steps, test_mode=True)[0, 0].numpy()
-    diff = np.abs(out - ref)
-    n = len(deployed.stages.kinds(steps))
-    return {"mean_abs_diff": float(diff.mean()), "max_abs_diff": float(diff.max()), "iters": n}

@@ -135,7 +135,7 @@ class AccuracyParts(StereoParts):
     #: Whether :meth:`step_kinds` aligns even when every step is mutual (:func:`schedule`).
     always_align: bool = False
     #: ``begin`` keeps the prior's map of the reference view at the input's size (``depth_mono``), which is
-    #: the monocular output (:class:`monsterpp.results.MonoRunner`) without a second prior pass.
+    #: the monocular output (:class:`monsterpp.Predictor`, ``mono=True``) without a second prior pass.
     keeps_prior_map = True
     #: The iteration count is the caller's per call (``iters``, and the anytime modes of
     #: :class:`monsterpp.Predictor`): the schedule is stereo steps, then the mutual ones.

@@ -51,7 +51,7 @@ def check_precision(precision: str, runtime: Any = "torch") -> str:
 
 def make_runtime(name: str, **options: Any) -> Runtime:
     """The runtime ``name`` (:data:`RUNTIMES`) with ``options`` (``threads``; for the graph runtimes also
-    ``weights_file``, ``cache_dir``, ``dynamic_shape``, ``calibration_pairs``). Options a runtime does
+    ``weights_file``, ``cache_dir``, ``dynamic_shape``, ``calibration_pairs``, ``staged``). Options a runtime does
     not take raise an error naming them."""
     cls = RUNTIMES.get(name)
     if not issubclass(cls, GraphRuntime):

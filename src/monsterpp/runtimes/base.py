@@ -3,7 +3,7 @@
 A runtime is an object with a ``name``, the ``precisions`` it runs, the ``devices`` it runs on, whether
 it runs an ``exported`` graph, and ``stages(model, precision=, max_disp=)``, which returns the stage
 runner a :class:`monsterpp.Predictor` drives (``begin`` -> ``step`` -> ``finish``:
-:class:`monsterpp.predictor.TorchStages`, :class:`monsterpp.runtimes.runner.GraphStages`). A predictor
+:class:`monsterpp.runtimes.eager.TorchStages`, :class:`monsterpp.runtimes.runner.GraphStages`). A predictor
 and :func:`monsterpp.predict` take one as ``runtime=``, or its name, built with the defaults.
 
 This module is torch-free at import: the stage runners import torch when they are made.
@@ -67,7 +67,7 @@ class Runtime:
 
 
 class TorchRuntime(Runtime):
-    """Eager PyTorch (:class:`monsterpp.predictor.TorchStages`), on any device. ``threads`` sets
+    """Eager PyTorch (:class:`monsterpp.runtimes.eager.TorchStages`), on any device. ``threads`` sets
     ``torch.set_num_threads`` when the stages are made. ``torch.compile`` was measured (inductor) and
     is not offered: see the deployment page."""
 
@@ -75,7 +75,7 @@ class TorchRuntime(Runtime):
     precisions = ("fp32", "bf16")
 
     def stages(self, model: Any, *, precision: str = "fp32", max_disp: Optional[int] = None) -> Any:
-        from monsterpp.predictor import TorchStages
+        from .eager import TorchStages
 
         if self.threads:
             import torch
@@ -94,7 +94,8 @@ class GraphRuntime(Runtime):
     file :func:`monsterpp.load_model` read, or a hash of the model's state dict). ``cache_dir``: the
     cache (default ``$MONSTERPP_CACHE/runtimes``). ``dynamic_shape``: one graph with symbolic height and
     width for every input size, instead of one per padded size. ``calibration_pairs``: generated pairs
-    for int8 calibration."""
+    for int8 calibration. ``staged=False``: the one unrolled graph for the accuracy models too (their
+    iteration count is then part of the key; the benchmarks' comparison)."""
 
     exported = True
     devices = ("cpu",)
@@ -103,8 +104,9 @@ class GraphRuntime(Runtime):
 
     def __init__(self, *, threads: Optional[int] = None, weights_file: Optional[Union[str, "os.PathLike[str]"]] = None,
                  cache_dir: Optional[Union[str, "os.PathLike[str]"]] = None, dynamic_shape: bool = False,
-                 calibration_pairs: int = DEFAULT_CALIBRATION_PAIRS) -> None:
+                 calibration_pairs: int = DEFAULT_CALIBRATION_PAIRS, staged: bool = True) -> None:
         super().__init__(threads=threads)
+        self.staged = bool(staged)
         self.weights_file = None if weights_file is None else os.fspath(weights_file)
         self.cache_dir = None if cache_dir is None else os.fspath(cache_dir)
         self.dynamic_shape = bool(dynamic_shape)
@@ -126,7 +128,7 @@ class GraphRuntime(Runtime):
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(threads={self.threads}, weights_file={self.weights_file!r}, "
-                f"dynamic_shape={self.dynamic_shape})")
+                f"dynamic_shape={self.dynamic_shape}, staged={self.staged})")
 
 
 class OnnxRuntime(GraphRuntime):

@@ -29,7 +29,7 @@ from monsterpp.models.factory import loaded_from, state_stamp
 from .cache import CacheCorruptError, CacheEntry, CacheKey, cache_root, file_sha256_cached
 from .sessions import artefact_for, require
 
-__all__ = ["weights_id", "state_dict_sha256", "state_stamp", "cache_key", "ensure_artefact"]
+__all__ = ["weights_id", "state_dict_sha256", "state_stamp", "cache_key", "ensure_artefact", "quiet_exporter"]
 
 log = logging.getLogger("monsterpp")
 
@@ -74,7 +74,7 @@ def _label(model: torch.nn.Module, key: CacheKey) -> str:
 
 
 @contextlib.contextmanager
-def _quiet(*loggers: str) -> Iterator[None]:
+def quiet_exporter(*loggers: str) -> Iterator[None]:
     """The exporter's and NNCF's own chatter (progress, optimisation passes, deprecations) off for a build:
     the ``monsterpp`` lines say what happens."""
     names = loggers or ("torch.onnx", "torch._dynamo", "torch.export", "onnxscript", "onnx_ir", "nncf")
@@ -97,7 +97,7 @@ def _build_onnx(entry: CacheEntry, model: torch.nn.Module) -> None:
     h, w = key.shape if key.shape is not None else (256, 512)  # the example size of a dynamic graph
     t0 = time.perf_counter()
     log.info("exporting %s to ONNX for the runtime cache (once; later runs reuse it) ...", _label(model, key))
-    with entry.building("onnx", exporter="torch.onnx (dynamo)", torch=torch.__version__) as tmp, _quiet():
+    with entry.building("onnx", exporter="torch.onnx (dynamo)", torch=torch.__version__) as tmp, quiet_exporter():
         with torch.inference_mode(False):
             if key.staged:
                 from monsterpp.export.staged import export_stages
@@ -134,7 +134,7 @@ def _build_int8(entry: CacheEntry, model: torch.nn.Module, pairs: int) -> None:
 
     t0 = time.perf_counter()
     log.info("quantising to int8 with NNCF on %d generated pairs (once; later runs reuse it) ...", pairs)
-    with _quiet():
+    with quiet_exporter():
         quantize_entry(entry, pairs)
     log.info("quantised in %.1f s", time.perf_counter() - t0)
 

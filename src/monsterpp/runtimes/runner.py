@@ -64,6 +64,7 @@ class _State:
     graphs: StageGraphs
     items: List[dict]
     device: torch.device
+    confidence: bool
 
 
 def _np(t: torch.Tensor) -> np.ndarray:
@@ -72,7 +73,7 @@ def _np(t: torch.Tensor) -> np.ndarray:
 
 class GraphStages:
     """``runtime`` (:class:`~monsterpp.runtimes.base.GraphRuntime`) running ``model``'s exported graphs at
-    ``precision``; the stage-runner interface of :class:`monsterpp.predictor.TorchStages`, plus ``fused``
+    ``precision``; the stage-runner interface of :class:`monsterpp.runtimes.eager.TorchStages`, plus ``fused``
     (the unrolled graph: :meth:`run` does the whole pass) and ``sessions_opened`` (how many graphs this
     runner has opened, i.e. compiled or loaded)."""
 
@@ -81,8 +82,8 @@ class GraphStages:
     def __init__(self, runtime: Any, model: torch.nn.Module, *, precision: str = "fp32",
                  max_disp: Optional[int] = None) -> None:
         self.runtime, self.model, self.precision, self.max_disp = runtime, model, precision, max_disp
-        self.fused = not (getattr(model, "iterations_at_run_time", False) and not runtime.dynamic_shape
-                          and precision != "int8")
+        self.fused = not (getattr(model, "iterations_at_run_time", False) and runtime.staged
+                          and not runtime.dynamic_shape and precision != "int8")
         self._open: "collections.OrderedDict[Tuple[Any, ...], Any]" = collections.OrderedDict()
         self._weights: Optional[Tuple[Tuple[int, ...], str]] = None
         self.sessions_opened = 0
@@ -115,8 +116,10 @@ class GraphStages:
         return open_session(entry, self.runtime.name, self.precision, self.runtime.threads, graph, verified)
 
     def stage_graphs(self, shape: Tuple[int, int], confidence: bool, warm_start: bool) -> StageGraphs:
-        """The stage graphs of a padded ``shape`` (exported into the cache and opened if need be)."""
-        key = self._key(shape, confidence, warm_start, 0)
+        """The stage graphs of a padded ``shape`` (exported into the cache and opened if need be). A model
+        with a confidence gets it from every staged entry (its cost is the finish graph's few operations), so
+        that calls with and without it share one entry; the output is dropped where it was not asked for."""
+        key = self._key(shape, bool(getattr(self.model, "supports_confidence", False)), warm_start, 0)
 
         def make() -> StageGraphs:
             entry = ensure_artefact(self.model, key, self.runtime.name, self.precision, self.runtime.cache_dir,
@@ -181,7 +184,7 @@ class GraphStages:
             if init is not None:
                 feeds["init_disp"] = _np(init[i:i + 1])
             items.append(graphs.begin(feeds))
-        return _State(graphs, items, left.device)
+        return _State(graphs, items, left.device, confidence)
 
     def step(self, state: _State, kind: str) -> None:
         for item in state.items:
@@ -194,7 +197,7 @@ class GraphStages:
     def finish(self, state: _State) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
         outs = [state.graphs.finish(item) for item in state.items]
         disp = _torch([o["disparity"] for o in outs], state.device)
-        conf = _torch([o["confidence"] for o in outs], state.device) if "confidence" in outs[0] else None
+        conf = _torch([o["confidence"] for o in outs], state.device) if state.confidence else None
         return disp, conf
 
     def prior(self, state: _State) -> Optional[torch.Tensor]:
