@@ -93,6 +93,7 @@ nav:
           - monsterpp.checkpoints: reference/api/checkpoints.md
           - monsterpp.mono.priors: reference/api/priors.md
           - monsterpp.inference: reference/api/inference.md
+          - monsterpp.predictor, pipeline: reference/api/predictor.md
           - monsterpp.registry: reference/api/registry.md
           - monsterpp.methods: reference/api/methods.md
           - monsterpp.data.inputs, pairs: reference/api/inputs.md
