@@ -5,10 +5,12 @@ latency over ``--repeats`` timed runs after ``--warmup`` untimed ones (CUDA even
 inside the forward is needed), ``torch.cuda.max_memory_allocated`` of that configuration, and the
 disparity difference of each reduced precision against float32 (mean / max px). Weights follow the
 parity tests' deterministic rule; the input is a random-texture pair shifted by 8 px. ``--compile``
-wraps the model in ``torch.compile`` first.
+wraps the model in ``torch.compile`` first. ``--tensorrt`` also builds fp16 TensorRT engines: RT-MonSter++'s
+one graph, and MonSter++'s stage graphs (``monsterpp export --staged``) looped at ``--iters``
+(:func:`bench_runtimes._tensorrt`).
 
     python benchmarks/bench_gpu.py [--sizes 384x1248,773x2560] [--precisions fp32,bf16,fp16]
-                                   [--models monster,rt] [--iters 32] [--repeats 5] [--compile]
+                                   [--models monster,rt] [--iters 32] [--repeats 5] [--compile] [--tensorrt]
 
 No GPU figures have been measured with it (the development machines have no GPU); ``--device cpu``
 with a small ``--sizes`` smoke-tests it.
@@ -84,6 +86,7 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", type=int, default=1)
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--compile", action="store_true", help="torch.compile the model first")
+    ap.add_argument("--tensorrt", action="store_true", help="also fp16 TensorRT engines (the stage graphs' loop)")
     args = ap.parse_args(argv)
     device = torch.device(args.device)
     if device.type == "cuda" and not torch.cuda.is_available():
@@ -117,7 +120,33 @@ def main(argv=None) -> int:
                     d = np.abs(disp - ref)
                     line += f"  vs fp32: mean {d.mean():.4f} px, max {d.max():.4f} px"
                 print(line, flush=True)
+    if args.tensorrt:
+        _tensorrt_rows(args)
     return 0
+
+
+def _tensorrt_rows(args) -> None:
+    """TensorRT fp16 engines of the same models at each size (bench_runtimes' engine runner)."""
+    import tempfile
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_runtimes import _tensorrt
+    from monsterpp.export import export_onnx
+    from monsterpp.export.staged import export_stages
+    from monsterpp.testing import parity_model
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_gpu_trt_"))
+    for h, w in args.sizes:
+        ph, pw = -(-h // 32) * 32, -(-w // 32) * 32
+        if "rt" in args.models:
+            onnx_path = tmp / f"rt_{ph}x{pw}.onnx"
+            export_onnx(parity_model("rt_vits", 0), onnx_path, ph, pw)
+            print(f"  rt       {h}x{w} TensorRT {_tensorrt(str(onnx_path), (ph, pw), args.repeats)}", flush=True)
+        if "monster" in args.models:
+            stages = tmp / f"monster_{ph}x{pw}"
+            export_stages(parity_model("monster_vits", 0), stages, ph, pw)
+            said = _tensorrt("", (ph, pw), args.repeats, str(stages), [args.iters])
+            print(f"  monster  {h}x{w} TensorRT {said}", flush=True)
 
 
 if __name__ == "__main__":

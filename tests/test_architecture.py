@@ -20,9 +20,10 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "monsterpp"
 LAYERS: List[Tuple[str, ...]] = [
     ("cli",),
     ("app", "__init__"),        # __init__: the package's facade (monsterpp.load_model, ...)
-    ("train", "eval", "mvs", "export", "methods", "video", "pairs", "demo", "camera", "testing", "runtimes",
-     "bags", "shards"),
-    ("inference", "results", "tiling", "precision", "hostmem"),
+    ("train", "eval", "mvs", "methods", "video", "pairs", "demo", "camera", "testing", "bags", "shards"),
+    ("inference", "predictor"),
+    ("runtimes", "export"),
+    ("pipeline", "results", "tiling", "precision", "hostmem"),
     ("models",),
     ("checkpoints", "weights"),
     ("mono", "volume", "refine", "layers"),
@@ -119,7 +120,7 @@ def test_no_import_cycle_between_parts():
 
 def test_checker_sees_a_violation(tmp_path):
     """The reader finds relative and function-level imports (so the tests above can fail)."""
-    pkg = SRC / "inference.py"
+    pkg = SRC / "predictor.py"
     assert "monsterpp.models.confidence" in _imports(pkg) or "monsterpp.models" in {m.rsplit(".", 1)[0] for m in
                                                                                     _imports(pkg)}
     assert {"monsterpp.checkpoints", "monsterpp.config"} <= _imports(SRC / "models" / "factory.py")

@@ -18,6 +18,7 @@ steps are usable on their own (:mod:`monsterpp.pipeline`): :func:`prepare_pair` 
 from __future__ import annotations
 
 import collections
+import threading
 from typing import Any, Optional, Tuple, Union
 
 import numpy as np
@@ -35,11 +36,13 @@ __all__ = ["InputPadder", "predict", "PreparedPair", "prepare_pair", "TorchRunne
 #: The predictors of the latest ``predict`` calls on a graph runtime (eager ones cost nothing to build).
 _MAX_PREDICTORS = 2
 _PREDICTORS: "collections.OrderedDict[Tuple[Any, ...], Predictor]" = collections.OrderedDict()
+_PREDICTORS_LOCK = threading.Lock()
 
 
 def clear_predictors() -> None:
     """Forget the predictors :func:`predict` keeps (their open graph sessions and their models)."""
-    _PREDICTORS.clear()
+    with _PREDICTORS_LOCK:
+        _PREDICTORS.clear()
 
 
 def _predictor(model: torch.nn.Module, runtime: Any, device: Any, precision: str, iters: Optional[int],
@@ -47,20 +50,21 @@ def _predictor(model: torch.nn.Module, runtime: Any, device: Any, precision: str
     """The predictor of one ``predict`` call: a kept one for a graph runtime, else a new one."""
     from monsterpp.runtimes import resolve_runtime
 
-    rt = resolve_runtime(runtime) if isinstance(runtime, str) or runtime is None else runtime
+    rt = resolve_runtime(runtime)
     if not rt.exported:
         return Predictor(model, runtime=rt, device=device, precision=precision, iters=iters, max_disp=max_disp)
     # A runtime by name is the same for every call; an object is its own (a new one opens its graphs anew).
     which = rt.name if isinstance(runtime, str) else id(runtime)
     key = (id(model), which, None if device is None else str(device), precision, iters, max_disp)
-    kept = _PREDICTORS.get(key)
-    if kept is None or kept.model is not model or (not isinstance(runtime, str) and kept.runtime is not runtime):
-        kept = _PREDICTORS[key] = Predictor(model, runtime=rt, device=device, precision=precision, iters=iters,
-                                            max_disp=max_disp)
-        while len(_PREDICTORS) > _MAX_PREDICTORS:
-            _PREDICTORS.popitem(last=False)
-    _PREDICTORS.move_to_end(key)
-    return kept
+    with _PREDICTORS_LOCK:
+        kept = _PREDICTORS.get(key)
+        if kept is None or kept.model is not model or (not isinstance(runtime, str) and kept.runtime is not runtime):
+            kept = _PREDICTORS[key] = Predictor(model, runtime=rt, device=device, precision=precision, iters=iters,
+                                                max_disp=max_disp)
+            while len(_PREDICTORS) > _MAX_PREDICTORS:
+                _PREDICTORS.popitem(last=False)
+        _PREDICTORS.move_to_end(key)
+        return kept
 
 
 def predict(

@@ -1,18 +1,16 @@
 """The accuracy model's stage graphs on the graph runtimes (monsterpp.export.staged, monsterpp.runtimes.staged,
 runner.GraphStages): the ViT-S golden case through begin -> steps -> finish graphs, one cache entry for every
 iteration count, no export or compilation when the count changes, a warm cache reopened without exporting,
-the anytime modes and the monocular maps on the graphs, and ``monsterpp export --staged`` run by the torch-free
-DeployedModel.
+the anytime modes and the monocular maps on the graphs (``monsterpp export --staged`` and the torch-free
+DeployedModel: tests/runtimes/test_export_staged.py).
 
 One module-wide cache and checkpoint (MonSter++ ViT-S in the official layout with the golden case's weights,
 tests/fixtures/parity/monster_vits_96x320.npz): the file exports one staged entry of it, which every test
-but the last shares; the last exports the shipped default model into a ``--staged`` folder.
+shares.
 """
 
 import importlib.util
 import logging
-import subprocess
-import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -23,11 +21,8 @@ pytest.importorskip("onnxruntime")
 pytest.importorskip("onnxscript")
 
 import monsterpp
-from monsterpp.cli import main
-from monsterpp.errors import InputError
 from monsterpp.runtimes import CacheEntry, make_runtime
 
-from _support.cli import one_error
 from _support.parity import DATA, official_state_dict
 
 HAS_OPENVINO = importlib.util.find_spec("openvino") is not None
@@ -99,6 +94,11 @@ def test_one_entry_serves_every_iteration_count(vits):
     assert [p.name.split("-")[3] for p in entries] == ["staged"]
     entry = CacheEntry.open(entries[0])
     assert entry.key.staged and entry.key.iters == 0
+    # The model was loaded from a file in Python: the entry is keyed by that file's sha256, as the command
+    # line's --weights of the same file is (one entry however the weights were loaded).
+    import hashlib
+
+    assert entry.key.weights == hashlib.sha256(vits.ckpt.read_bytes()).hexdigest()
     graphs = sorted(p.name for p in entry.artefact("onnx").glob("*.onnx"))
     assert graphs == ["begin.onnx", "finish.onnx", "step-align.onnx", "step-mutual.onnx", "step-stereo.onnx"]
 
@@ -116,6 +116,20 @@ def test_changing_iters_exports_and_compiles_nothing(vits, name, caplog):
         assert p(vits.left, vits.right, iters=n).iterations == n
     assert p.stages.sessions_opened == opened
     assert [r.getMessage() for r in caplog.records if r.name == "monsterpp"] == []
+
+
+def test_predict_in_a_loop_reuses_one_predictor(vits, caplog):
+    from monsterpp.inference import _PREDICTORS, clear_predictors
+
+    runtime = vits.runtime("onnxruntime")
+    caplog.set_level(logging.INFO, logger="monsterpp")
+    out = [monsterpp.predict(vits.model, vits.left, vits.right, iters=n, runtime=runtime) for n in (2, 5, 2)]
+    kept = [p for p in _PREDICTORS.values() if p.runtime is runtime]
+    assert len(kept) == 1 and kept[0].stages.sessions_opened == 5  # opened by the first call, then reused
+    np.testing.assert_array_equal(out[0], out[2])
+    assert [r.getMessage() for r in caplog.records if r.name == "monsterpp"] == []
+    clear_predictors()
+    assert not any(p.runtime is runtime for p in _PREDICTORS.values())
 
 
 @pytest.mark.parametrize("name", RUNTIMES)
@@ -143,56 +157,3 @@ def test_anytime_modes_and_the_monocular_maps_on_the_graphs(vits):
     ref = monsterpp.predict(vits.model, vits.left, vits.right, iters=vits.iters, mono=True, confidence=True)
     for name in ("disparity", "mono", "mono_disparity", "confidence"):
         _close(getattr(res, name), getattr(ref, name))
-
-
-_NO_TORCH = r"""
-import json, sys
-import numpy as np
-from monsterpp.runtimes.deployed import DeployedModel
-a = json.loads(sys.argv[1])
-pair = np.load(a["pair"])
-model = DeployedModel(a["folder"], runtime=a["runtime"], threads=2)
-out = {str(n): model.predict(pair["left"], pair["right"], iters=n).tolist() for n in (3, 9)}
-out["modules"] = sorted(m for m in sys.modules if m.split(".")[0] in ("torch", "PIL"))
-print(json.dumps(out))
-"""
-
-
-def test_export_staged_runs_without_torch(tmp_path, capsys):
-    """The shipped default model (small, so that its export is quick) exported as stage graphs into a folder,
-    run where torch cannot be imported, at counts other than its default."""
-    import json
-
-    folder = tmp_path / "stages"
-    assert main(["export", "--weights", "default", "--height", "64", "--width", "160", "--staged", str(folder)]) == 0
-    said = capsys.readouterr().out
-    assert "graphs: begin.onnx, step-stereo.onnx, step-align.onnx, step-mutual.onnx, finish.onnx" in said
-    mean = float(said.split("mean |diff| ")[1].split(" px")[0])
-    assert mean < MEAN_TOL
-    model = monsterpp.load_model("default")
-    manifest = json.loads((folder / "stages.json").read_text())
-    assert manifest["schedule"] == {"rule": "accuracy", "mutual_iters": model.config.mutual_iters,
-                                    "always_align": False, "mutual": True}
-    rng = np.random.default_rng(5)
-    left = rng.integers(0, 256, (60, 150, 3), dtype=np.uint8)  # padded to the export's 64x160
-    right = np.roll(left, -4, axis=1)
-    np.savez(tmp_path / "pair.npz", left=left, right=right)
-    for runtime in RUNTIMES:
-        res = subprocess.run([sys.executable, "-c", _NO_TORCH, json.dumps({
-            "pair": str(tmp_path / "pair.npz"), "folder": str(folder), "runtime": runtime})],
-            capture_output=True, text=True, timeout=600)
-        assert res.returncode == 0, res.stderr[-3000:]
-        out = json.loads(res.stdout.strip().splitlines()[-1])
-        assert out["modules"] == []
-        for n in (3, 9):
-            _close(np.array(out[str(n)], dtype=np.float32), monsterpp.predict(model, left, right, iters=n))
-    # Another export over it replaces it whole; a folder that holds something else is left alone, said in
-    # one line before any export.
-    other = tmp_path / "other"
-    other.mkdir()
-    (other / "notes.txt").write_text("mine")
-    code = main(["export", "--weights", "default", "--height", "64", "--width", "160", "--staged", str(other)])
-    assert code != 0
-    assert one_error(capsys.readouterr().err) == (f"monsterpp: error: {other} already holds files that are not a "
-                                                  "staged export; choose an empty or new folder")
-    assert [p.name for p in other.iterdir()] == ["notes.txt"] and (other / "notes.txt").read_text() == "mine"

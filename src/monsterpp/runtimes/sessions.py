@@ -103,6 +103,21 @@ def open_session(entry: CacheEntry, runtime: str, precision: str = "fp32", threa
     return open_graph(folder / f"{graph}.xml", runtime, precision, threads, blobs, manifest.get("openvino_config"))
 
 
+_ARENA_SHARED = []  # the process-wide onnxruntime environment allocator, registered once
+
+
+def _share_onnxruntime_arena(ort: Any) -> None:
+    if _ARENA_SHARED:
+        return
+    info = ort.OrtMemoryInfo("Cpu", ort.OrtAllocatorType.ORT_ARENA_ALLOCATOR, 0, ort.OrtMemType.DEFAULT)
+    try:
+        ort.create_and_register_allocator(info, ort.OrtArenaCfg(0, -1, -1, -1))
+    except Exception as e:  # onnxruntime's own error types: "already registered" by another user of the process
+        if "already" not in str(e).lower():
+            raise
+    _ARENA_SHARED.append(True)
+
+
 def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optional[int] = None,
                blobs: Optional[Path] = None, openvino_config: Optional[Dict[str, Any]] = None) -> Session:
     """Open one graph file (``.onnx``; for OpenVINO also ``.xml``) in ``runtime``; ``blobs``: OpenVINO's
@@ -113,6 +128,11 @@ def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optio
         if threads:
             opts.intra_op_num_threads = int(threads)
             opts.inter_op_num_threads = 1
+        # One arena for every session of the process: the stage graphs run one after another, so their
+        # working memory is the largest graph's rather than the sum of one arena per graph (measured on
+        # MonSter++ ViT-S at 384x1248: 1.76 GiB peak instead of 3.40; docs: deployment, memory).
+        _share_onnxruntime_arena(ort)
+        opts.add_session_config_entry("session.use_env_allocators", "1")
         try:
             sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         except Exception as e:  # onnxruntime raises its own exception types
