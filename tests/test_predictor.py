@@ -41,6 +41,9 @@ def test_a_call_is_predict_and_says_what_it_ran(model, pair):
 
 def test_iterations_per_call_on_one_predictor(model, pair):
     p = monsterpp.Predictor(model)
+    with pytest.warns(UserWarning, match=r"^iters=1 is fewer than the schedule's 4 mutual steps, so the monocular "
+                                         r"map enters the refinement unaligned"):
+        p(*pair, iters=1)
     for n in (1, 3, 9, 6):
         res = p(*pair, iters=n)
         assert res.iterations == n

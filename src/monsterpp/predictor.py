@@ -33,6 +33,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 
@@ -131,6 +132,7 @@ class Predictor:
         self._lock = threading.Lock()
         self._times: Dict[str, float] = {}
         self._closed = False
+        self._warned_unaligned = False
 
     # ------------------------------------------------------------------------------ lifecycle
     def prepare(self, height: int, width: int, *, confidence: bool = False, warm_start: bool = False) -> "Predictor":
@@ -217,7 +219,15 @@ class Predictor:
             raise InputError(f"`until` and `time_budget` need the stage graphs; `runtime` {self.runtime.name} runs "
                              "one unrolled graph here (int8 or a dynamic shape): use fp32 or bf16 at a fixed size")
         iters = self.iters if iters is None else int(iters)
-        return _Plan(self.stages.kinds(iters), iters, None if until is None else float(until),
+        kinds = self.stages.kinds(iters)
+        if kinds and "align" not in kinds and "mutual" in kinds and not self._warned_unaligned:
+            # The official schedule: fewer steps than its mutual ones never align the prior.
+            self._warned_unaligned = True
+            warnings.warn(f"iters={len(kinds)} is fewer than the schedule's {self.model.config.mutual_iters} mutual "
+                          "steps, so the monocular map enters the refinement unaligned (as the "
+                          "official model runs it); on the shipped default that is unusable (docs: performance, "
+                          f"iterations at run time): use iters >= {self.model.config.mutual_iters}", stacklevel=3)
+        return _Plan(kinds, iters, None if until is None else float(until),
                      None if time_budget is None else float(time_budget) / 1000.0)
 
     def _run(self, left: ImageInput, right: ImageInput, plan: _Plan, *, confidence: bool, mono: bool,
