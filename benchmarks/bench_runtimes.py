@@ -167,7 +167,8 @@ def _tensorrt(onnx_path: str, size, repeats: int, staged_dir: str = None, iters=
 
             def loop(n):
                 state = dict(feeds)
-                for graph in ["begin"] + [f"step-{k}" for k in step_kinds(manifest["schedule"], n)] + ["finish"]:
+                steps = [g for k in step_kinds(manifest["schedule"], n) for g in manifest["steps"][k]]
+                for graph in ["begin"] + steps + ["finish"]:
                     out = _trt_run(trt, *engines[graph], state, stream)
                     state.update({k[len(OUTPUT_PREFIX):]: v for k, v in out.items()})
                 return state

@@ -47,13 +47,15 @@ def test_export_staged_runs_without_torch(tmp_path, capsys):
     folder = tmp_path / "stages"
     assert main(["export", "--weights", "default", "--height", "64", "--width", "160", "--staged", str(folder)]) == 0
     said = capsys.readouterr().out
-    assert "graphs: begin.onnx, step-stereo.onnx, step-align.onnx, step-mutual.onnx, finish.onnx" in said
+    assert "graphs: begin.onnx, step-stereo.onnx, step-mutual.onnx, align.onnx, finish.onnx" in said
     mean = float(said.split("mean |diff| ")[1].split(" px")[0])
     assert mean < MEAN_TOL
     model = monsterpp.load_model("default")
     manifest = json.loads((folder / "stages.json").read_text())
     assert manifest["schedule"] == {"rule": "accuracy", "mutual_iters": model.config.mutual_iters,
                                     "always_align": False, "mutual": True}
+    assert manifest["steps"] == {"stereo": ["step-stereo"], "mutual": ["step-mutual"],
+                                 "align": ["align", "step-mutual"]}
     rng = np.random.default_rng(5)
     left = rng.integers(0, 256, (60, 150, 3), dtype=np.uint8)  # padded to the export's 64x160
     right = np.roll(left, -4, axis=1)

@@ -100,14 +100,14 @@ def test_one_entry_serves_every_iteration_count(vits):
 
     assert entry.key.weights == hashlib.sha256(vits.ckpt.read_bytes()).hexdigest()
     graphs = sorted(p.name for p in entry.artefact("onnx").glob("*.onnx"))
-    assert graphs == ["begin.onnx", "finish.onnx", "step-align.onnx", "step-mutual.onnx", "step-stereo.onnx"]
+    assert graphs == ["align.onnx", "begin.onnx", "finish.onnx", "step-mutual.onnx", "step-stereo.onnx"]
 
 
 @pytest.mark.parametrize("name", RUNTIMES)
 def test_changing_iters_exports_and_compiles_nothing(vits, name, caplog):
     p = vits.predictors[name]
     opened = p.stages.sessions_opened
-    assert opened == 5  # begin, the three step kinds, finish: each opened once
+    assert opened == 5  # begin, the stereo and mutual steps, the alignment, finish: each opened once
     caplog.set_level(logging.INFO, logger="monsterpp")
     three = p(vits.left, vits.right, iters=3)  # fewer steps than the schedule's mutual ones: no alignment
     assert three.iterations == 3

@@ -13,8 +13,9 @@ those names are the graphs' input names and, prefixed ``out.``, their output nam
 keeps a ``{name: array}`` table, feeds each graph the names it takes and stores what it returns
 (:mod:`monsterpp.runtimes.staged`). :func:`unflatten` rebuilds the state from a template and tensors.
 
-:func:`export_stages` writes the graphs and ``stages.json``: the graphs' files and names, the step
-kinds and the rule that lays them out for an iteration count (:func:`schedule_rule`).
+:func:`export_stages` writes the graphs and ``stages.json``: the graphs' files and names, the graphs each
+step kind runs (``steps``: the accuracy models' alignment step is a small ``align`` graph, then the mutual
+step's), and the rule that lays the kinds out for an iteration count (:func:`schedule_rule`).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ STAGES_MANIFEST = "stages.json"
 #: A graph's output ``X`` is named ``out.X`` (an ONNX value has one name, and a step returns the names it takes).
 OUTPUT_PREFIX = "out."
 #: Bumped when the layout of the stage graphs or of ``stages.json`` changes.
-STAGES_FORMAT = 1
+STAGES_FORMAT = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -203,28 +204,7 @@ def export_stages(model: nn.Module, folder: Union[str, "os.PathLike[str]"], heig
     graphs["begin"] = {"file": "begin.onnx", "inputs": begin.in_names, "outputs": begin.out_names}
 
     rule = schedule_rule(model)
-    kinds = _kinds_to_trace(model, rule)
-    state = st
-    for kind in kinds:
-        tmpl, ins = flatten(_step_inputs(model, state))
-
-        def run_step(x: Dict[str, torch.Tensor], tmpl=tmpl, kind=kind) -> Dict[str, torch.Tensor]:
-            s = unflatten(tmpl, x)
-            model.step(s, kind)
-            return _step_outputs(s)
-
-        with torch.inference_mode(False), torch.no_grad():
-            after = model.step(unflatten(tmpl, ins), kind)
-        # What the step passes through unchanged (a stereo step leaves the monocular branch) is not an
-        # output: the runner keeps the value it has.
-        outs = [n for n, t in _step_outputs(after).items() if t is not ins.get(n)]
-        stage = _Stage(model, run_step, _names(ins), outs)
-        name = f"step-{kind}"
-        _export_graph(stage, list(ins.values()), folder / f"{name}.onnx", opset)
-        graphs[name] = {"file": f"{name}.onnx", "inputs": stage.in_names, "outputs": stage.out_names}
-        if rule["rule"] == "fixed":
-            state = after  # a fixed schedule: each kind is traced on the state the one before left
-    final = state if rule["rule"] == "fixed" else after
+    final, steps = _export_steps(model, folder, st, rule, opset, graphs)
     ftmpl, fins = flatten(_finish_inputs(final))
 
     def run_finish(x: Dict[str, torch.Tensor]) -> Dict[str, torch.Tensor]:
@@ -238,20 +218,57 @@ def export_stages(model: nn.Module, folder: Union[str, "os.PathLike[str]"], heig
     graphs["finish"] = {"file": "finish.onnx", "inputs": fin.in_names, "outputs": fin.out_names}
     manifest = {"format": STAGES_FORMAT, "variant": str(cfg.variant), "encoder": str(cfg.encoder),
                 "shape": [height, width], "max_disp": max_disp, "default_iters": int(cfg.iters),
-                "confidence": bool(confidence), "warm_start": bool(warm_start), "schedule": rule,
+                "confidence": bool(confidence), "warm_start": bool(warm_start), "schedule": rule, "steps": steps,
                 "prior_map": "depth_mono" if getattr(model, "keeps_prior_map", False) else None,
                 "graphs": graphs}
     _write_json(folder / STAGES_MANIFEST, manifest)
     return manifest
 
 
-def _kinds_to_trace(model: nn.Module, rule: Dict[str, Any]) -> List[str]:
-    if rule["rule"] == "fixed":
-        return list(rule["kinds"])
-    kinds = ["stereo"]
-    if rule["mutual"]:
-        kinds += ["align", "mutual"]
-    return kinds
+def _export_steps(model: nn.Module, folder: Path, st: Any, rule: Dict[str, Any], opset: int,
+                  graphs: Dict[str, Dict[str, Any]]) -> Tuple[Any, Dict[str, List[str]]]:
+    """Export one graph per step kind (into ``graphs``); returns the state after the last traced step (what
+    ``finish`` is traced on) and each kind's graphs in order. The accuracy models' ``"align"`` step is the
+    alignment alone (a small graph) followed by the ``"mutual"`` graph: :meth:`AccuracyParts.step` aligns,
+    then runs exactly a mutual step, so one GRU graph fewer is compiled and kept."""
+    fixed = rule["rule"] == "fixed"
+    kinds = list(rule["kinds"]) if fixed else ["stereo"] + (["mutual"] if rule["mutual"] else [])
+    state = after = st
+    for kind in kinds:
+        tmpl, ins = flatten(_step_inputs(model, state))
+
+        def run_step(x: Dict[str, torch.Tensor], tmpl=tmpl, kind=kind) -> Dict[str, torch.Tensor]:
+            s = unflatten(tmpl, x)
+            model.step(s, kind)
+            return _step_outputs(s)
+
+        with torch.inference_mode(False), torch.no_grad():
+            after = model.step(unflatten(tmpl, ins), kind)
+        # What the step passes through unchanged (a stereo step leaves the monocular branch) is not an
+        # output: the runner keeps the value it has.
+        outs = [n for n, t in _step_outputs(after).items() if t is not ins.get(n)]
+        _add_graph(graphs, f"step-{kind}", _Stage(model, run_step, _names(ins), outs), list(ins.values()),
+                   folder, opset)
+        if fixed:
+            state = after  # a fixed schedule: each kind is traced on the state the one before left
+    steps = {k: [f"step-{k}"] for k in kinds}
+    if not fixed and rule["mutual"]:
+        tmpl, ins = flatten(_step_inputs(model, st))
+
+        def run_align(x: Dict[str, torch.Tensor]) -> Dict[str, torch.Tensor]:
+            s = unflatten(tmpl, x)
+            return {"mono": s.geometry.align(s.mono, s.state.detach())}
+
+        _add_graph(graphs, "align", _Stage(model, run_align, _names(ins), ["mono"]), list(ins.values()), folder,
+                   opset)
+        steps["align"] = ["align", "step-mutual"]
+    return (state if fixed else after), steps
+
+
+def _add_graph(graphs: Dict[str, Dict[str, Any]], name: str, stage: "_Stage", example: List[torch.Tensor],
+               folder: Path, opset: int) -> None:
+    _export_graph(stage, example, folder / f"{name}.onnx", opset)
+    graphs[name] = {"file": f"{name}.onnx", "inputs": stage.in_names, "outputs": stage.out_names}
 
 
 def _step_outputs(st: Any) -> Dict[str, torch.Tensor]:

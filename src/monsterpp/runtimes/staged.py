@@ -2,7 +2,7 @@
 
 A staged export (:func:`monsterpp.export.staged.export_stages`) is ``begin``, one graph per step kind
 and ``finish``, plus ``stages.json``: each graph's input names (state names) and outputs (the same
-names, prefixed ``out.`` in the graph), and the schedule rule. :class:`StageGraphs` keeps the state as
+names, prefixed ``out.`` in the graph), the graphs each step kind runs, and the schedule rule. :class:`StageGraphs` keeps the state as
 a ``{name: array}`` table: ``begin`` fills it, each step feeds a graph the names it takes and stores
 what it returns, ``finish`` reads the result. :func:`step_kinds` lays the steps out for an iteration
 count exactly as :meth:`monsterpp.models.base.AccuracyParts.step_kinds` does (a test holds the two equal).
@@ -27,7 +27,7 @@ __all__ = ["StageGraphs", "step_kinds", "read_stages", "STAGES_MANIFEST", "OUTPU
 
 STAGES_MANIFEST = "stages.json"  # the same names as monsterpp.export.staged
 OUTPUT_PREFIX = "out."
-STAGES_FORMAT = 1
+STAGES_FORMAT = 2
 
 State = Dict[str, np.ndarray]
 
@@ -111,8 +111,14 @@ class StageGraphs:
         return state
 
     def step(self, state: State, kind: str) -> None:
-        """One refinement step of ``kind`` on ``state`` (updated in place)."""
-        state.update(self._run(f"step-{kind}", state))
+        """One refinement step of ``kind`` on ``state`` (updated in place): the graphs the manifest lists for
+        it, in order (the alignment step: ``align``, then ``step-mutual``)."""
+        graphs = self.manifest["steps"].get(kind)
+        if graphs is None:
+            raise MonsterError(f"this staged export has no step kind {kind!r} (it has "
+                               f"{', '.join(self.manifest['steps'])})")
+        for graph in graphs:
+            state.update(self._run(graph, state))
 
     def finish(self, state: State) -> State:
         """``{"disparity": (1, 1, H, W)[, "confidence": ...]}`` after the last step. What only the steps
