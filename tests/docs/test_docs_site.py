@@ -48,7 +48,10 @@ def test_site_builds_strict(tmp_path):
     dev = (site / "development.html").read_text(encoding="utf-8")
     assert "inference.py" in dev and "package-layout" not in dev
     api = (site / "reference" / "api" / "inference.html").read_text(encoding="utf-8")
-    assert "disparity_to_pointcloud" in api and "InputPadder" in api
+    assert "disparity_to_pointcloud" in api and "clear_predictors" in api
+    api = (site / "reference" / "api" / "predictor.html").read_text(encoding="utf-8")
+    for name in ("Predictor", "padded_runner", "time_budget", "InputPadder", "prepare_pair"):
+        assert name in api, f"the predictor reference lacks {name!r}"
 
 
 def test_readme_is_short():

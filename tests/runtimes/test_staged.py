@@ -123,7 +123,8 @@ def test_predict_in_a_loop_reuses_one_predictor(vits, caplog):
 
     runtime = vits.runtime("onnxruntime")
     caplog.set_level(logging.INFO, logger="monsterpp")
-    out = [monsterpp.predict(vits.model, vits.left, vits.right, iters=n, runtime=runtime) for n in (2, 5, 2)]
+    # 9 steps: stereo, align and mutual ones (ViT-S's schedule has 7 mutual steps); 2: mutual ones only.
+    out = [monsterpp.predict(vits.model, vits.left, vits.right, iters=n, runtime=runtime) for n in (9, 2, 9)]
     kept = [p for p in _PREDICTORS.values() if p.runtime is runtime]
     assert len(kept) == 1 and kept[0].stages.sessions_opened == 5  # opened by the first call, then reused
     np.testing.assert_array_equal(out[0], out[2])
