@@ -155,6 +155,11 @@ def test_what_does_not_apply_is_refused_in_one_line(model, pair):
 
 
 def test_the_torch_free_schedule_is_the_models(model):
+    import monsterpp.export.staged as writer
+    import monsterpp.runtimes.staged as reader
+
+    for name in ("STAGES_MANIFEST", "OUTPUT_PREFIX", "STAGES_FORMAT"):  # the writer's and the reader's names
+        assert getattr(writer, name) == getattr(reader, name), name
     rule = {"rule": "accuracy", "mutual_iters": 4, "always_align": False, "mutual": True}
     for n in range(1, 12):
         assert step_kinds(rule, n) == tuple(model.step_kinds(n)), n

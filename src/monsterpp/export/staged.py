@@ -33,13 +33,15 @@ import torch.nn as nn
 
 from ..errors import InputError
 
-__all__ = ["flatten", "unflatten", "Slot", "export_stages", "schedule_rule", "STAGES_MANIFEST", "STAGES_FORMAT"]
-
+# The torch-free reader (monsterpp.runtimes.staged) defines the same three; a test holds them equal.
 STAGES_MANIFEST = "stages.json"
 #: A graph's output ``X`` is named ``out.X`` (an ONNX value has one name, and a step returns the names it takes).
 OUTPUT_PREFIX = "out."
 #: Bumped when the layout of the stage graphs or of ``stages.json`` changes.
 STAGES_FORMAT = 2
+
+__all__ = ["flatten", "unflatten", "Slot", "export_stages", "schedule_rule", "STAGES_MANIFEST", "STAGES_FORMAT"]
+
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,10 +150,6 @@ def _finish_inputs(st: Any) -> Any:
     return st
 
 
-def _names(tensors: Dict[str, torch.Tensor]) -> List[str]:
-    return list(tensors)
-
-
 def _export_graph(module: _Stage, example: List[torch.Tensor], path: Path, opset: int) -> None:
     from .onnx import _optimize
 
@@ -199,7 +197,7 @@ def export_stages(model: nn.Module, folder: Union[str, "os.PathLike[str]"], heig
     with torch.inference_mode(False), torch.no_grad():
         st = model.begin(left, right, init_disp=inputs.get("init_disp"), **begin_kw)
     template, tensors = flatten(_step_inputs(model, st))
-    begin = _Stage(model, run_begin, list(inputs), _names(tensors))
+    begin = _Stage(model, run_begin, list(inputs), list(tensors))
     _export_graph(begin, list(inputs.values()), folder / "begin.onnx", opset)
     graphs["begin"] = {"file": "begin.onnx", "inputs": begin.in_names, "outputs": begin.out_names}
 
@@ -213,7 +211,7 @@ def export_stages(model: nn.Module, folder: Union[str, "os.PathLike[str]"], heig
         return dict(zip(("disparity", "confidence"), out))
 
     out_names = ["disparity"] + (["confidence"] if confidence else [])
-    fin = _Stage(model, run_finish, _names(fins), out_names)
+    fin = _Stage(model, run_finish, list(fins), out_names)
     _export_graph(fin, list(fins.values()), folder / "finish.onnx", opset)
     graphs["finish"] = {"file": "finish.onnx", "inputs": fin.in_names, "outputs": fin.out_names}
     manifest = {"format": STAGES_FORMAT, "variant": str(cfg.variant), "encoder": str(cfg.encoder),
@@ -247,7 +245,7 @@ def _export_steps(model: nn.Module, folder: Path, st: Any, rule: Dict[str, Any],
         # What the step passes through unchanged (a stereo step leaves the monocular branch) is not an
         # output: the runner keeps the value it has.
         outs = [n for n, t in _step_outputs(after).items() if t is not ins.get(n)]
-        _add_graph(graphs, f"step-{kind}", _Stage(model, run_step, _names(ins), outs), list(ins.values()),
+        _add_graph(graphs, f"step-{kind}", _Stage(model, run_step, list(ins), outs), list(ins.values()),
                    folder, opset)
         if fixed:
             state = after  # a fixed schedule: each kind is traced on the state the one before left
@@ -259,7 +257,7 @@ def _export_steps(model: nn.Module, folder: Path, st: Any, rule: Dict[str, Any],
             s = unflatten(tmpl, x)
             return {"mono": s.geometry.align(s.mono, s.state.detach())}
 
-        _add_graph(graphs, "align", _Stage(model, run_align, _names(ins), ["mono"]), list(ins.values()), folder,
+        _add_graph(graphs, "align", _Stage(model, run_align, list(ins), ["mono"]), list(ins.values()), folder,
                    opset)
         steps["align"] = ["align", "step-mutual"]
     return (state if fixed else after), steps

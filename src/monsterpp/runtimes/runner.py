@@ -71,6 +71,14 @@ def _np(t: torch.Tensor) -> np.ndarray:
     return t.detach().float().cpu().numpy()
 
 
+def _feeds(left: torch.Tensor, right: torch.Tensor, init: Optional[torch.Tensor], i: int) -> dict:
+    """The graph inputs of batch item ``i`` (the graphs are batch-1)."""
+    feeds = {"left": _np(left[i:i + 1]), "right": _np(right[i:i + 1])}
+    if init is not None:
+        feeds["init_disp"] = _np(init[i:i + 1])
+    return feeds
+
+
 class GraphStages:
     """``runtime`` (:class:`~monsterpp.runtimes.base.GraphRuntime`) running ``model``'s exported graphs at
     ``precision``; the stage-runner interface of :class:`monsterpp.runtimes.eager.TorchStages`, plus ``fused``
@@ -165,10 +173,7 @@ class GraphStages:
         sess = self.session((h, w), confidence, init is not None, len(self.kinds(iters)))
         disps, confs = [], []
         for i in range(b):
-            feeds = {"left": _np(left[i:i + 1]), "right": _np(right[i:i + 1])}
-            if init is not None:
-                feeds["init_disp"] = _np(init[i:i + 1])
-            out = sess.run(feeds)
+            out = sess.run(_feeds(left, right, init, i))
             disps.append(out["disparity"])
             if confidence:
                 confs.append(out["confidence"])
@@ -180,10 +185,7 @@ class GraphStages:
         graphs = self.stage_graphs((h, w), confidence, init is not None)
         items = []
         for i in range(b):
-            feeds = {"left": _np(left[i:i + 1]), "right": _np(right[i:i + 1])}
-            if init is not None:
-                feeds["init_disp"] = _np(init[i:i + 1])
-            items.append(graphs.begin(feeds))
+            items.append(graphs.begin(_feeds(left, right, init, i)))
         return _State(graphs, items, left.device, confidence)
 
     def step(self, state: _State, kind: str) -> None:
