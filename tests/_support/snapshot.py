@@ -195,16 +195,16 @@ def cpu_signature() -> str:
 
 def run_default_model(root: Path, capsys: Any) -> Dict[str, Any]:
     """The embedded default model (real weights, runtime torch) through ``predict`` on a pair and a
-    warm-started three-frame sequence, two iterations each."""
+    warm-started three-frame sequence, four iterations each (the default schedule's mutual steps)."""
     inp = root / "inputs"
     pairs = _pairs_folder(inp / "pairs", 1, 48, 64, seed=3)
     seq = _pairs_folder(inp / "seq", 3, 48, 64, seed=9)
     out = root / "out"
     record: Dict[str, Any] = {"cpu": cpu_signature()}
     for name, argv in (("pairs", ["predict", "--left", pairs["left"], "--right", pairs["right"], "--out",
-                                  out / "pairs", "--iters", "2", "--confidence", "--device", "cpu"]),
+                                  out / "pairs", "--iters", "4", "--confidence", "--device", "cpu"]),
                        ("video", ["predict", "--video", seq["left"], seq["right"], "--out", out / "video",
-                                  "--iters", "2", "--warm-start", "--save-frames", "--device", "cpu"])):
+                                  "--iters", "4", "--warm-start", "--save-frames", "--device", "cpu"])):
         capsys.readouterr()
         rc = cli.main([str(a) for a in argv])
         got, err = capsys.readouterr()
