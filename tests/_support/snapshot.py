@@ -201,6 +201,20 @@ def run_default_model(root: Path, capsys: Any) -> Dict[str, Any]:
     seq = _pairs_folder(inp / "seq", 3, 48, 64, seed=9)
     out = root / "out"
     record: Dict[str, Any] = {"cpu": cpu_signature()}
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the split of a reduction over threads changes its last bits
+    try:
+        _run_default(record, pairs, seq, out, root, capsys)
+    finally:
+        torch.set_num_threads(threads)
+    record["files"] = _files(out)
+    return record
+
+
+def _run_default(record: Dict[str, Any], pairs: Dict[str, Path], seq: Dict[str, Path], out: Path, root: Path,
+                 capsys: Any) -> None:
     for name, argv in (("pairs", ["predict", "--left", pairs["left"], "--right", pairs["right"], "--out",
                                   out / "pairs", "--iters", "4", "--confidence", "--device", "cpu"]),
                        ("video", ["predict", "--video", seq["left"], seq["right"], "--out", out / "video",
@@ -209,5 +223,3 @@ def run_default_model(root: Path, capsys: Any) -> Dict[str, Any]:
         rc = cli.main([str(a) for a in argv])
         got, err = capsys.readouterr()
         record[name] = {"rc": rc, "stdout": _clean(got, root), "stderr": _clean(err, root)}
-    record["files"] = _files(out)
-    return record
