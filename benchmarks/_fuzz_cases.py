@@ -33,6 +33,7 @@ from PIL import Image
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src"))
 
+from monsterpp.data import calib  # noqa: E402
 from monsterpp.data import encodings as enc  # noqa: E402
 from monsterpp.data import encodings_fts as fts  # noqa: E402
 from monsterpp.data.formats import FormatError, read_image, read_kitti_disparity, read_pfm, write_pfm  # noqa: E402
@@ -106,7 +107,7 @@ def _float_disp(x: Any) -> None:
 
 
 def _calib(x: Any) -> None:
-    assert isinstance(x, enc.MiddleburyCalib) and x.width > 0 and x.height > 0 and np.isfinite(x.cam0).all()
+    assert isinstance(x, calib.MiddleburyCalib) and x.width > 0 and x.height > 0 and np.isfinite(x.cam0).all()
 
 
 def _finite_positive(x: Any) -> None:
@@ -166,7 +167,7 @@ def readers(tmp: str) -> List[Reader]:
         ("formats.read_image[png]", "png", pngrgb, read_image, _arr),
         ("formats.read_image[jpeg]", "jpeg", _jpeg_bytes(rgb8), read_image, _arr),
         ("formats.read_image[png16]", "png", png16, read_image, _arr),
-        ("encodings.read_middlebury_calib", "calib", CALIB, enc.read_middlebury_calib, _calib),
+        ("calib.read_middlebury_calib", "calib", CALIB, calib.read_middlebury_calib, _calib),
         ("encodings.read_png_uint16", "png", png16, enc.read_png_uint16, _arr),
         ("encodings.read_png_gray8", "png", png8, enc.read_png_gray8, _arr),
         ("encodings.read_png_rgb8", "png", pngrgb, enc.read_png_rgb8, _arr),

@@ -38,7 +38,7 @@ def main() -> int:
         from monsterpp.train.trainer import load_checkpoint
         st = load_checkpoint(args.src)
         run_cfg = st["config"]
-        import monsterpp.registry as reg
+        import monsterpp.weights.catalogue as reg
         overrides = dict(run_cfg["model"].get("config") or {})
         cfg = reg.model_config(run_cfg["model"]["name"], **overrides)
         model = build_model(cfg)

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from monsterpp.registry import WEIGHTS
 from monsterpp.runtimes.cache import cache_root
+from monsterpp.weights.catalogue import WEIGHTS
 from monsterpp.weights.env import hub_cache_dir, show_licence_once, state_dir
 
 from _support.hermetic import CLEARED_VARS, STATE_VARS, isolate, real_home

@@ -1,9 +1,9 @@
-"""monsterpp.registry: the one Registry type (lookup, aliases, errors) and the model-name registry."""
+"""monsterpp.registry: the one Registry type (lookup, aliases, errors, the mapping protocol)."""
 
 import pytest
 
 from monsterpp.errors import MonsterError, UnknownNameError, WeightsError
-from monsterpp.registry import MODELS, WEIGHTS, Registry, find_weights, model_config
+from monsterpp.registry import Registry
 
 
 def test_register_get_names_and_aliases():
@@ -49,15 +49,3 @@ def test_mapping_protocol_serves_monkeypatch(monkeypatch):
     assert "a" not in reg
     with pytest.raises(KeyError):
         del reg["a"]
-
-
-def test_model_names_and_weights_names():
-    assert model_config("rt_monsterpp").variant == "rt" and model_config("monsterpp_tiny").encoder == "vitt"
-    assert model_config("monsterpp_vitl", max_disp=416).max_disp == 416
-    assert {"monsterpp_vits", "monsterpp_mvs_tiny", "rt_monsterpp"} <= set(MODELS.names())
-    with pytest.raises(ValueError, match="unknown model 'monsterpp_vitx'; known: .*monsterpp_vits"):
-        model_config("monsterpp_vitx")
-    # weights names: case, suffixes and aliases
-    assert find_weights("MIX_ALL_LARGE.pth") is WEIGHTS.get("mix_all_large")
-    assert find_weights("default") is find_weights("monsterpp_tiny.safetensors")
-    assert find_weights("nothing") is None

@@ -358,7 +358,7 @@ def infer_config(sd: Mapping[str, torch.Tensor], path: str = "", **overrides: An
     ``variant="mvs"`` builds the MVS model over an accuracy-model state dict (e.g. to start MVS
     training from released stereo weights); keys cannot tell the two apart."""
     from .config import monster_config, mvs_config, rt_config
-    from .registry import release_for
+    from .weights.catalogue import release_for
 
     variant = detect_variant(sd.keys())
     wanted = overrides.pop("variant", None)

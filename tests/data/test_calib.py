@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from _support.camera import write_opencv_yaml
-from monsterpp.data.calib import calibration_from_focal_baseline, read_stereo_calibration
+from monsterpp.data.calib import calibration_from_focal_baseline, read_middlebury_calib, read_stereo_calibration
 from monsterpp.data.formats import FormatError
 from monsterpp.inference import disparity_to_pointcloud
 
@@ -35,6 +35,25 @@ def test_middlebury_calib_gives_metres_and_doffs(tmp_path):
     assert read_stereo_calibration(path, unit="m").baseline == pytest.approx(200.0)
     with pytest.raises(FormatError, match="is for 640x480 images, got 320x240"):
         c.for_size(320, 240)
+
+
+def test_read_middlebury_calib_keeps_every_field(tmp_path):
+    p = tmp_path / "calib.txt"
+    p.write_text("cam0=[3997.684 0 1176.728; 0 3997.684 1011.728; 0 0 1]\n"
+                 "cam1=[3997.684 0 1307.839; 0 3997.684 1011.728; 0 0 1]\n"
+                 "doffs=131.111\nbaseline=193.001\nwidth=2964\nheight=1988\nndisp=280\nisint=0\n"
+                 "vmin=31\nvmax=257\ndyavg=0.918\ndymax=1.516\n")
+    c = read_middlebury_calib(p)
+    assert c.focal == pytest.approx(3997.684) and c.cam1[0, 2] == pytest.approx(1307.839)
+    assert (c.doffs, c.baseline, c.width, c.height, c.ndisp, c.isint, c.vmin, c.vmax) == \
+        (131.111, 193.001, 2964, 1988, 280, False, 31.0, 257.0)
+    assert c.depth_from_disparity(np.array([[100.0]]))[0, 0] == pytest.approx(3997.684 * 193.001 / 231.111, rel=1e-6)
+    p.write_text("cam0=[1 0 0; 0 1 0]\ncam1=[1 0 0; 0 1 0; 0 0 1]\nbaseline=1\nwidth=2\nheight=2\n")
+    with pytest.raises(FormatError, match="calib.txt.*3x3|3x3"):
+        read_middlebury_calib(p)
+    p.write_text("cam0=[1 0 0; 0 1 0; 0 0 1]\n")
+    with pytest.raises(FormatError, match="lacks cam1"):
+        read_middlebury_calib(p)
 
 
 def test_kitti_cam_to_cam_and_object_calib(tmp_path):

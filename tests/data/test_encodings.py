@@ -9,7 +9,6 @@ import pytest
 from PIL import Image
 
 from monsterpp.data import encodings as E
-from monsterpp.data.formats import FormatError
 
 
 def _png(path, arr):
@@ -64,25 +63,6 @@ def test_depth_conversions(tmp_path):
     assert E.depth_to_disparity(np.array([[10.0]]), 100.0, 2.0, doffs=10.0)[0][0, 0] == pytest.approx(10.0)
     raw = np.array([[np.float16(2.5).view(np.uint16)]], np.uint16)
     assert E.decode_dynamic_replica_depth(raw)[0, 0] == 2.5
-
-
-def test_middlebury_calib(tmp_path):
-    p = tmp_path / "calib.txt"
-    p.write_text("cam0=[3997.684 0 1176.728; 0 3997.684 1011.728; 0 0 1]\n"
-                 "cam1=[3997.684 0 1307.839; 0 3997.684 1011.728; 0 0 1]\n"
-                 "doffs=131.111\nbaseline=193.001\nwidth=2964\nheight=1988\nndisp=280\nisint=0\n"
-                 "vmin=31\nvmax=257\ndyavg=0.918\ndymax=1.516\n")
-    c = E.read_middlebury_calib(p)
-    assert c.focal == pytest.approx(3997.684) and c.cam1[0, 2] == pytest.approx(1307.839)
-    assert (c.doffs, c.baseline, c.width, c.height, c.ndisp, c.isint, c.vmin, c.vmax) == \
-        (131.111, 193.001, 2964, 1988, 280, False, 31.0, 257.0)
-    assert c.depth_from_disparity(np.array([[100.0]]))[0, 0] == pytest.approx(3997.684 * 193.001 / 231.111, rel=1e-6)
-    p.write_text("cam0=[1 0 0; 0 1 0]\ncam1=[1 0 0; 0 1 0; 0 0 1]\nbaseline=1\nwidth=2\nheight=2\n")
-    with pytest.raises(FormatError, match="calib.txt.*3x3|3x3"):
-        E.read_middlebury_calib(p)
-    p.write_text("cam0=[1 0 0; 0 1 0; 0 0 1]\n")
-    with pytest.raises(FormatError, match="lacks cam1"):
-        E.read_middlebury_calib(p)
 
 
 def test_validation_errors_name_the_file(tmp_path):

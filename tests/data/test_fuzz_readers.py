@@ -1,8 +1,8 @@
 """Every reader survives damaged files: a seeded fuzz run (benchmarks/_fuzz_cases.py) in a subprocess.
 
-Each of ~2200 cases (45 per reader, 49 readers: formats, encodings, encodings_fts and the dataset
-GT paths) must load to a valid result or raise FormatError: no other exception, no case over 10 s,
-no MemoryError under an address-space limit of the process size + 1.5 GiB. The long run is
+Each of ~2200 cases (45 per reader, 49 readers: formats, calib, encodings, encodings_fts and the
+dataset GT paths) must load to a valid result or raise FormatError: no other exception, no case over
+10 s, no MemoryError under an address-space limit of the process size + 1.5 GiB. The long run is
 ``benchmarks/fuzz_readers.py``.
 """
 
@@ -32,7 +32,7 @@ def test_seeded_fuzz_of_every_reader():
     assert s["failures"] == [], json.dumps(s["failures"][:10], indent=1)
     # both outcomes happen: the mutations are neither all harmless nor all fatal
     assert s["loaded"] > 50 and s["format_errors"] > 1000
-    for name in ("formats.read_pfm[Pf]", "encodings.read_middlebury_calib", "encodings.read_exr",
+    for name in ("formats.read_pfm[Pf]", "calib.read_middlebury_calib", "encodings.read_exr",
                  "encodings.read_npy_disparity", "datasets.MiddEval3[calib]"):
         assert s["per_reader"][name]["cases"] == 45
 
@@ -51,6 +51,7 @@ def test_declared_sizes_are_checked_before_allocating(tmp_path):
     from PIL import Image
 
     from monsterpp.data import encodings as enc
+    from monsterpp.data.calib import read_middlebury_calib
 
     # PFM promising 10^5 x 10^5 floats with 4 bytes behind the header
     with pytest.raises(FormatError, match="truncated"):
@@ -71,4 +72,4 @@ def test_declared_sizes_are_checked_before_allocating(tmp_path):
     # calib.txt with an overflowing width
     calib = (b"cam0=[1 0 1; 0 1 1; 0 0 1]\ncam1=[1 0 1; 0 1 1; 0 0 1]\nbaseline=1\nwidth=1e999\nheight=2\n")
     with pytest.raises(FormatError, match="width"):
-        enc.read_middlebury_calib(_write(tmp_path, "calib.txt", calib))
+        read_middlebury_calib(_write(tmp_path, "calib.txt", calib))

@@ -1,12 +1,15 @@
-"""The documentation site builds with ``mkdocs build --strict``, and the README stays short."""
+"""The documentation site builds with ``mkdocs build --strict``, and the README stays short and lists
+every page of the site and every extra."""
 
 from __future__ import annotations
 
 import importlib.util
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import List
 
 import pytest
 
@@ -62,8 +65,6 @@ def test_readme_is_short():
 
 def test_readme_links_exist():
     """Relative links of the README (shown on GitHub, outside the site) point at files that exist."""
-    import re
-
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     bad = []
     for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text):
@@ -72,3 +73,38 @@ def test_readme_links_exist():
         if not (ROOT / target).exists():
             bad.append(target)
     assert not bad, f"README.md links to missing files: {bad}"
+
+
+def _readme_section(title: str) -> str:
+    """The text of the README's ``## title`` section, up to the next ``## `` heading."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    m = re.search(rf"^## {re.escape(title)}\n(.*?)(?=^## |\Z)", text, re.M | re.S)
+    assert m, f"README.md has no '## {title}' section"
+    return m.group(1)
+
+
+def test_readme_documentation_table_links_every_page():
+    """Every page of the site's top level (``docs/*.md``; the reference pages are reached from the
+    command-line and Python API pages) is a row of the README's documentation table."""
+    pages = sorted(f"docs/{p.name}" for p in (ROOT / "docs").glob("*.md"))
+    assert "docs/index.md" in pages
+    linked = set(re.findall(r"^\| \[[^\]]+\]\((docs/[^)#\s]+)\)", _readme_section("Documentation"), re.M))
+    missing = [page for page in pages if page not in linked]
+    assert not missing, f"README.md's documentation table lacks {missing}"
+
+
+def _extras() -> List[str]:
+    """The extras of ``pyproject.toml`` (``[project.optional-dependencies]``), read as text: ``tomllib`` is
+    Python 3.11+, and the package supports 3.9."""
+    text = (ROOT / "pyproject.toml").read_text(encoding="utf-8")
+    m = re.search(r"^\[project\.optional-dependencies\]\n(.*?)(?=^\[|\Z)", text, re.M | re.S)
+    assert m, "pyproject.toml has no [project.optional-dependencies]"
+    return re.findall(r"^([A-Za-z0-9][A-Za-z0-9._-]*)\s*=", m.group(1), re.M)
+
+
+def test_readme_extras_table_has_every_extra():
+    extras = _extras()
+    assert {"dev", "docs"} <= set(extras)
+    rows = re.findall(r"^\| `([^`]+)` \|", _readme_section("Install"), re.M)
+    missing = [extra for extra in extras if extra not in rows]
+    assert not missing, f"README.md's extras table (under Install) lacks {missing}"

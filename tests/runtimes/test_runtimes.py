@@ -29,10 +29,10 @@ from monsterpp.cli import main
 from monsterpp.data.formats import read_pfm, write_image
 from monsterpp.errors import InputError
 from monsterpp.inference import predict
-from monsterpp.registry import WEIGHTS
 from monsterpp.runtimes import CacheEntry, OnnxRuntime, OpenVINORuntime, make_runtime
 from monsterpp.runtimes.build import cache_key, weights_id
 from monsterpp.inference import clear_predictors as close_sessions
+from monsterpp.weights.catalogue import WEIGHTS
 from monsterpp.weights.env import show_licence_once
 
 from _support.cli import one_error

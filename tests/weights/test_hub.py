@@ -18,9 +18,10 @@ import torch
 
 import monsterpp
 from _support.fake_hub import FakeHub
-from monsterpp import cli, registry
+from monsterpp import cli
+from monsterpp.config import rt_config
 from monsterpp.errors import WeightsError, WeightsIntegrityError, WeightsNotFoundError
-from monsterpp.weights import hub
+from monsterpp.weights import catalogue, hub
 
 REPO = "test-org/test-weights"
 FILE = "Tiny_test.pth"
@@ -38,11 +39,11 @@ def fake_hub(env, monkeypatch):
     server.close()
 
 
-def register(monkeypatch, **fields) -> registry.Release:
+def register(monkeypatch, **fields) -> catalogue.Release:
     """A stand-in registry entry for REPO/FILE (whatever ``fields`` say about sha256 and size)."""
-    entry = registry.Release(FILE, registry.rt_config("vits"), "test bytes", repo_id=REPO, revision="main",
-                             **{"sha256": None, "size": None, **fields})
-    monkeypatch.setitem(registry.WEIGHTS, entry.name.lower(), entry)
+    entry = catalogue.Release(FILE, rt_config("vits"), "test bytes", repo_id=REPO, revision="main",
+                              **{"sha256": None, "size": None, **fields})
+    monkeypatch.setitem(catalogue.WEIGHTS, entry.name.lower(), entry)
     return entry
 
 
@@ -53,8 +54,8 @@ def blobs(env) -> list:
 
 # ------------------------------------------------------------------------------------ the registry
 def test_registry_records_every_release_with_source_licence_and_integrity():
-    official = [r for r in registry.WEIGHTS.values() if not r.embedded and r.kind == "stereo"]
-    assert sorted(r.filename for r in official) == sorted(registry.RELEASES)
+    official = [r for r in catalogue.WEIGHTS.values() if not r.embedded and r.kind == "stereo"]
+    assert sorted(r.filename for r in official) == sorted(catalogue.RELEASES)
     assert len(official) == 7
     for r in official:
         assert r.repo_id == "cjd24/MonSter-plusplus" and r.revision == "main"
@@ -66,16 +67,16 @@ def test_registry_records_every_release_with_source_licence_and_integrity():
         else:
             assert re.fullmatch(r"[0-9a-f]{64}", r.sha256) and "Hugging Face page" in r.integrity
     assert {r.name for r in official if r.sha256} == {"Mix_all_large", "ETH3D_large"}
-    default = registry.find_weights("default")
-    assert default is registry.DEFAULT_WEIGHTS and default.embedded and default.name == "monsterpp_tiny"
-    assert default.licence.spdx == "Apache-2.0" and default.config == registry.model_config("monsterpp_tiny")
+    default = catalogue.find_weights("default")
+    assert default is catalogue.DEFAULT_WEIGHTS and default.embedded and default.name == "monsterpp_tiny"
+    assert default.licence.spdx == "Apache-2.0" and default.config == catalogue.model_config("monsterpp_tiny")
 
 
 @pytest.mark.parametrize("spec,name", [("Mix_all_large", "Mix_all_large"), ("mix_all_large.pth", "Mix_all_large"),
                                        ("KITTI_2015", "KITTI_2015"), ("kitti_2015.PTH", "KITTI_2015"),
                                        ("DEFAULT", "monsterpp_tiny"), ("monsterpp_tiny.safetensors", "monsterpp_tiny")])
 def test_names_are_case_insensitive_with_or_without_extension(spec, name):
-    assert registry.find_weights(spec).name == name
+    assert catalogue.find_weights(spec).name == name
 
 
 def test_unknown_name_and_missing_path_say_what_exists(env):
@@ -102,7 +103,7 @@ def test_first_download_then_cache_reuse_and_licence_once(fake_hub, env, caplog)
     assert [m for m, _, _ in fake_hub.requests()] == ["HEAD", "GET"]
     err = caplog.text  # the licence is a warning of the monsterpp logger
     assert "Tiny_test" in err and "MonSter-plusplus Model License v1.0 (NON-COMMERCIAL)" in err
-    assert registry.OFFICIAL_LICENCE.url in err
+    assert catalogue.OFFICIAL_LICENCE.url in err
 
     caplog.clear()
     with caplog.at_level("WARNING", logger="monsterpp"):
@@ -124,7 +125,7 @@ def test_offline_with_the_file_cached(fake_hub, env, monkeypatch):
     fake_hub.close()  # the hub is gone, and offline mode forbids trying anyway
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     assert hub.resolve_weights("Tiny_test") == path
-    assert hub.download(registry.WEIGHTS["tiny_test"]) == path  # monsterpp weights download, offline, cached
+    assert hub.download(catalogue.WEIGHTS["tiny_test"]) == path  # monsterpp weights download, offline, cached
 
 
 def test_offline_without_cache_says_what_to_do(fake_hub, monkeypatch):
@@ -149,8 +150,8 @@ def test_unreachable_hub_without_cache_says_what_to_do(env, monkeypatch):
 
 
 def test_missing_file_on_the_hub(fake_hub, monkeypatch):
-    entry = dataclasses.replace(registry.WEIGHTS["tiny_test"], filename="Not_there.pth")
-    monkeypatch.setitem(registry.WEIGHTS, "not_there", entry)
+    entry = dataclasses.replace(catalogue.WEIGHTS["tiny_test"], filename="Not_there.pth")
+    monkeypatch.setitem(catalogue.WEIGHTS, "not_there", entry)
     with pytest.raises(WeightsError, match="cannot download test-org/test-weights/Not_there.pth .*answered 404"):
         hub.resolve_weights("Not_there")
 
@@ -171,7 +172,7 @@ def test_download_that_keeps_failing_leaves_nothing_then_succeeds(fake_hub, env)
                                            "run the same command again"):
         hub.resolve_weights("Tiny_test")
     assert blobs(env) == []  # no partial file left behind
-    assert hub.cached_path(registry.WEIGHTS["tiny_test"]) is None
+    assert hub.cached_path(catalogue.WEIGHTS["tiny_test"]) is None
     fake_hub.drop_gets = 0
     assert hub.resolve_weights("Tiny_test").read_bytes() == CONTENT
 
@@ -186,7 +187,7 @@ def test_corrupted_download_is_named_and_removed(fake_hub, env):
     msg = str(e.value)
     assert f"sha256 mismatch: {hashlib.sha256(bad).hexdigest()} instead of {sha}" in msg
     assert "the registry's values" in msg and "removed from the Hugging Face cache" in msg
-    assert blobs(env) == [] and hub.cached_path(registry.WEIGHTS["tiny_test"]) is None
+    assert blobs(env) == [] and hub.cached_path(catalogue.WEIGHTS["tiny_test"]) is None
     del fake_hub.serve_instead[sha]  # the hub is healthy again: the next try downloads afresh
     assert hub.resolve_weights("Tiny_test").read_bytes() == CONTENT
 
@@ -280,7 +281,7 @@ def test_shipped_default_matches_the_registry():
         path = hub.embedded_path()
     if not path.is_file():
         pytest.skip(f"{path} is not committed yet")
-    entry = registry.DEFAULT_WEIGHTS
+    entry = catalogue.DEFAULT_WEIGHTS
     assert path.stat().st_size <= 25 * 2**20
     assert entry.size == path.stat().st_size and entry.sha256 == hub.file_sha256(path)
     model = monsterpp.load_model(path)
@@ -291,8 +292,8 @@ def test_load_model_downloads_a_registered_checkpoint(fake_hub, env, monkeypatch
     path, original = tiny_fp16
     data = path.read_bytes()
     sha = fake_hub.add(REPO, "tiny_model.safetensors", data)
-    entry = registry.Release("tiny_model.safetensors", original.config, "random", repo_id=REPO, sha256=sha)
-    monkeypatch.setitem(registry.WEIGHTS, "tiny_model", entry)
+    entry = catalogue.Release("tiny_model.safetensors", original.config, "random", repo_id=REPO, sha256=sha)
+    monkeypatch.setitem(catalogue.WEIGHTS, "tiny_model", entry)
     from monsterpp.methods import load_method  # monsterpp evaluate --weights NAME -> load_model(NAME)
 
     predictor = load_method("model", {"weights": "Tiny_Model", "device": "cpu"})

@@ -14,12 +14,12 @@ import torch
 
 import monsterpp
 from _support.fake_hub import FakeHub
-from monsterpp import cli, registry
+from monsterpp import cli
 from monsterpp.config import tiny_config
 from monsterpp.errors import WeightsError, WeightsIntegrityError
 from monsterpp.mono.priors import DepthAnythingPrior
 from monsterpp.testing import seeded_param
-from monsterpp.weights import hub, http
+from monsterpp.weights import catalogue, http, hub
 
 SPACE = "test-org/test-space"
 SPACE_FILE = "checkpoints/prior_test.pth"
@@ -47,30 +47,30 @@ def server(env, monkeypatch):
     hub_.close()
 
 
-def _register(monkeypatch, entry: registry.Release) -> registry.Release:
-    monkeypatch.setitem(registry.WEIGHTS, entry.name.lower(), entry)
+def _register(monkeypatch, entry: catalogue.Release) -> catalogue.Release:
+    monkeypatch.setitem(catalogue.WEIGHTS, entry.name.lower(), entry)
     for alias in entry.aliases:
-        monkeypatch.setitem(registry.WEIGHTS, alias.lower(), entry)
+        monkeypatch.setitem(catalogue.WEIGHTS, alias.lower(), entry)
     return entry
 
 
-def _space_entry(monkeypatch, **fields) -> registry.Release:
-    return _register(monkeypatch, registry.Release(
+def _space_entry(monkeypatch, **fields) -> catalogue.Release:
+    return _register(monkeypatch, catalogue.Release(
         SPACE_FILE, tiny_config(), "test bytes", repo_id=SPACE, repo_type="space", kind="mono", prior="dav2_vitt",
-        licence=registry.DEPTH_ANYTHING_V1_LICENCE, aliases=("test_prior",), **fields))
+        licence=catalogue.DEPTH_ANYTHING_V1_LICENCE, aliases=("test_prior",), **fields))
 
 
-def _url_entry(monkeypatch, server: FakeHub, content: bytes = CONTENT, **fields) -> registry.Release:
+def _url_entry(monkeypatch, server: FakeHub, content: bytes = CONTENT, **fields) -> catalogue.Release:
     sha = server.add("release-assets", "prior_url.pt", content)
-    return _register(monkeypatch, registry.Release(
+    return _register(monkeypatch, catalogue.Release(
         "prior_url.pt", tiny_config(), "test bytes", repo_id="", direct_url=f"{server.url}/cdn/{sha}", kind="mono",
-        prior="dav2_vitt", licence=registry.MIDAS_LICENCE, aliases=("url_prior",), integrity=registry._TOFU,
+        prior="dav2_vitt", licence=catalogue.MIDAS_LICENCE, aliases=("url_prior",), integrity=catalogue._TOFU,
         **fields))
 
 
 # ------------------------------------------------------------------------------------ the registry
 def test_registry_lists_the_official_prior_files():
-    mono = {r.name: r for r in registry.WEIGHTS.values() if r.kind == "mono"}
+    mono = {r.name: r for r in catalogue.WEIGHTS.values() if r.kind == "mono"}
     assert sorted(mono) == ["depth_anything_v2_vitb", "depth_anything_v2_vitl", "depth_anything_v2_vits",
                             "depth_anything_vitb14", "depth_anything_vitl14", "depth_anything_vits14",
                             "dpt_beit_large_512"]
@@ -112,7 +112,7 @@ def test_weights_list_shows_models_then_prior_files(env, capsys):
     out = capsys.readouterr().out
     lines = out.splitlines()
     names = [ln.split()[0] for ln in lines[1:] if ln.strip() and not ln.startswith("sources")]
-    kinds = [registry.find_weights(n).kind for n in names]
+    kinds = [catalogue.find_weights(n).kind for n in names]
     assert kinds == sorted(kinds, key=lambda k: k != "stereo") and "mono" in kinds
     assert "https://huggingface.co/spaces/LiheYoung/Depth-Anything" in out
     assert "https://github.com/isl-org/MiDaS/releases/download/v3_1/dpt_beit_large_512.pt" in out

@@ -1,5 +1,5 @@
 """``monsterpp weights``: list the weights known by name, download them, print where they are
-(:mod:`monsterpp.weights`, :data:`monsterpp.registry.WEIGHTS`)."""
+(:mod:`monsterpp.weights`, :data:`monsterpp.weights.catalogue.WEIGHTS`)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ __all__ = ["add_parser", "run_list", "run_download", "run_path"]
 
 def _entry(name: str) -> Any:
     from monsterpp.errors import WeightsError
-    from monsterpp.registry import find_weights, weights_names
+    from monsterpp.weights.catalogue import find_weights, weights_names
 
     entry = find_weights(name)
     if entry is None:
@@ -23,7 +23,7 @@ def _entry(name: str) -> Any:
 
 def run_list(args: argparse.Namespace, ctx: Context) -> int:
     """Print one row per registered file: name, model, size, licence, local state (no network)."""
-    from monsterpp.registry import WEIGHTS
+    from monsterpp.weights.catalogue import WEIGHTS
     from monsterpp.weights.hub import hub_cache_dir, local_status, size_text, state_dir
 
     rows: List[List[str]] = [["NAME", "MODEL", "SIZE", "LICENCE", "LOCAL"]]

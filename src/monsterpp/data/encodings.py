@@ -5,7 +5,8 @@ this module adds what individual datasets invented on top. Each reader checks
 bit depth, channel count and decodability and raises
 :class:`~monsterpp.data.formats.FormatError` (a ``ValueError``) naming the file.
 Sources are ``docs/reference/benchmarks.md`` (sections A and D) and the
-upstream documents named in each docstring.
+upstream documents named in each docstring. Middlebury / ETH3D ``calib.txt``
+files are calibration files: :mod:`monsterpp.data.calib` reads them.
 
 Depth → disparity uses ``d = f·B / Z − doffs`` (inverse of ``Z = f·B/(d + doffs)``,
 Middlebury ``calib.txt`` docs and the RAFT-Stereo README); ``doffs`` is 0 for
@@ -17,9 +18,7 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
-from dataclasses import dataclass, field
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Tuple
 
 import numpy as np
 from PIL import Image
@@ -30,7 +29,6 @@ from monsterpp.data.formats import FormatError, _open_image, atomic_write, check
 
 
 __all__ = [
-    "MiddleburyCalib", "read_middlebury_calib",
     "read_png_uint16", "read_png_gray8", "read_png_rgb8",
     "read_crestereo_disparity", "write_crestereo_disparity",
     "decode_sintel_disparity", "encode_sintel_disparity", "read_sintel_disparity", "write_sintel_disparity",
@@ -108,107 +106,6 @@ def _json(path: PathLike, what: str) -> dict:
             return json.load(f)
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise FormatError(f"cannot parse {what} {p}: {e}") from None
-
-
-# ----------------------------------------------------------------------------- Middlebury calib.txt
-@dataclass(frozen=True)
-class MiddleburyCalib:
-    """A Middlebury / ETH3D ``calib.txt`` (vision.middlebury.edu/stereo/data/scenes2014).
-
-    ``cam0``/``cam1`` are the rectified 3×3 intrinsics ``[f 0 cx; 0 f cy; 0 0 1]``;
-    ``doffs = cx1 − cx0``; ``baseline`` in mm; ``ndisp`` a conservative bound
-    (search 0..ndisp−1); ``isint``: GT is integer so results are rounded;
-    ``vmin``/``vmax`` for display only (methods must not use them);
-    ``dyavg``/``dymax`` residual y-disparity. Unknown keys land in ``extra``.
-    """
-
-    cam0: np.ndarray
-    cam1: np.ndarray
-    doffs: float
-    baseline: float
-    width: int
-    height: int
-    ndisp: Optional[int] = None
-    isint: bool = False
-    vmin: Optional[float] = None
-    vmax: Optional[float] = None
-    dyavg: Optional[float] = None
-    dymax: Optional[float] = None
-    extra: Dict[str, str] = field(default_factory=dict)
-
-    @property
-    def focal(self) -> float:
-        return float(self.cam0[0, 0])
-
-    def depth_from_disparity(self, disp: np.ndarray) -> np.ndarray:
-        """Depth in mm, ``Z = f·B / (d + doffs)``; (H, W) float32."""
-        return disparity_to_depth(disp, self.focal, self.baseline, self.doffs)
-
-
-_MATRIX = re.compile(r"^\[(.*)\]$")
-
-
-def _parse_matrix(text: str, key: str, p: str) -> np.ndarray:
-    m = _MATRIX.match(text.strip())
-    if not m:
-        raise FormatError(f"{p}: {key} must look like [f 0 cx; 0 f cy; 0 0 1], got {text!r}")
-    try:
-        rows = [[float(v) for v in r.split()] for r in m.group(1).split(";")]
-        mat = np.array(rows, dtype=np.float64)
-    except ValueError:
-        raise FormatError(f"{p}: {key} holds non-numeric entries: {text!r}") from None
-    if mat.shape != (3, 3):
-        raise FormatError(f"{p}: {key} must be a 3x3 matrix, got shape {mat.shape}")
-    if not np.isfinite(mat).all():
-        raise FormatError(f"{p}: {key} holds non-finite entries: {text!r}")
-    return mat
-
-
-def read_middlebury_calib(path: PathLike) -> MiddleburyCalib:
-    """Parse ``calib.txt`` (``key=value`` lines). Requires cam0, cam1, baseline, width, height."""
-    p = os.fspath(path)
-    if not os.path.isfile(p):
-        raise FileNotFoundError(f"Middlebury calib.txt not found: {p}")
-    kv: Dict[str, str] = {}
-    with open(p, "r", encoding="utf-8", errors="replace") as f:
-        for n, line in enumerate(f, 1):
-            line = line.strip()
-            if not line or line.startswith("#"):
-                continue
-            if "=" not in line:
-                raise FormatError(f"{p}:{n}: expected key=value, got {line!r}")
-            k, v = line.split("=", 1)
-            kv[k.strip()] = v.strip()
-    missing = [k for k in ("cam0", "cam1", "baseline", "width", "height") if k not in kv]
-    if missing:
-        raise FormatError(f"{p}: calib.txt lacks {', '.join(missing)}")
-
-    def num(k: str, cast=float):
-        if k not in kv:
-            return None
-        text = kv.pop(k)
-        try:
-            v = float(text)
-            if not math.isfinite(v):
-                raise ValueError
-            return cast(v)
-        except (ValueError, OverflowError):
-            raise FormatError(f"{p}: {k}={text!r} is not a finite number") from None
-
-    cam0 = _parse_matrix(kv.pop("cam0"), "cam0", p)
-    cam1 = _parse_matrix(kv.pop("cam1"), "cam1", p)
-    doffs = num("doffs")
-    isint = num("isint", int)
-    width, height = num("width", int), num("height", int)
-    if width <= 0 or height <= 0:
-        raise FormatError(f"{p}: width={width} and height={height} must be positive")
-    return MiddleburyCalib(
-        cam0=cam0, cam1=cam1,
-        doffs=float(cam1[0, 2] - cam0[0, 2]) if doffs is None else doffs,
-        baseline=num("baseline"), width=width, height=height,
-        ndisp=num("ndisp", int), isint=bool(isint) if isint is not None else False,
-        vmin=num("vmin"), vmax=num("vmax"), dyavg=num("dyavg"), dymax=num("dymax"), extra=kv,
-    )
 
 
 # ----------------------------------------------------------------------------- integer PNG disparities

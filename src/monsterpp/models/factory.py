@@ -2,7 +2,7 @@
 
 * :data:`VARIANTS`: the model class of each :attr:`MonsterConfig.variant <monsterpp.config.MonsterConfig.variant>`.
 * :func:`build_model`: a model with fresh weights from a config.
-* :func:`create_model`: a model from a registered name (:data:`monsterpp.registry.MODELS`) or a config,
+* :func:`create_model`: a model from a registered name (:data:`monsterpp.weights.catalogue.MODELS`) or a config,
   optionally with its monocular branch initialised from official Depth Anything V2 weights.
 * :func:`load_model`: a model from a checkpoint file or a registered weights name (the one path every
   command, predictor and script takes to a trained model).
@@ -22,8 +22,9 @@ from ..checkpoints import (infer_config, load_depth_anything, load_mono_weights,
 from ..config import MonsterConfig
 from ..data.formats import atomic_write
 from ..errors import CheckpointError
-from ..registry import Registry, model_config
+from ..registry import Registry
 from ..types import PathLike
+from ..weights.catalogue import model_config
 from .monster import MonSter
 from .mvs import MonSterMVS
 from .rt import RTMonSter
@@ -48,8 +49,9 @@ def build_model(config: MonsterConfig, **options: bool) -> nn.Module:
 def create_model(name_or_config: Union[str, MonsterConfig] = "monsterpp_vitl", *, mono: Optional[str] = None,
                  mono_weights: Optional[PathLike] = None, depth_anything: Optional[PathLike] = None,
                  **overrides: Any) -> nn.Module:
-    """Build a model from a registry name (``monsterpp_vits`` ... ``rt_monsterpp``; :data:`monsterpp.registry.MODELS`)
-    or a config; ``overrides`` change its config fields (all at once, so that fields checked together can change together).
+    """Build a model from a registry name (``monsterpp_vits`` ... ``rt_monsterpp``;
+    :data:`monsterpp.weights.catalogue.MODELS`) or a config; ``overrides`` change its config fields (all at
+    once, so that fields checked together can change together).
 
     ``mono``: the monocular prior (:data:`monsterpp.mono.PRIORS`: ``dav1_vitl``, ``midas_beit_large_512``,
     ...; default: the config's, Depth Anything V2 of its encoder). ``mono_weights``: optional path of the

@@ -37,7 +37,7 @@ DEFAULTS: Dict[str, Any] = {
     "recipe": "",                 # name of the recipe this config came from
     "description": "",
     "model": {
-        "name": "monsterpp_vitl",   # registry name (monsterpp.registry.MODELS)
+        "name": "monsterpp_vitl",   # registry name (monsterpp.weights.catalogue.MODELS)
         "max_disp": 192,            # cost-volume range in px; the loss ignores GT >= this
         "config": {},               # further MonsterConfig overrides (e.g. {"hidden_dims": [32, 64, 96]})
         "init": None,               # checkpoint to start from (official .pth, ours, or a registered name): restore_ckpt

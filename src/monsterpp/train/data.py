@@ -95,7 +95,7 @@ def _mvs_to_tensors(s: Mapping[str, Any]) -> Dict[str, Any]:
 
 def is_mvs(cfg: Mapping[str, Any]) -> bool:
     """Whether the run trains an MVS model (its samples and augmentation are multi-view)."""
-    from monsterpp.registry import model_config
+    from monsterpp.weights.catalogue import model_config
     try:
         return model_config(str(cfg["model"]["name"])).variant == "mvs"
     except ValueError:

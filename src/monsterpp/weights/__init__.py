@@ -1,7 +1,8 @@
 """Weights files by name (the official releases on the Hugging Face Hub and the embedded default).
 
 The embedded default, ``monsterpp_tiny.safetensors``, lives in this folder (package data).
-See :mod:`monsterpp.weights.hub` for how names are resolved, cached and verified.
+:mod:`monsterpp.weights.catalogue` holds the names and what each file is; :mod:`monsterpp.weights.hub`
+says how names are resolved, cached and verified.
 """
 
 from .hub import (DEFAULT_WEIGHTS_ENV, STATE_ENV, cached_path, download, embedded_path, hub_cache_dir,

@@ -16,8 +16,9 @@ import logging
 import os
 from pathlib import Path
 
-from monsterpp.registry import Release
 from monsterpp.types import PathLike
+
+from .catalogue import Release
 
 __all__ = ["DEFAULT_WEIGHTS_ENV", "STATE_ENV", "hub_cache_dir", "state_dir", "hub_endpoint", "is_offline",
            "embedded_path", "file_sha256", "size_text", "show_licence_once"]

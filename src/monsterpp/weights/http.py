@@ -22,8 +22,8 @@ from typing import Optional
 
 from monsterpp.data.formats import atomic_write
 from monsterpp.errors import WeightsError, WeightsIntegrityError
-from monsterpp.registry import Release
 
+from .catalogue import Release
 from .env import file_sha256, is_offline, show_licence_once, size_text, state_dir
 
 __all__ = ["download_dir", "cached_url_file", "fetch_url", "ATTEMPTS"]

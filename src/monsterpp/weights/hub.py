@@ -4,7 +4,7 @@
 
 * an existing path is returned as it is (nothing is checked or written);
 * ``default`` (or ``monsterpp_tiny``) is the file shipped inside the package (no network, ever);
-* any other registered name (:data:`monsterpp.registry.WEIGHTS`, case-insensitive, with or without
+* any other registered name (:data:`monsterpp.weights.catalogue.WEIGHTS`, case-insensitive, with or without
   ``.pth``) is looked up in the standard Hugging Face cache first and, only if it is not there,
   downloaded with :func:`huggingface_hub.hf_hub_download` into that cache.
 
@@ -36,9 +36,9 @@ from typing import Any, Dict, Optional, Tuple, Type
 
 from monsterpp.data.formats import atomic_write
 from monsterpp.errors import WeightsError, WeightsIntegrityError, WeightsNotFoundError
-from monsterpp.registry import Release, find_weights, weights_names
 from monsterpp.types import PathLike
 
+from .catalogue import Release, find_weights, weights_names
 from .env import (DEFAULT_WEIGHTS_ENV, STATE_ENV, embedded_path, file_sha256, hub_cache_dir, hub_endpoint, is_offline,
                   show_licence_once, size_text, state_dir)
 

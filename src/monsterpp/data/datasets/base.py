@@ -9,7 +9,7 @@ and decodes a record on ``__getitem__`` into a sample dict::
     nocc, occ   : bool (H, W), non-occluded / occluded GT pixels, where the benchmark has them
     obj_map     : uint8 (H, W), KITTI 2015 object map (0 = background)
     meta        : {"dataset", "name", "index", "left", "right", "disp", "files": {role: path}},
-                  plus decoded extras such as ``calib`` (MiddleburyCalib) and ``scale``
+                  plus decoded extras such as ``calib`` (:class:`~monsterpp.data.calib.MiddleburyCalib`) and ``scale``
 
 Valid rules follow the MonSter++ loaders (benchmarks.md A): a dense dataset
 whose reader has no mask uses ``valid = finite & |d| < 512``; sparse datasets
