@@ -156,13 +156,13 @@ def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optio
         compiled = core.compile_model(str(path), "CPU", config)
     except Exception as e:  # OpenVINO raises RuntimeError subclasses of its own
         if blobs is None:
-            raise MonsterError(f"OpenVINO cannot compile {path}: {str(e).splitlines()[0]}") from None
+            raise MonsterError(f"OpenVINO cannot compile {path}: {_openvino_reason(e)}") from None
         # A damaged compiled blob (the IR itself was checked against its manifest): compile afresh.
         shutil.rmtree(blobs, ignore_errors=True)
         try:
             compiled = core.compile_model(str(path), "CPU", config)
         except Exception as e:
-            raise MonsterError(f"OpenVINO cannot compile {path}: {str(e).splitlines()[0]}") from None
+            raise MonsterError(f"OpenVINO cannot compile {path}: {_openvino_reason(e)}") from None
     request = compiled.create_infer_request()
     outputs = [o.get_any_name() for o in compiled.outputs]
 
@@ -173,3 +173,11 @@ def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optio
         return {n: np.array(res[compiled.output(n)], copy=True) for n in outputs}
 
     return Session(runtime, run, [i.get_any_name() for i in compiled.inputs], outputs, path)
+
+
+def _openvino_reason(error: BaseException) -> str:
+    """The cause in an OpenVINO exception's message: its last line that is not a source location
+    (``Exception from src/...:132:``), on one line."""
+    lines = [ln.strip() for ln in str(error).splitlines() if ln.strip()]
+    causes = [ln for ln in lines if not ln.startswith(("Exception from ", "Check '"))]
+    return (causes or lines or [type(error).__name__])[-1]
