@@ -75,6 +75,7 @@ nav:
   - Outputs: outputs.md
   - Video: video.md
   - ROS bags: ros-bags.md
+  - Live camera: live-camera.md
   - Many machines: many-machines.md
   - Browser app: app.md
   - Multi-view stereo: mvs.md
@@ -95,6 +96,7 @@ nav:
           - monsterpp.inference: reference/api/inference.md
           - monsterpp.predictor, pipeline: reference/api/predictor.md
           - monsterpp.registry: reference/api/registry.md
+          - monsterpp.weights.catalogue: reference/api/catalogue.md
           - monsterpp.methods: reference/api/methods.md
           - monsterpp.data.inputs, pairs: reference/api/inputs.md
           - monsterpp.config: reference/api/config.md
@@ -105,3 +107,4 @@ nav:
           - monsterpp.export.onnx: reference/api/onnx.md
           - monsterpp.runtimes: reference/api/runtimes.md
           - monsterpp.bags, shards: reference/api/bags.md
+          - monsterpp.stream, jobs: reference/api/stream.md

@@ -20,10 +20,10 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "monsterpp"
 LAYERS: List[Tuple[str, ...]] = [
     ("cli",),
     ("app", "__init__"),        # __init__: the package's facade (monsterpp.load_model, ...)
-    ("train", "eval", "mvs", "methods", "video", "pairs", "demo", "camera", "testing", "bags", "shards"),
+    ("train", "eval", "mvs", "methods", "video", "pairs", "demo", "stream", "jobs", "testing", "bags", "shards"),
     ("inference", "predictor"),
     ("runtimes", "export"),
-    ("pipeline", "results", "tiling", "precision", "hostmem"),
+    ("pipeline", "results", "tiling", "precision", "hostmem", "rig"),
     ("models",),
     ("checkpoints", "weights"),
     ("mono", "volume", "refine", "layers"),
@@ -32,22 +32,22 @@ LAYERS: List[Tuple[str, ...]] = [
 LAYER_OF: Dict[str, int] = {part: i for i, parts in enumerate(LAYERS) for part in parts}
 
 
-def _module_name(path: Path) -> str:
-    rel = path.relative_to(SRC.parent).with_suffix("")
+def _module_name(path: Path, root: Path = SRC) -> str:
+    rel = path.relative_to(root.parent).with_suffix("")
     parts = list(rel.parts)
     if parts[-1] == "__init__":
         parts = parts[:-1]
     return ".".join(parts)
 
 
-def _is_module(name: str) -> bool:
+def _is_module(name: str, root: Path = SRC) -> bool:
     rel = Path(*name.split(".")[1:])
-    return (SRC / rel).with_suffix(".py").is_file() or (SRC / rel / "__init__.py").is_file()
+    return (root / rel).with_suffix(".py").is_file() or (root / rel / "__init__.py").is_file()
 
 
-def _imports(path: Path) -> Set[str]:
+def _imports(path: Path, root: Path = SRC) -> Set[str]:
     """Every ``monsterpp...`` module name the file imports (resolved for relative imports)."""
-    name = _module_name(path)
+    name = _module_name(path, root)
     package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
     out: Set[str] = set()
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
@@ -63,7 +63,7 @@ def _imports(path: Path) -> Set[str]:
             if mod.split(".")[0] != "monsterpp":
                 continue
             # "from .x import y" may name a module y; then the import is of y, not of x's own code.
-            submodules = {f"{mod}.{a.name}" for a in node.names if _is_module(f"{mod}.{a.name}")}
+            submodules = {f"{mod}.{a.name}" for a in node.names if _is_module(f"{mod}.{a.name}", root)}
             if len(submodules) < len(node.names):
                 out.add(mod)
             out.update(submodules)
@@ -75,17 +75,61 @@ def _part(module: str) -> str:
     return parts[1] if len(parts) > 1 else "__init__"
 
 
-def _graph() -> Dict[str, Set[str]]:
-    """``{part: parts it imports}`` over every non-entry module."""
-    graph: Dict[str, Set[str]] = {}
-    for path in SRC.rglob("*.py"):
+def _edges(root: Path = SRC) -> Set[Tuple[str, str]]:
+    """``(importing module, imported module)`` for every import from one part into another, over every
+    non-entry module under ``root`` (a ``monsterpp`` package folder)."""
+    edges: Set[Tuple[str, str]] = set()
+    for path in root.rglob("*.py"):
         if path.name == "__main__.py":
             continue
-        src = _part(_module_name(path))
-        deps = {_part(m) for m in _imports(path)} - {src}
-        graph.setdefault(src, set()).update(
-            d for d in deps if d == "__init__" or (SRC / d).exists() or (SRC / f"{d}.py").exists())
+        src = _module_name(path, root)
+        for dst in _imports(path, root):
+            part = _part(dst)
+            exists = part == "__init__" or (root / part).exists() or (root / f"{part}.py").exists()
+            if exists and part != _part(src):
+                edges.add((src, dst))
+    return edges
+
+
+def _graph(edges: Set[Tuple[str, str]]) -> Dict[str, Set[str]]:
+    """``{part: parts it imports}``."""
+    graph: Dict[str, Set[str]] = {}
+    for src, dst in edges:
+        graph.setdefault(_part(src), set()).add(_part(dst))
     return graph
+
+
+def _upward_imports(edges: Set[Tuple[str, str]]) -> List[str]:
+    """One line per import of a part above the importer's layer, naming both modules."""
+    def where(module: str) -> str:
+        return f"{module} ({_part(module)}, layer {LAYER_OF[_part(module)]})"
+
+    return sorted(f"{where(src)} imports {where(dst)}" for src, dst in edges
+                  if LAYER_OF[_part(dst)] < LAYER_OF[_part(src)])
+
+
+def _cycles(edges: Set[Tuple[str, str]]) -> List[str]:
+    """One line per circle of parts importing each other (``a -> b -> a``), with one import of each step."""
+    graph = _graph(edges)
+    cycles: Set[str] = set()
+
+    def step(a: str, b: str) -> str:
+        src, dst = min(e for e in edges if _part(e[0]) == a and _part(e[1]) == b)
+        return f"{src} imports {dst}"
+
+    def visit(node: str, path: List[str]) -> None:
+        for nxt in sorted(graph.get(node, ())):
+            if nxt in path:
+                cycle = path[path.index(nxt):] + [nxt]
+                if min(cycle[:-1]) == cycle[0]:  # each circle once, from its smallest part
+                    steps = "; ".join(step(a, b) for a, b in zip(cycle, cycle[1:]))
+                    cycles.add(f"{' -> '.join(cycle)} ({steps})")
+            elif len(path) < 12:
+                visit(nxt, path + [nxt])
+
+    for start in sorted(graph):
+        visit(start, [start])
+    return sorted(cycles)
 
 
 def test_every_part_has_a_layer():
@@ -95,35 +139,42 @@ def test_every_part_has_a_layer():
 
 
 def test_no_import_runs_up_a_layer():
-    bad = [f"{src} (layer {LAYER_OF[src]}) imports {dst} (layer {LAYER_OF[dst]})"
-           for src, deps in sorted(_graph().items()) for dst in sorted(deps) if LAYER_OF[dst] < LAYER_OF[src]]
-    assert bad == []
+    assert _upward_imports(_edges()) == []
 
 
 def test_no_import_cycle_between_parts():
-    graph = _graph()
-    cycles = []
-
-    def visit(node: str, path: List[str]) -> None:
-        for nxt in sorted(graph.get(node, ())):
-            if nxt in path:
-                cycle = path[path.index(nxt):] + [nxt]
-                if min(cycle[:-1]) == cycle[0]:
-                    cycles.append(" -> ".join(cycle))
-            elif len(path) < 12:
-                visit(nxt, path + [nxt])
-
-    for start in sorted(graph):
-        visit(start, [start])
-    assert sorted(set(cycles)) == []
+    assert _cycles(_edges()) == []
 
 
 def test_checker_sees_a_violation(tmp_path):
-    """The reader finds relative and function-level imports (so the tests above can fail)."""
-    pkg = SRC / "predictor.py"
-    assert "monsterpp.models.confidence" in _imports(pkg) or "monsterpp.models" in {m.rsplit(".", 1)[0] for m in
-                                                                                    _imports(pkg)}
-    assert {"monsterpp.checkpoints", "monsterpp.config"} <= _imports(SRC / "models" / "factory.py")
+    """A small ``monsterpp`` tree with one upward import (relative, inside a function) and one circle
+    between two parts of a layer (a relative and an absolute import): the checker reports exactly those,
+    naming the modules, and nothing for the legal imports or the entry point beside them."""
+    root = tmp_path / "monsterpp"
+    files = {
+        "__init__.py": "",
+        "__main__.py": "from .models import factory\n",  # an entry point may import anything
+        "errors.py": "class InputError(ValueError):\n    pass\n",
+        "config.py": "def build():\n    from .models import factory\n    return factory\n",
+        "models/__init__.py": "",
+        "models/factory.py": "from ..errors import InputError\nfrom . import parts\n",
+        "models/parts.py": "",
+        "mono/__init__.py": "from ..volume import planes\n",
+        "mono/priors.py": "",
+        "volume/__init__.py": "",
+        "volume/planes.py": "import monsterpp.mono.priors\n",
+    }
+    for rel, text in files.items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text(text)
+
+    edges = _edges(root)
+    assert _upward_imports(edges) == [
+        f"monsterpp.config (config, layer {LAYER_OF['config']}) imports "
+        f"monsterpp.models.factory (models, layer {LAYER_OF['models']})"]
+    assert _cycles(edges) == [
+        "mono -> volume -> mono (monsterpp.mono imports monsterpp.volume.planes; "
+        "monsterpp.volume.planes imports monsterpp.mono.priors)"]
 
 
 @pytest.mark.parametrize("needle, allowed", [("argparse", "cli"), ("inspect.signature", None)])

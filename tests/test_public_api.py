@@ -7,7 +7,7 @@ def test_public_names_are_pinned():
     assert sorted(monsterpp.__all__) == sorted([
         "__version__", "CheckpointError", "InputError", "MonsterConfig", "MonsterError", "RELEASES", "convert_checkpoint",
         "create_model", "load_model", "model_config", "monster_config", "predict", "Predictor", "resolve_weights", "rt_config",
-        "save_model"])
+        "save_model", "Stream"])
     for name in monsterpp.__all__:
         assert getattr(monsterpp, name) is not None, name
 
@@ -16,11 +16,14 @@ def test_the_names_are_the_library_functions():
     from monsterpp.checkpoints import save_model
     from monsterpp.inference import predict
     from monsterpp.models.factory import convert_checkpoint, create_model, load_model
-    from monsterpp.registry import RELEASES, model_config
+    from monsterpp.predictor import Predictor
+    from monsterpp.stream import Stream
+    from monsterpp.weights.catalogue import RELEASES, model_config
 
     assert monsterpp.load_model is load_model and monsterpp.create_model is create_model
     assert monsterpp.convert_checkpoint is convert_checkpoint and monsterpp.save_model is save_model
     assert monsterpp.predict is predict and monsterpp.model_config is model_config
+    assert monsterpp.Predictor is Predictor and monsterpp.Stream is Stream
     assert monsterpp.RELEASES is RELEASES and "Mix_all_large.pth" in RELEASES
     assert monsterpp.__version__ == __import__("monsterpp.version").version.__version__
 

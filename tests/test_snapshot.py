@@ -14,7 +14,7 @@ import os
 
 import pytest
 
-from _support.snapshot import SNAPSHOT, cpu_signature, run_commands, run_default_model
+from _support.snapshot import SNAPSHOT, run_commands, run_default_model
 
 pytest.importorskip("rosbags", reason="the snapshot covers the bag commands (pip install 'monsterpp[ros]')")
 pytest.importorskip("av", reason="the snapshot covers the video command (pip install av)")

@@ -176,7 +176,7 @@ def test_option_combinations_are_checked(capsys, fake_loader, tmp_path):
     five = write_video(tmp_path / "five.mp4", smooth_frames(2))
     for argv, message in [
         (("--video", five, five, "--left", "a.png", "--right", "b.png"), "either --video or --left/--right"),
-        (("--left", "a.png", "--right", "b.png", "--warm-start"), "apply to --video only"),
+        (("--left", "a.png", "--right", "b.png", "--warm-start"), "apply to --video (--warm-start, --save-frames and --fps also to --camera)"),
         (("--video", five, five, "--save-npy"), "apply to image pairs"),
         ((), "needs --left and --right"),
     ]:

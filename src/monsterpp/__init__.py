@@ -8,6 +8,7 @@ Public API::
     disp = monsterpp.predict(model, left_rgb, right_rgb)        # (H, W) float32 disparity in px
     predictor = monsterpp.Predictor(model, runtime="openvino")  # bound once, called per pair
     result = predictor(left_rgb, right_rgb, iters=8)            # StereoResult: disparity, iterations, ...
+    monsterpp.Stream(source, predictor, sinks).run()            # frames -> predictor -> files, video, bag
 
 Every public name is loaded on first use (PEP 562), so that ``import monsterpp`` imports neither torch
 nor PIL: a deployment image with only numpy and a runtime (:mod:`monsterpp.runtimes.deployed`) can
@@ -27,10 +28,10 @@ _LAZY = {
     "MonsterConfig": ".config", "monster_config": ".config", "rt_config": ".config",
     "CheckpointError": ".errors", "InputError": ".errors", "MonsterError": ".errors",
     "convert_checkpoint": ".models.factory", "create_model": ".models.factory", "load_model": ".models.factory",
-    "RELEASES": ".registry", "model_config": ".registry",
+    "RELEASES": ".weights.catalogue", "model_config": ".weights.catalogue",
     "resolve_weights": ".weights",
     "predict": ".inference", "disparity_to_depth": ".inference", "disparity_to_pointcloud": ".inference",
-    "Predictor": ".predictor",
+    "Predictor": ".predictor", "Stream": ".stream",
 }
 
 #: The submodules that ``import monsterpp`` used to import eagerly (still reachable as attributes).
@@ -55,5 +56,5 @@ def __dir__():
 __all__ = [
     "__version__", "CheckpointError", "InputError", "MonsterError", "MonsterConfig", "RELEASES", "convert_checkpoint",
     "create_model", "load_model", "model_config", "monster_config", "predict", "Predictor", "resolve_weights",
-    "rt_config", "save_model",
+    "rt_config", "save_model", "Stream",
 ]

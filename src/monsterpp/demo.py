@@ -113,14 +113,14 @@ def run_demo(model: Any, files: Dict[str, Optional[str]], out: PathLike, *, weig
     :func:`load_demo_pair`) and write the demo's files into ``out``.
 
     ``weights`` labels the prediction (its file name) and is recorded in ``metrics.json``; ``runtime``: what
-    runs the network (:func:`monsterpp.inference.predict`)."""
+    runs the network (:func:`monsterpp.stream.process.process_pair`)."""
     from monsterpp.data.formats import atomic_write, write_image, write_kitti_disparity, write_pfm
-    from monsterpp.inference import predict
+    from monsterpp.stream.process import process_pair
     from monsterpp.viz import labelled_grid
 
     left, right, gt = pair if pair is not None else load_demo_pair(files)
-    disp = predict(model, left, right, iters=iters, max_disp=max_disp, device=device, precision=precision,
-                   runtime=runtime)
+    disp = process_pair(model, left, right, iters=iters, max_disp=max_disp, device=device, precision=precision,
+                        runtime=runtime).disparity
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_pfm(out / "disparity.pfm", disp)

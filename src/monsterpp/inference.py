@@ -31,7 +31,7 @@ from monsterpp.predictor import Predictor
 from monsterpp.results import StereoResult
 
 __all__ = ["InputPadder", "predict", "PreparedPair", "prepare_pair", "TorchRunner", "run_network", "finish_outputs",
-           "disparity_to_depth", "disparity_to_pointcloud", "clear_predictors"]
+           "disparity_to_depth", "disparity_to_pointcloud", "clear_predictors", "shared_predictor"]
 
 #: The predictors of the latest ``predict`` calls on a graph runtime (eager ones cost nothing to build).
 _MAX_PREDICTORS = 2
@@ -45,9 +45,10 @@ def clear_predictors() -> None:
         _PREDICTORS.clear()
 
 
-def _predictor(model: torch.nn.Module, runtime: Any, device: Any, precision: str, iters: Optional[int],
-               max_disp: Optional[int]) -> Predictor:
-    """The predictor of one ``predict`` call: a kept one for a graph runtime, else a new one."""
+def shared_predictor(model: torch.nn.Module, runtime: Any = "torch", device: Any = None, precision: str = "fp32",
+                     iters: Optional[int] = None, max_disp: Optional[int] = None) -> Predictor:
+    """The predictor of one-shot calls (``predict``, the app): for a graph runtime one of the last
+    :data:`_MAX_PREDICTORS` kept (its graphs stay open between calls), else a new one."""
     from monsterpp.runtimes import resolve_runtime
 
     rt = resolve_runtime(runtime)
@@ -143,7 +144,7 @@ def predict(
             raise InputError(f"invalid device {device!r}: {e}") from None
     # The accuracy models take the count per call (one predictor, one set of graphs for every count).
     per_call = getattr(model, "iterations_at_run_time", False)
-    predictor = _predictor(model, runtime, device, precision, None if per_call else iters, max_disp)
+    predictor = shared_predictor(model, runtime, device, precision, None if per_call else iters, max_disp)
     if device is not None:
         model.to(device)
     result = predictor(left, right, confidence=confidence, mono=mono, init_disp=init_disp, lr_check=lr_check,

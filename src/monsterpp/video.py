@@ -5,22 +5,17 @@ frame), written as a colour video with one fixed colour scale and, if asked, one
     source = open_stereo_source("left.mp4", "right.mp4")          # or ("sbs.mp4", side_by_side=True)
     result = predict_video(model, source, "out/left_disp.mp4", warm_start=True, frames_dir="out/frames")
 
-Sources and the video writer are :mod:`monsterpp.data.video` (PyAV, imported on first use).
+Both run as a :mod:`monsterpp.stream` of :class:`~monsterpp.stream.VideoFrames`; sources and the video
+writer are :mod:`monsterpp.data.video` (PyAV, imported on first use).
 """
 
 from __future__ import annotations
 
-import contextlib
-import os
-import time
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Optional, Sequence, Tuple, Union
 
-import numpy as np
-
-from monsterpp.data.formats import write_pfm
 from monsterpp.data.video import Frame, StereoSource, VideoWriter, open_stereo_source, read_video_frames
-from monsterpp.errors import InputError
+from monsterpp.stream.sinks import fixed_disparity_range
 from monsterpp.types import PathLike
 
 __all__ = ["StereoSource", "open_stereo_source", "iter_disparities", "predict_video", "VideoResult",
@@ -30,18 +25,17 @@ DEFAULT_FPS = 10.0  # for image sequences, which carry no frame rate of their ow
 
 
 # ------------------------------------------------------------------------------------------ running
-def fixed_disparity_range(disp: np.ndarray, percentiles: Tuple[float, float] = (1.0, 99.0)) -> Tuple[float, float]:
-    """The colour range a video keeps for every frame, from its first disparity map: the percentiles
-    of the finite values (``colorize_disparity``'s per-image default), widened to a span of >= 1 px."""
-    d = np.asarray(disp, dtype=np.float64)
-    d = d[np.isfinite(d)]
-    if d.size == 0:
-        return 0.0, 1.0
-    lo, hi = (float(v) for v in np.percentile(d, percentiles))
-    if hi - lo < 1.0:
-        mid = 0.5 * (lo + hi)
-        lo, hi = mid - 0.5, mid + 0.5
-    return lo, hi
+def _stream(model: Any, source: Any, mono: bool, warm_start: bool, overlap: Union[bool, str], precision: str,
+            **predict_kw: Any) -> Any:
+    from monsterpp.stream.options import ExtraOptions
+    from monsterpp.stream.sources import VideoFrames
+    from monsterpp.stream.stream import Stream
+
+    kw = {k: v for k, v in predict_kw.items() if v is not None and not (k == "runtime" and v == "torch")}
+    if precision != "fp32":
+        kw["precision"] = precision
+    return Stream(VideoFrames(source), model, options=ExtraOptions(save_mono=mono), warm_start=warm_start,
+                  overlap=overlap, **kw)
 
 
 def iter_disparities(model: Any, source: Union[StereoSource, Sequence[Tuple[Frame, Frame]]], *,
@@ -54,21 +48,14 @@ def iter_disparities(model: Any, source: Union[StereoSource, Sequence[Tuple[Fram
     iterations start from the previous frame's result (``predict(init_disp=...)``) instead of the
     cost volume's regression: fewer iterations reach the same error on smooth motion, and the
     estimate flickers less. A scene cut is then corrected by the iterations alone, so start a new
-    run at cuts. ``precision``, ``max_memory``, ``runtime``, ``mono``, ``until``, ``time_budget``: as in
-    :func:`monsterpp.inference.predict`; with ``mono`` each item is a :class:`~monsterpp.results.StereoResult`
-    (each frame's monocular map aligned to that frame's disparity)."""
-    from monsterpp.inference import predict
-
-    prev: Optional[np.ndarray] = None
-    for i, (left, right) in enumerate(source):
-        try:
-            out = predict(model, left, right, iters=iters, max_disp=max_disp, device=device,
-                          init_disp=prev if warm_start else None, precision=precision, max_memory=max_memory,
-                          runtime=runtime, mono=mono, until=until, time_budget=time_budget)
-        except InputError as e:
-            raise InputError(f"frame {i}: {e}") from e
-        prev = out.disparity if mono else out
-        yield out
+    run at cuts. ``model``: a model or a bound :class:`monsterpp.Predictor` (then give none of ``iters``,
+    ``max_disp``, ``device``, ``precision``, ``runtime``). ``max_memory``, ``mono``, ``until``,
+    ``time_budget``: as in :func:`monsterpp.inference.predict`; with ``mono`` each item is a
+    :class:`~monsterpp.results.StereoResult` (each frame's monocular map aligned to that frame's disparity)."""
+    stream = _stream(model, source, mono, warm_start, False, precision, runtime=runtime, device=device, iters=iters,
+                     max_disp=max_disp, max_memory=max_memory, until=until, time_budget=time_budget)
+    for result in stream:
+        yield result.prediction if mono else result.disparity
 
 
 @dataclass
@@ -93,8 +80,9 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
                   progress: Optional[Callable[[int], None]] = None, precision: str = "fp32",
                   max_memory: Optional[Union[int, str]] = None, runtime: Any = "torch",
                   mono_path: Optional[PathLike] = None, until: Optional[float] = None,
-                  time_budget: Optional[float] = None) -> VideoResult:
-    """Run ``model`` on every frame pair of ``source`` and write the disparity as a Turbo-coloured video.
+                  time_budget: Optional[float] = None, overlap: Union[bool, str] = "auto") -> VideoResult:
+    """Run ``model`` (a model or a bound :class:`monsterpp.Predictor`) on every frame pair of ``source`` and
+    write the disparity as a Turbo-coloured video.
 
     ``disp_range=(lo, hi)`` fixes the colour scale (pixels); by default it is taken from the first frame
     (:func:`fixed_disparity_range`) and kept for all frames, so colours mean the same disparity
@@ -105,50 +93,19 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
     the anytime modes (the same).
     ``mono_path``: also write the monocular branch's disparity (each frame's map aligned to its stereo
     disparity, :mod:`monsterpp.results`) as a second video in the same colours, and with ``frames_dir``
-    ``000000_mono.pfm`` (relative inverse depth) and ``000000_mono_disp.pfm`` there.
+    ``000000_mono.pfm`` (relative inverse depth) and ``000000_mono_disp.pfm`` there. ``overlap``: decode and
+    encode in threads while the network runs (``"auto"``: when it runs on a GPU).
     """
-    from monsterpp.viz import colorize_disparity
+    from monsterpp.stream.sinks import VideoSink, check_range
 
-    if disp_range is not None:
-        lo, hi = (float(v) for v in disp_range)
-        if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
-            raise InputError(f"the disparity range needs MIN < MAX, got {lo} {hi}")
-        disp_range = (lo, hi)
+    disp_range = check_range(disp_range, "the disparity range")
     rate = float(fps or source.fps or DEFAULT_FPS)
-    out_path = os.fspath(out_path)
-    os.makedirs(os.path.dirname(os.path.abspath(out_path)), exist_ok=True)
-    if frames_dir is not None:
-        frames_dir = os.fspath(frames_dir)
-        os.makedirs(frames_dir, exist_ok=True)
-    seconds = 0.0
-    count = 0
-    with contextlib.ExitStack() as stack:
-        writer = stack.enter_context(VideoWriter(out_path, rate, codec=codec))
-        mono_writer = None if mono_path is None else stack.enter_context(VideoWriter(os.fspath(mono_path), rate,
-                                                                                     codec=codec))
-        it = iter_disparities(model, source, iters=iters, max_disp=max_disp, device=device, warm_start=warm_start,
-                              precision=precision, max_memory=max_memory, runtime=runtime, mono=mono_path is not None,
-                              until=until, time_budget=time_budget)
-        while True:
-            t0 = time.perf_counter()
-            out = next(it, None)
-            seconds += time.perf_counter() - t0
-            if out is None:
-                break
-            disp = out.disparity if mono_writer is not None else out
-            if disp_range is None:
-                disp_range = fixed_disparity_range(disp)
-            writer.write(colorize_disparity(disp, min_disp=disp_range[0], max_disp=disp_range[1]))
-            if mono_writer is not None:
-                mono_writer.write(colorize_disparity(out.mono_disparity, min_disp=disp_range[0], max_disp=disp_range[1]))
-            if frames_dir is not None:
-                if mono_writer is not None:
-                    write_pfm(os.path.join(frames_dir, f"{count:06d}_mono.pfm"), out.mono)
-                    write_pfm(os.path.join(frames_dir, f"{count:06d}_mono_disp.pfm"), out.mono_disparity)
-                write_pfm(os.path.join(frames_dir, f"{count:06d}.pfm"), disp)
-            count += 1
-            if progress is not None:
-                progress(count)
-    assert disp_range is not None
-    return VideoResult(out_path, count, rate, disp_range, frames_dir, seconds,
-                       None if mono_path is None else os.fspath(mono_path))
+    stream = _stream(model, source, mono_path is not None, warm_start, overlap, precision, runtime=runtime,
+                     device=device, iters=iters, max_disp=max_disp, max_memory=max_memory, until=until,
+                     time_budget=time_budget)
+    sink = VideoSink(out_path, rate, codec=codec, disp_range=disp_range, frames_dir=frames_dir, mono_path=mono_path)
+    stream.sinks = [sink]
+    report = stream.run(progress)
+    assert sink.disp_range is not None or report.done == 0
+    return VideoResult(sink.path, report.done, rate, sink.disp_range or (0.0, 1.0), sink.frames_dir,
+                       report.reading + report.network, sink.mono_path)

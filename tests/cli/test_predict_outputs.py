@@ -150,7 +150,7 @@ def test_rectify_writes_both_frames(capsys, fake, tmp_path):
                      "--rectify", yml, "--confidence")
     assert rc == 0, err
     assert "preflight" not in err                                # the rectified pair passes the check
-    from monsterpp.camera.rectify import StereoRectifier
+    from monsterpp.rig.rectify import StereoRectifier
     from monsterpp.data.calib import read_stereo_calibration
 
     rect = StereoRectifier(read_stereo_calibration(yml), 320, 192)
@@ -182,6 +182,6 @@ def test_preflight_stops_a_swapped_pair_before_the_forward_pass(capsys, fake, tm
     assert rc == 2
     line = one_error(err)
     assert "preflight: r looks unusable" in line and "views look swapped" in line and "exchange --left and --right" in line
-    assert fake[1][0].calls == [] and os.listdir(out) == []
+    assert fake[1][0].calls == [] and not out.exists()  # nothing written for a pair that stops
     rc, _, err = run(capsys, fake.load, "predict", "--weights", fake[0], "--left", lp, "--right", rp, "--out", out, "--preflight")
     assert rc == 0 and err == "" and os.path.isfile(out / "l.pfm")

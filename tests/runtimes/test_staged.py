@@ -158,3 +158,43 @@ def test_anytime_modes_and_the_monocular_maps_on_the_graphs(vits):
     ref = monsterpp.predict(vits.model, vits.left, vits.right, iters=vits.iters, mono=True, confidence=True)
     for name in ("disparity", "mono", "mono_disparity", "confidence"):
         _close(getattr(res, name), getattr(ref, name))
+
+
+@pytest.mark.skipif(not HAS_OPENVINO, reason="needs openvino")
+def test_predict_bag_on_openvino_equals_torch(vits, tmp_path, monkeypatch, capsys):
+    """``predict --bag --runtime openvino`` (the staged entry the module exported) against ``--runtime torch``
+    on the same frames, with confidence and depth: the graph runtime's tolerance (a warm start would need the
+    entry with the warm-start input, another export)."""
+    pytest.importorskip("rosbags")
+    from monsterpp import cli
+    from monsterpp.data.formats import read_pfm
+    from monsterpp.testing.bags import camera_info_message, image_message, write_test_bag
+
+    monkeypatch.setenv("MONSTERPP_CACHE", str(vits.root))  # its runtimes/ folder holds the module's export
+    h, w = vits.left.shape[:2]
+    frames = [(vits.left, vits.right), (np.roll(vits.left, 2, axis=1), np.roll(vits.right, 2, axis=1))]
+    records = []
+    for k, (left, right) in enumerate(frames):
+        stamp = 1_700_000_000_000_000_000 + k * 100_000_000
+        for side, img in (("left", left), ("right", right)):
+            t, msg = image_message("ros2", stamp, f"cam_{side}", img)
+            records.append((f"/cam/{side}/image_raw", t, stamp, msg))
+            t, msg = camera_info_message("ros2", stamp, f"cam_{side}", w, h, fx=100.0, cx=w / 2, cy=h / 2,
+                                         tx=-20.0 if side == "right" else 0.0)
+            records.append((f"/cam/{side}/camera_info", t, stamp, msg))
+    bag = write_test_bag(str(tmp_path / "drive"), "ros2", records)
+    outs = {}
+    for runtime in ("torch", "openvino"):
+        out = tmp_path / runtime
+        rc = cli.main(["predict", "--weights", str(vits.ckpt), "--max-disp", str(int(vits.g["max_disp"])),
+                       "--bag", bag, "--left-topic", "/cam/left/image_raw", "--right-topic", "/cam/right/image_raw",
+                       "--runtime", runtime, "--threads", "2", "--iters", "8",
+                       "--confidence", "--out", str(out)])
+        printed = capsys.readouterr().out
+        assert rc == 0 and "wrote 2 disparity maps" in printed, printed
+        outs[runtime] = out
+    names = sorted(p.name for p in outs["torch"].iterdir())
+    assert names == sorted(p.name for p in outs["openvino"].iterdir()) and len(names) == 2 * 8
+    for name in names:
+        if name.endswith(".pfm") and "_depth" not in name:
+            _close(read_pfm(outs["openvino"] / name), read_pfm(outs["torch"] / name))

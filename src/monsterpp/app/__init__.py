@@ -116,11 +116,15 @@ def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, 
     ``focal_px`` (0: the image width, a ~53 degree field of view) and ``baseline`` (its unit is the
     cloud's) only scale the point cloud; without a calibration the cloud's shape is right up to scale.
     Pixels with less than 1 px of disparity (farther than ``focal_px * baseline``) are left out of it.
-    ``runtime``: what runs the network (:func:`monsterpp.inference.predict`).
+    ``runtime``: what runs the network (by name, or a runtime object). The pair runs through
+    :func:`monsterpp.stream.process.process_pair`.
     """
-    from monsterpp.data.formats import write_image, write_kitti_disparity, write_pfm
+    from monsterpp.data.formats import write_image, write_pfm
     from monsterpp.data.pointclouds import write_glb, write_ply
-    from monsterpp.inference import disparity_to_pointcloud, predict
+    from monsterpp.inference import disparity_to_pointcloud
+    from monsterpp.stream.options import ExtraOptions
+    from monsterpp.stream.process import process_pair
+    from monsterpp.stream.writers import write_disparity
     from monsterpp.viz import colorize_disparity, turbo
 
     lrgb, rrgb = _as_rgb(left, "left"), _as_rgb(right, "right")
@@ -129,23 +133,20 @@ def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, 
                          f"{rrgb.shape[0]}x{rrgb.shape[1]} (HxW); a rectified pair has views of one size")
     iters = int(iters) if iters else None
     with_mono = getattr(model, "mono", None) is not None
-    result = predict(model, lrgb, rrgb, iters=iters, confidence=getattr(model, "supports_confidence", False),
-                     mono=with_mono, runtime=runtime)
-    disp, confidence = (result.disparity, result.confidence) if isinstance(result, tuple) else (result, None)
-    disp = np.asarray(disp, dtype=np.float32)
+    result = process_pair(model, lrgb, rrgb, iters=iters, runtime=runtime, options=ExtraOptions(save_mono=with_mono),
+                          confidence=getattr(model, "supports_confidence", False)).prediction
+    disp, confidence = np.asarray(result.disparity, dtype=np.float32), result.confidence
 
     out_dir = out_dir or tempfile.mkdtemp(prefix="monsterpp_app_")
     os.makedirs(out_dir, exist_ok=True)
     path = lambda name: os.path.join(out_dir, name)  # noqa: E731
     color = colorize_disparity(disp)
-    write_pfm(path("disparity.pfm"), disp)
-    write_kitti_disparity(path("disparity.png"), disp)
-    write_image(path("disparity_color.png"), color)
+    write_disparity(path("disparity"), disp)  # disparity.pfm, .png and _color.png (the same colours)
     files = [path("disparity.pfm"), path("disparity.png"), path("disparity_color.png")]
 
     mono_img = None
     if with_mono:
-        from monsterpp.camera.outputs import mono_color, write_mono
+        from monsterpp.stream.writers import mono_color, write_mono
 
         names = ("mono.pfm", "mono_disparity.pfm", "mono_color.png")
         write_mono(out_dir + os.sep, result, names)
@@ -188,7 +189,7 @@ def build_app(weights: Optional[str] = None, *, device: Any = "cpu", cache: Opti
     ``runtime``: the runtime selected at start (the page offers every one); ``threads``: its CPU threads."""
     import gradio as gr
 
-    from monsterpp.registry import weights_names
+    from monsterpp.weights.catalogue import weights_names
     from monsterpp.runtimes import make_runtime, runtime_names
 
     cache = cache or ModelCache(device)

@@ -1,17 +1,16 @@
-"""``monsterpp predict --bag ...``: the ROS bag mode of ``predict`` (:func:`monsterpp.bags.predict_bag`),
-sharded by pair range under torchrun (:mod:`monsterpp.cli.shards`)."""
+"""``monsterpp predict --bag ...``: the ROS bag mode of ``predict`` (:class:`monsterpp.jobs.BagJob`), sharded by
+pair range under torchrun, with every runtime."""
 
 from __future__ import annotations
 
 import argparse
-import os
-import sys
-from dataclasses import fields
 
 from monsterpp.errors import InputError
 
 from .argtypes import finite_float
-from .common import Context, load_weights
+from .common import Context, extra_options, load_weights, progress_counter
+from .runtime_options import anytime_options, runtime_device, runtime_from_args
+from .shards import finish, job_options, say
 
 __all__ = ["add_bag_arguments", "takes_bag", "run_bag"]
 
@@ -41,7 +40,7 @@ def add_bag_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--right-info-topic", metavar="T", help="right camera_info topic (default: as for the left)")
     g.add_argument("--sync-tolerance", type=_non_negative_float, default=0.0, metavar="SECONDS",
                    help="pair each left frame with the nearest right frame at most this far apart in header "
-                        "stamp (default 0: equal stamps)")
+                        "stamp (default 0: equal stamps); with two --camera devices, in capture time (default 0.02)")
     g.add_argument("--start", type=int, metavar="N", help="first matched pair (0-based)")
     g.add_argument("--end", type=int, metavar="N", help="stop before this matched pair")
     g.add_argument("--every", type=int, metavar="K", help="every K-th matched pair")
@@ -76,13 +75,9 @@ def takes_bag(args: argparse.Namespace) -> bool:
 
 
 def run_bag(args: argparse.Namespace, ctx: Context) -> int:
-    """``predict`` with ``--bag``; returns the exit status."""
-    from monsterpp.bags import BagOutputOptions, finish_out_bag, predict_bag
-    from monsterpp.camera.outputs import ExtraOptions
-    from monsterpp.data.bag_writer import check_bag_target
-    from monsterpp.data.bags import StereoBag, select_pairs
+    """``predict`` with ``--bag``: a :class:`monsterpp.jobs.BagJob`; returns the exit status."""
+    from monsterpp.jobs import BagJob
 
-    from .shards import Job
 
     if args.left or args.right or args.video:
         raise InputError("give one input: --bag, --left/--right, or --video")
@@ -92,58 +87,37 @@ def run_bag(args: argparse.Namespace, ctx: Context) -> int:
         raise InputError("--side-by-side, --save-frames and --fps apply to --video only")
     if args.save_mono:
         raise InputError("--save-mono applies to image pairs and --video; a bag run writes the stereo outputs")
-    extras = ExtraOptions(**{f.name: getattr(args, f.name) for f in fields(ExtraOptions)})
-    outputs = BagOutputOptions(out=args.out, out_bag=args.out_bag, out_prefix=args.out_prefix,
-                               out_points=args.out_points, color=not args.no_color, save_npy=args.save_npy,
-                               warm_start=args.warm_start,
-                               disp_range=tuple(args.disp_range) if args.disp_range else None,
-                               skip_existing=args.skip_existing, keep_going=args.skip_existing)
     if args.out_bag and (args.save_npy or args.no_color):
         raise InputError("--save-npy and --no-color apply to the files; --out-bag writes messages")
-    job = Job(args)
-    bag = StereoBag.open(args.bag, args.left_topic, args.right_topic, left_info_topic=args.left_info_topic,
-                         right_info_topic=args.right_info_topic, sync_tolerance=args.sync_tolerance)
-    selected = select_pairs(bag.pairs, args.start, args.end, args.every)
-    tol = f" within {args.sync_tolerance:g} s" if args.sync_tolerance else " (equal stamps)"
-    job.say(f"monsterpp: {bag.path}: {len(bag.pairs)} matched pair{'' if len(bag.pairs) == 1 else 's'}{tol} of "
-            f"{bag.frames_left} {bag.left_topic} and {bag.frames_right} {bag.right_topic} frames; unmatched: "
-            f"{bag.unmatched_left} left, {bag.unmatched_right} right; running {len(selected)}")
-    if not selected:
-        raise InputError(f"no pairs to run in {bag.path}: {len(bag.pairs)} matched"
-                         + ("" if bag.pairs else "; no stamps match: give --sync-tolerance SECONDS"))
-    if args.out_bag:
-        if args.skip_existing and os.path.exists(args.out_bag):
-            job.close()
-            job.say(f"monsterpp: {args.out_bag} is complete; nothing to do (--skip-existing)")
-            return 0
-        check_bag_target(args.out_bag, bag.kind)
-    mine = job.select(selected)
-    device = job.device(args.device)
-    model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
-    from tqdm import tqdm
-
-    with tqdm(total=len(mine), unit="pair", file=sys.stderr, disable=True if len(mine) <= 1 else None) as bar:
-        run = predict_bag(model, bag, mine, outputs=outputs, extras=extras, progress=lambda n: bar.update(1),
-                          iters=args.iters, max_disp=args.max_disp, device=device, precision=args.precision,
-                          max_memory=args.max_memory, strip_rows=args.strip_rows)
-    job.summary.done += run.summary.done
-    job.summary.skipped += run.summary.skipped
-    job.summary.failed += run.summary.failed
-    total = job.gather()
-    where = args.out_bag or args.out
-    if args.out_bag and not total.failed:
-        if job.env.is_main:
-            n = finish_out_bag(bag, selected, outputs)
-            plain = f"monsterpp: wrote {n} messages of {len(selected)} pairs to {args.out_bag}"
-        else:
-            plain = ""
-        job.group.barrier()
-    else:
-        plain = f"monsterpp: wrote {total.done} disparity map{'s' if total.done != 1 else ''} to {where}"
-    if run.disp_range is not None and not args.out_bag and not args.disp_range and not job.env.distributed:
-        lo, hi = run.disp_range
-        plain += f" (colour range {lo:.2f}..{hi:.2f} px, reuse it with --disp-range {lo:.2f} {hi:.2f})"
-    if not job.env.is_main and not total.failed:
-        job.close()
+    job = BagJob(args.bag, args.left_topic, args.right_topic, out=args.out, out_bag=args.out_bag,
+                 out_prefix=args.out_prefix, out_points=args.out_points, options=extra_options(args),
+                 left_info_topic=args.left_info_topic, right_info_topic=args.right_info_topic,
+                 sync_tolerance=args.sync_tolerance, start=args.start, end=args.end, every=args.every,
+                 color=not args.no_color, save_npy=args.save_npy, warm_start=args.warm_start,
+                 disp_range=tuple(args.disp_range) if args.disp_range else None, job=job_options(args))
+    say(job.job, f"monsterpp: {job.describe()}")
+    if job.prepare().finished:
+        job.job.close()
+        say(job.job, f"monsterpp: {args.out_bag} is complete; nothing to do (--skip-existing)")
         return 0
-    return job.finish("pair", plain, total)
+    device = job.job.device(runtime_device(args))
+    runtime = runtime_from_args(args)
+    model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
+    anytime = anytime_options(args, model)
+    with progress_counter("pair", len(job.mine)) as tick:
+        result = job.run(model, progress=tick, runtime=runtime, device=device, precision=args.precision,
+                         iters=args.iters, max_disp=args.max_disp, max_memory=args.max_memory,
+                         strip_rows=args.strip_rows, **anytime)
+    total, env = result.summary, job.job.env
+    if args.out_bag and not total.failed:
+        plain = (f"monsterpp: wrote {result.messages} messages of {len(job.selected)} pairs to {args.out_bag}"
+                 if env.is_main else "")
+    else:
+        where = args.out_bag or args.out
+        plain = f"monsterpp: wrote {total.done} disparity map{'s' if total.done != 1 else ''} to {where}"
+    if result.disp_range is not None and not args.out_bag and not args.disp_range and not env.distributed:
+        lo, hi = result.disp_range
+        plain += f" (colour range {lo:.2f}..{hi:.2f} px, reuse it with --disp-range {lo:.2f} {hi:.2f})"
+    if not env.is_main and not total.failed:
+        return 0
+    return finish(job.job, "pair", plain, total)

@@ -9,15 +9,17 @@ The library names a parameter in backticks in its messages (``"`focal` and `base
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, Iterable, Optional
+from typing import Any, Callable, Dict, Iterable, Iterator, Optional
 
 from monsterpp.errors import CheckpointError
 
 __all__ = ["Context", "WEIGHTS_ENV", "WEIGHTS_HELP", "add_weights_argument", "add_device_argument",
-           "add_precision_argument", "load_weights", "weights_label", "flag_names", "flag_message", "progress_bar"]
+           "add_precision_argument", "load_weights", "weights_label", "flag_names", "flag_message", "progress_bar",
+           "progress_counter", "extra_options"]
 
 WEIGHTS_ENV = "MONSTERPP_WEIGHTS"
 WEIGHTS_HELP = ("checkpoint file, or a registered name: default (the embedded model), Mix_all_large, KITTI_large, "
@@ -91,6 +93,26 @@ def progress_bar(unit: str, *, total: Optional[int] = None, disable: Optional[bo
     from tqdm import tqdm
 
     return lambda items: tqdm(items, unit=unit, total=total, file=sys.stderr, disable=disable)
+
+
+@contextlib.contextmanager
+def progress_counter(unit: str, total: int) -> Iterator[Callable[[int], None]]:
+    """A tqdm bar on stderr (only on a terminal, and not for one item) as a ``progress(n)`` callback."""
+    import sys
+
+    from tqdm import tqdm
+
+    with tqdm(total=total, unit=unit, file=sys.stderr, disable=True if total <= 1 else None) as bar:
+        yield lambda n: bar.update(n - bar.n)
+
+
+def extra_options(args: argparse.Namespace) -> Any:
+    """The :class:`~monsterpp.stream.ExtraOptions` of the command's flags."""
+    from dataclasses import fields
+
+    from monsterpp.stream.options import ExtraOptions
+
+    return ExtraOptions(**{f.name: getattr(args, f.name) for f in fields(ExtraOptions)})
 
 
 # ------------------------------------------------------------------------------ parameter -> flag

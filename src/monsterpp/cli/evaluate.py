@@ -10,7 +10,7 @@ from typing import Any, Dict
 
 from .common import Context, add_precision_argument
 from .runtime_options import add_runtime_arguments, runtime_device, runtime_from_args
-from .shards import Job, add_evaluate_shard_arguments, check_evaluate_sharding, evaluate_stereo
+from .shards import add_evaluate_shard_arguments, check_evaluate_sharding, job_from_args
 
 __all__ = ["add_parser", "run"]
 
@@ -129,17 +129,25 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
 def _run_stereo(args: argparse.Namespace, ctx: Context) -> int:
     from monsterpp.eval.evaluate import format_table
     from monsterpp.eval.regions import parse_regions
+    from monsterpp.jobs import evaluate_job
     from monsterpp.methods import load_method
 
     regions = parse_regions(args.regions)
     if not (args.dataset and args.root):
         raise ValueError("give --dataset and --root (one benchmark) or --suite and --roots (a paper table)")
-    job = Job(args)  # torchrun: this rank's block, scored on rank 0 (monsterpp.eval.sharded)
+    job = job_from_args(args)  # torchrun: this rank's block, scored on rank 0 (monsterpp.eval.sharded)
     args.device = job.device_name(args.device)
     predictor = load_method(args.method, _method_options(args, ctx), task="stereo")
-    result = evaluate_stereo(job, args, predictor, regions)
+    sharded = job.reports or bool(args.work_dir)
+    result, total, kept = evaluate_job(
+        predictor, args.dataset, args.root, job=job, work_dir=args.work_dir, out=args.out, split=args.split,
+        protocol=args.protocol, max_samples=args.max_samples, progress=not args.no_progress,
+        submission_dir=args.submission, regions=regions, distance_split=args.distance_split)
     if result is None:
         return 0
+    if sharded:
+        print(f"monsterpp: {total.line('image')}" + (f" by {job.env.world_size} ranks" if job.env.distributed else "")
+              + ("" if kept is None else f"; per-image predictions in {kept}"), file=sys.stderr)
     result["method"] = args.method
     print(format_table(result))
     _write(args, result)

@@ -10,7 +10,7 @@ from typing import Any
 
 from .argtypes import positive_int
 from .common import WEIGHTS_ENV, Context, progress_bar
-from .shards import Job, add_skip_existing_argument, run_mvs_job
+from .shards import add_skip_existing_argument, finish, job_from_args
 
 __all__ = ["add_parser", "run"]
 
@@ -100,15 +100,18 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
              else load_mvsnet_scene(args.cams, args.images, args.pair))
     refs = reference_views(scene, args.ref, fuse=args.fuse)
     check_no_overwrite(scene, refs, args.out)
-    job = Job(args)  # torchrun: this rank's block of the reference views, fused on rank 0
+    job = job_from_args(args)  # torchrun: this rank's block of the reference views, fused on rank 0
     args.device = job.device_name(args.device)
     predictor = _method(args, ctx)
     fusion = (FusionOptions(args.fuse_reproj_px, args.fuse_rel_depth, args.fuse_min_views, args.min_confidence)
               if args.fuse else None)
     bar = progress_bar("view", disable=args.no_progress or len(refs) == 1)
     if job.reports:
-        total, fused = run_mvs_job(job, args, scene, refs, predictor, options, fusion, _say_view, bar)
-        rc = job.finish("view", f"monsterpp: wrote {total.done} depth maps to {args.out}", total)
+        from monsterpp.jobs import reconstruct_job
+
+        total, fused = reconstruct_job(scene, refs, predictor, args.out, job=job, options=options, fusion=fusion,
+                                       on_view=_say_view, progress=bar)
+        rc = finish(job, "view", f"monsterpp: wrote {total.done} depth maps to {args.out}", total)
         if rc or fused is None:
             return rc
     else:

@@ -1,22 +1,24 @@
 """``monsterpp predict``: disparity for rectified pairs (files, folders, globs) or a stereo video.
 
-Image pairs run through :func:`monsterpp.pairs.predict_pair_files`, with the confidence, depth,
-point-cloud and raw-camera outputs of :class:`monsterpp.camera.outputs.ExtraOptions`; ``--video`` runs
-:mod:`monsterpp.cli.video`.
+Image pairs run as a :class:`monsterpp.jobs.PairsJob`, with the confidence, depth, point-cloud and raw-camera
+outputs of :class:`monsterpp.stream.ExtraOptions`; ``--video`` runs :mod:`monsterpp.cli.video`, ``--bag``
+:mod:`monsterpp.cli.bags`.
 """
 
 from __future__ import annotations
 
 import argparse
-from dataclasses import fields
 from typing import Any
 
 from monsterpp.errors import InputError
 
 from .argtypes import finite_float, memory_size, positive_float, positive_int, unit_float
 from .bags import add_bag_arguments
-from .common import Context, add_device_argument, add_precision_argument, add_weights_argument, load_weights
+from .camera import add_camera_arguments
+from .common import (Context, add_device_argument, add_precision_argument, add_weights_argument, extra_options,
+                     load_weights, progress_counter)
 from .runtime_options import add_runtime_arguments, anytime_options, runtime_device, runtime_from_args
+from .shards import finish, job_options
 
 __all__ = ["add_parser", "run"]
 
@@ -25,11 +27,13 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     """Execute ``predict``; returns the exit status."""
     from .bags import run_bag, takes_bag
 
+    if args.camera:
+        from .camera import run_camera
+
+        return run_camera(args, ctx)
+    if args.frames or args.seconds or args.preview:
+        raise InputError("--frames, --seconds and --preview apply to --camera")
     if takes_bag(args):
-        if args.runtime != "torch":
-            raise InputError("--runtime applies to image pairs and videos; ROS bags run with --runtime torch")
-        if anytime_options(args):
-            raise InputError("--until and --time-budget apply to image pairs and videos, not to ROS bags")
         return run_bag(args, ctx)
     if args.video:
         if args.left or args.right:
@@ -40,33 +44,24 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     if not (args.left and args.right):
         raise InputError("predict needs --left and --right (images, folders or globs), or --video")
     if args.side_by_side or args.warm_start or args.disp_range or args.save_frames or args.fps:
-        raise InputError("--side-by-side, --warm-start, --disp-range, --save-frames and --fps apply to --video only")
-    from monsterpp.camera.outputs import ExtraOptions, PredictExtras
-    from monsterpp.data.inputs import pair_inputs
-    from monsterpp.pairs import check_no_overwrite, output_suffixes, pair_complete, predict_pair_files
+        raise InputError("--side-by-side, --warm-start, --disp-range, --save-frames and --fps apply to --video "
+                         "(--warm-start, --save-frames and --fps also to --camera)")
+    from monsterpp.jobs import PairsJob
 
-    from .common import progress_bar
-    from .shards import Job
-
-    # Confidence, depth, point clouds, rectification: None unless one of their options is given.
-    extras = PredictExtras.from_options(ExtraOptions(**{f.name: getattr(args, f.name) for f in fields(ExtraOptions)}))
-    job = Job(args)  # torchrun: this rank's block of the pairs; --skip-existing: less the complete ones
-    device = job.device(runtime_device(args))
-    pairs = pair_inputs(args.left, args.right)
-    check_no_overwrite(pairs, args.out, output_suffixes(extras))
-    pairs = job.select(pairs, lambda pair: pair_complete(args.out, pair[0]))
+    # torchrun: this rank's block of the pairs; --skip-existing: less the complete ones
+    job = PairsJob(args.left, args.right, args.out, options=extra_options(args), color=not args.no_color,
+                   save_npy=args.save_npy, job=job_options(args))
+    device = job.job.device(runtime_device(args))
     runtime = runtime_from_args(args)
     model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
     anytime = anytime_options(args, model)
-    if extras is not None:
-        extras.bind(model, args.max_disp)
-    n = predict_pair_files(model, pairs, args.out, extras=extras, color=not args.no_color, save_npy=args.save_npy,
-                           progress=progress_bar("pair", disable=True if len(pairs) == 1 else None),
-                           iters=args.iters, max_disp=args.max_disp, device=device, precision=args.precision,
-                           max_memory=args.max_memory, strip_rows=args.strip_rows, runtime=runtime,
-                           on_error=job.failed if args.skip_existing else None, **anytime)
-    job.summary.done += n
-    return job.finish("pair", f"monsterpp: wrote {n} disparity map{'s' if n != 1 else ''} to {args.out}")
+    with progress_counter("pair", len(job.todo)) as tick:
+        result = job.run(model, progress=tick, runtime=runtime, device=device, precision=args.precision,
+                         iters=args.iters, max_disp=args.max_disp, max_memory=args.max_memory,
+                         strip_rows=args.strip_rows, **anytime)
+    n = result.report.done
+    return finish(job.job, "pair", f"monsterpp: wrote {n} disparity map{'s' if n != 1 else ''} to {args.out}",
+                  result.summary)
 
 
 def _add_extra_outputs(p: argparse.ArgumentParser) -> None:
@@ -117,8 +112,10 @@ def _add_video(p: argparse.ArgumentParser) -> None:
                    help="start each frame from the previous frame's disparity (faster convergence, less flicker)")
     v.add_argument("--disp-range", nargs=2, type=finite_float, metavar=("MIN", "MAX"),
                    help="colour scale in pixels, the same for every frame (default: from the first frame)")
-    v.add_argument("--save-frames", action="store_true", help="also write every frame's disparity as PFM")
-    v.add_argument("--fps", type=positive_float, help="output frame rate (default: the input's; 10 for images)")
+    v.add_argument("--save-frames", action="store_true",
+                   help="also write every frame's disparity as PFM (--camera: every frame's files, named by stamp)")
+    v.add_argument("--fps", type=positive_float,
+                   help="output frame rate (default: the input's; 10 for images and --camera)")
 
 
 def add_parser(subparsers: Any) -> None:
@@ -157,4 +154,5 @@ def add_parser(subparsers: Any) -> None:
     _add_video(p)
     _add_extra_outputs(p)
     add_bag_arguments(p)
+    add_camera_arguments(p)
     p.set_defaults(func=run)

@@ -17,7 +17,7 @@ up before any inference, and nothing is decoded twice.
   left ``P``, baseline from the right camera's ``P`` (``Tx = -fx B``), ``doffs = cx_right - cx_left``.
   Images of unrectified cameras (non-zero ``D`` or ``R`` not the identity) get the raw cameras instead
   (``K1 D1 K2 D2 R T`` of :class:`~monsterpp.data.calib.StereoCalibration`, ``R = R2^T R1``,
-  ``T = -R2^T (B, 0, 0)``), which the rectification of :mod:`monsterpp.camera.rectify` takes.
+  ``T = -R2^T (B, 0, 0)``), which the rectification of :mod:`monsterpp.rig.rectify` takes.
 
 Errors are :class:`~monsterpp.data.formats.FormatError` (one line naming the bag, the topic and the frame);
 a missing topic lists the bag's topics. Writing bags is :mod:`monsterpp.data.bag_writer`.

@@ -15,8 +15,9 @@ __all__ = ["ModelPredictor", "SGBMPredictor"]
 
 
 class ModelPredictor(Method):
-    """A MonSter++ / RT-MonSter++ checkpoint as a stereo predictor (:func:`monsterpp.load_model`, then
-    :func:`monsterpp.inference.predict`: padding to a multiple of 32, centred and replicated).
+    """A MonSter++ / RT-MonSter++ checkpoint as a stereo predictor (:func:`monsterpp.load_model`, then each pair
+    through the stream's frame processor, :func:`monsterpp.stream.process.process_pair`: padding to a multiple
+    of 32, centred and replicated).
 
     ``weights``: a file or a registered name (downloaded on first use). ``loader``: the function that
     loads it (default :func:`monsterpp.load_model`; tests pass a fake). ``precision``, ``runtime``: as in
@@ -41,10 +42,10 @@ class ModelPredictor(Method):
                    runtime=options.get("runtime") or "torch")
 
     def __call__(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        from monsterpp.inference import predict
+        from monsterpp.stream.process import process_pair
 
-        return predict(self.model, left, right, iters=self.iters, max_disp=self.max_disp, device=self.device,
-                       precision=self.precision, runtime=self.runtime)
+        return process_pair(self.model, left, right, iters=self.iters, max_disp=self.max_disp, device=self.device,
+                            precision=self.precision, runtime=self.runtime).disparity
 
 
 class SGBMPredictor(Method):

@@ -1,0 +1,111 @@
+"""Where a stream's frames come from. Each source is an iterable of
+:class:`~monsterpp.stream.frames.StereoFrame` and states its delivery policy (``live``):
+
+* recorded sources (image pairs, folders and globs, videos and image sequences, bags, arrays): every frame, in
+  input order (``live = False``);
+* live sources (:mod:`monsterpp.stream.live`): the latest frame wins, drops are counted (``live = True``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Iterable, Iterator, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from monsterpp.stream.frames import StereoFrame
+
+__all__ = ["Source", "PairFiles", "VideoFrames", "BagFrames", "ArrayFrames"]
+
+
+class Source:
+    """A recorded source: ``len(source)`` frames, every one delivered in order. ``geometry``: the calibration
+    the source carries (:class:`~monsterpp.stream.options.SourceGeometry`), or ``None``."""
+
+    live = False
+    frames: List[Any] = []
+    geometry: Any = None
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __iter__(self) -> Iterator[StereoFrame]:
+        raise NotImplementedError
+
+
+class PairFiles(Source):
+    """Image pairs on disk, ``[(name, left path, right path)]``
+    (:func:`monsterpp.data.inputs.pair_inputs`); the views are read when the frame is processed."""
+
+    def __init__(self, pairs: Sequence[Tuple[str, str, str]]) -> None:
+        self.frames = list(pairs)
+
+    def __iter__(self) -> Iterator[StereoFrame]:
+        from monsterpp.data.formats import read_image
+
+        for k, (name, left, right) in enumerate(self.frames):
+            yield StereoFrame(k, name, where=f"{left} and {right}", mentions=(left, right), label=name,
+                              item=(name, left, right),
+                              loader=lambda lp=left, rp=right: (read_image(lp), read_image(rp)))
+
+
+class VideoFrames(Source):
+    """The frame pairs of a stereo recording (:class:`monsterpp.data.video.StereoSource`: two videos, one
+    side-by-side video, two image sequences); frame ``i`` is named ``000000``, ... and reported as ``frame i``."""
+
+    def __init__(self, source: Any) -> None:
+        self.source = source
+        self.fps = getattr(source, "fps", None)
+        self.name = getattr(source, "name", "video")
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def __iter__(self) -> Iterator[StereoFrame]:
+        for i, (left, right) in enumerate(self.source):
+            yield StereoFrame(i, f"{i:06d}", left, right, where=f"frame {i}", label=f"frame {i}")
+
+
+class BagFrames(Source):
+    """The matched pairs ``pairs`` of a :class:`monsterpp.data.bags.StereoBag`, decoded in one pass; a frame
+    is named by its stamp (ns) and reported by its topic, number and stamp. A message that does not decode
+    becomes a frame with its ``error``."""
+
+    def __init__(self, bag: Any, pairs: Sequence[Any]) -> None:
+        from monsterpp.stream.options import SourceGeometry
+
+        self.bag, self.frames = bag, list(pairs)
+        self.geometry = SourceGeometry(
+            bag.calibration, bag.calibration_error, "the bag's",
+            " + ".join(t for t in bag.info_topics if t) or "its camera_info topics",
+            f"{bag.path} has no camera_info beside {bag.left_topic} and {bag.right_topic}; give `left_info_topic` "
+            "and `right_info_topic`, or `calib` FILE, or `focal` and `baseline`")
+
+    @staticmethod
+    def frame(pair: Any, left: Optional[np.ndarray] = None, right: Optional[np.ndarray] = None,
+              error: Optional[BaseException] = None) -> StereoFrame:
+        where = pair.left.where()
+        return StereoFrame(pair.index, pair.name, left, right, stamp=pair.stamp, frame_id=pair.frame_id, where=where,
+                           mentions=(where, pair.right.where()), label=where, error=error, item=pair)
+
+    def __iter__(self) -> Iterator[StereoFrame]:
+        failed: List[StereoFrame] = []
+        for pair, left, right in self.bag.frames(self.frames, on_error=lambda p, e: failed.append(self.frame(p, error=e))):
+            yield from failed
+            failed.clear()
+            yield self.frame(pair, left, right)
+        yield from failed
+
+
+class ArrayFrames(Source):
+    """Pairs already in memory (``[(left, right)]`` uint8 RGB arrays, or ``[(name, left, right)]``): a Python
+    caller's frames, the app's uploads. Errors name the pair (``pair NAME: ...``) when there are several."""
+
+    def __init__(self, pairs: Iterable[Tuple[Any, ...]]) -> None:
+        self.frames = list(pairs)
+
+    def __iter__(self) -> Iterator[StereoFrame]:
+        several = len(self.frames) > 1
+        for k, item in enumerate(self.frames):
+            name, left, right = item if len(item) == 3 else (f"{k:06d}", *item)
+            yield StereoFrame(k, str(name), np.asarray(left), np.asarray(right),
+                              where=f"pair {name}" if several else "", label=str(name))

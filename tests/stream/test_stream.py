@@ -1,0 +1,140 @@
+"""monsterpp.Stream and run_stream: order, warm start, failures named and recorded, nothing half-written on an
+error or Ctrl-C, the reading and writing threads giving the same bytes as one thread."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+
+import numpy as np
+import pytest
+
+import monsterpp
+from _support.io import expected_fake_disparity, random_rgb
+from _support.snapshot import SnapshotFake
+from monsterpp.errors import InputError
+from monsterpp.stream import ArrayFrames, FileSink, PairFiles, StereoFrame, Stream
+from monsterpp.data.formats import read_image, read_pfm, write_image
+
+
+def _pairs(tmp_path, n=4, h=24, w=40):
+    out = []
+    for k in range(n):
+        left, right = random_rgb(h, w, seed=k), random_rgb(h, w, seed=100 + k)
+        lp, rp = tmp_path / "in" / f"l{k}.png", tmp_path / "in" / f"r{k}.png"
+        lp.parent.mkdir(exist_ok=True)
+        write_image(lp, left)
+        write_image(rp, right)
+        out.append((f"p{k}", str(lp), str(rp)))
+    return out
+
+
+def _digest(folder):
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+def test_results_come_in_order_with_the_warm_start_of_the_previous_frame():
+    frames = [(random_rgb(24, 40, seed=k), random_rgb(24, 40, seed=9)) for k in range(3)]
+    stream = Stream(ArrayFrames(frames), SnapshotFake(), warm_start=True)
+    results = list(stream)
+    assert [r.frame.index for r in results] == [0, 1, 2] and stream.report.done == 0  # iterating writes nothing
+    want = expected_fake_disparity(frames[0][0])
+    np.testing.assert_allclose(results[0].disparity, want, rtol=1e-6)
+    for k in (1, 2):  # the fake adds a quarter of the previous frame's disparity
+        np.testing.assert_allclose(results[k].disparity, expected_fake_disparity(frames[k][0])
+                                   + 0.25 * results[k - 1].disparity, rtol=1e-5)
+    cold = list(Stream(ArrayFrames(frames), SnapshotFake()))
+    np.testing.assert_allclose(cold[2].disparity, expected_fake_disparity(frames[2][0]), rtol=1e-6)
+
+
+def test_a_gap_in_the_indices_restarts_cold():
+    a, b = random_rgb(24, 40, seed=1), random_rgb(24, 40, seed=2)
+    frames = [StereoFrame(0, "a", a, b), StereoFrame(2, "c", a, b)]
+    r = list(Stream(frames, SnapshotFake(), warm_start=True))
+    np.testing.assert_allclose(r[1].disparity, r[0].disparity)
+
+
+class _FailingSink:
+    """Writes through a FileSink, raising on one frame name (a full disk, say)."""
+
+    suffixes = ()
+
+    def __init__(self, inner, fail):
+        self.inner, self.fail = inner, fail
+
+    def write(self, result):
+        if result.frame.name == self.fail:
+            raise OSError(28, "No space left on device")
+        self.inner.write(result)
+
+    def close(self):
+        pass
+
+    abort = close
+
+
+def test_a_failing_frame_stops_the_run_naming_it_and_keeps_what_is_complete(tmp_path):
+    pairs = _pairs(tmp_path)
+    out = tmp_path / "out"
+    with pytest.raises(InputError) as e:
+        Stream(PairFiles(pairs), SnapshotFake(), [_FailingSink(FileSink(out), "p1")]).run()
+    assert f"{pairs[1][1]} and {pairs[1][2]}: [Errno 28] No space left on device" in str(e.value)
+    assert sorted(os.listdir(out)) == ["p0.pfm", "p0.png", "p0_color.png"]
+    report = Stream(PairFiles(pairs), SnapshotFake(), [_FailingSink(FileSink(out), "p1")], keep_going=True).run()
+    assert report.done == 3 and [n for n, _ in report.failed] == ["p1"]
+    assert {f for f in os.listdir(out) if f.endswith(".pfm")} == {"p0.pfm", "p2.pfm", "p3.pfm"}
+
+
+def test_an_unreadable_image_is_a_failure_of_its_pair(tmp_path):
+    pairs = _pairs(tmp_path, n=3)
+    with open(pairs[1][2], "wb") as f:
+        f.write(b"not a png")
+    report = Stream(PairFiles(pairs), SnapshotFake(), [FileSink(tmp_path / "out")], keep_going=True).run()
+    assert report.done == 2 and report.failed[0][0] == "p1" and pairs[1][2] in report.failed[0][1]
+
+
+class _Interrupt:
+    """A processor that raises KeyboardInterrupt on one frame (Ctrl-C arriving during its forward pass)."""
+
+    def __init__(self, inner, at):
+        self.inner, self.at = inner, at
+
+    def __call__(self, frame, init):
+        if frame.name == self.at:
+            raise KeyboardInterrupt
+        return self.inner(frame, init)
+
+
+@pytest.mark.parametrize("overlap", [False, True])
+def test_ctrl_c_writes_the_finished_frames_and_nothing_of_the_rest(tmp_path, overlap):
+    from monsterpp.stream.run import run_stream
+
+    pairs = _pairs(tmp_path, n=5)
+    out = tmp_path / "out"
+    stream = Stream(PairFiles(pairs), SnapshotFake(), [FileSink(out, color=False)])
+    with pytest.raises(KeyboardInterrupt):
+        run_stream(stream.source, _Interrupt(stream.processor, "p3"), stream.sinks, overlap=overlap)
+    assert sorted(os.listdir(out)) == ["p0.pfm", "p0.png", "p1.pfm", "p1.png", "p2.pfm", "p2.png"]
+    for k in range(3):
+        np.testing.assert_array_equal(read_pfm(out / f"p{k}.pfm"), expected_fake_disparity(read_image(pairs[k][1])))
+
+
+def test_overlap_writes_the_same_bytes_in_the_same_order(tmp_path):
+    pairs = _pairs(tmp_path, n=5)
+    options = monsterpp.stream.ExtraOptions(confidence=True, focal=40.0, baseline=0.1)
+    serial = Stream(PairFiles(pairs), SnapshotFake(), [FileSink(tmp_path / "a", options,
+                                                                monsterpp.stream.resolve_geometry(options))],
+                    options=options).run()
+    threaded = Stream(PairFiles(pairs), SnapshotFake(), [FileSink(tmp_path / "b", options,
+                                                                  monsterpp.stream.resolve_geometry(options))],
+                      options=options, overlap=True).run()
+    assert serial.done == threaded.done == 5
+    assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
+    assert threaded.reading > 0 and threaded.writing > 0 and threaded.network > 0
+
+
+def test_a_bound_predictor_takes_no_second_set_of_options():
+    predictor = monsterpp.Predictor(SnapshotFake())
+    with pytest.raises(InputError, match="runtime, max_disp: a bound Predictor already has them"):
+        Stream(ArrayFrames([]), predictor, runtime="openvino", max_disp=64)
+    assert Stream(ArrayFrames([]), predictor).predictor is predictor
