@@ -78,7 +78,6 @@ def run_bag(args: argparse.Namespace, ctx: Context) -> int:
     """``predict`` with ``--bag``: a :class:`monsterpp.jobs.BagJob`; returns the exit status."""
     from monsterpp.jobs import BagJob
 
-
     if args.left or args.right or args.video:
         raise InputError("give one input: --bag, --left/--right, or --video")
     if not (args.left_topic and args.right_topic):
