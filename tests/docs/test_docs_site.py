@@ -108,3 +108,6 @@ def test_readme_extras_table_has_every_extra():
     rows = re.findall(r"^\| `([^`]+)` \|", _readme_section("Install"), re.M)
     missing = [extra for extra in extras if extra not in rows]
     assert not missing, f"README.md's extras table (under Install) lacks {missing}"
+    site = re.findall(r"^\| `([^`]+)` \|", (ROOT / "docs" / "index.md").read_text(encoding="utf-8"), re.M)
+    missing = [extra for extra in extras if extra not in site]
+    assert not missing, f"docs/index.md's extras table lacks {missing}"
