@@ -25,7 +25,6 @@ import shutil
 import tempfile
 import time
 
-import numpy as np
 
 from _args import size_arg
 
@@ -41,22 +40,17 @@ def _scenes(n: int, h: int, w: int):
 
 def _inputs(root: str, n: int, h: int, w: int):
     from monsterpp.data.formats import write_image
-    from monsterpp.testing.bags import camera_info_message, image_message, write_test_bag
+    from monsterpp.testing.bags import stereo_sequence_bag
 
     os.makedirs(os.path.join(root, "left"))
     os.makedirs(os.path.join(root, "right"))
-    records = []
-    for k, (left, right) in enumerate(_scenes(n, h, w)):
+    frames = list(_scenes(n, h, w))
+    for k, (left, right) in enumerate(frames):
         write_image(os.path.join(root, "left", f"{k:04d}.png"), left)
         write_image(os.path.join(root, "right", f"{k:04d}.png"), right)
-        stamp = 1_700_000_000_000_000_000 + k * 100_000_000
-        for side, img in (("left", left), ("right", right)):
-            t, msg = image_message("ros2", stamp, f"cam_{side}", img)
-            records.append((f"/cam/{side}/image_raw", t, stamp, msg))
-            t, msg = camera_info_message("ros2", stamp, f"cam_{side}", w, h, fx=500.0, cx=w / 2, cy=h / 2,
-                                         tx=-50.0 if side == "right" else 0.0)
-            records.append((f"/cam/{side}/camera_info", t, stamp, msg))
-    return write_test_bag(os.path.join(root, "drive"), "ros2", records)
+    bag, _ = stereo_sequence_bag(os.path.join(root, "drive"), "ros2", frames=frames, fx=500.0, baseline=0.1,
+                                 cx=w / 2, cy=h / 2, doffs=0.0)
+    return bag
 
 
 def _source(kind: str, root: str, bag_path: str):

@@ -82,14 +82,19 @@ def spool_folder(out_bag: str) -> str:
 
 
 def spool_path(out_bag: str, pair: BagPair) -> str:
-    return os.path.join(spool_folder(out_bag), f"{pair.index:08d}.spool")
+    """The spool file of ``pair`` (:meth:`~monsterpp.stream.BagSink.spool_file_of`)."""
+    from monsterpp.stream.sinks import BagSink
+
+    return BagSink.spool_file_of(out_bag, pair.index)
 
 
 def pair_complete(pair: BagPair, outputs: BagOutputOptions) -> bool:
     """Whether ``pair``'s outputs are complete (its spool file, or ``STAMP.pfm``, which is written last)."""
+    from monsterpp.pairs import pair_complete as files_complete
+
     if outputs.out_bag:
         return os.path.isfile(spool_path(outputs.out_bag, pair))
-    return os.path.isfile(os.path.join(outputs.out, pair.name + ".pfm"))
+    return files_complete(outputs.out, pair.name)
 
 
 def bag_sink(bag: StereoBag, geometry: Geometry, extras: ExtraOptions, outputs: BagOutputOptions,

@@ -114,8 +114,9 @@ def run_demo(model: Any, files: Dict[str, Optional[str]], out: PathLike, *, weig
 
     ``weights`` labels the prediction (its file name) and is recorded in ``metrics.json``; ``runtime``: what
     runs the network (:func:`monsterpp.stream.process.process_pair`)."""
-    from monsterpp.data.formats import atomic_write, write_image, write_kitti_disparity, write_pfm
+    from monsterpp.data.formats import atomic_write, write_image
     from monsterpp.stream.process import process_pair
+    from monsterpp.stream.writers import write_disparity
     from monsterpp.viz import labelled_grid
 
     left, right, gt = pair if pair is not None else load_demo_pair(files)
@@ -123,8 +124,7 @@ def run_demo(model: Any, files: Dict[str, Optional[str]], out: PathLike, *, weig
                         runtime=runtime).disparity
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_pfm(out / "disparity.pfm", disp)
-    write_kitti_disparity(out / "disparity.png", disp)
+    write_disparity(str(out / "disparity"), disp, color=False)  # disparity.pfm and .png; the colours follow
     short = os.path.basename(weights) or weights  # labels have room for a file name, not a path
     panels, color, metrics = _panels(left, disp, gt, short)
     write_image(out / "disparity_color.png", color)

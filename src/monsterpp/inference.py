@@ -27,7 +27,7 @@ import torch
 from monsterpp.errors import InputError
 from monsterpp.pipeline import (ImageInput, InputPadder, PreparedPair, finish_outputs, prepare_pair,
                                 run_network)
-from monsterpp.predictor import Predictor
+from monsterpp.predictor import Predictor, split_iters
 from monsterpp.results import StereoResult
 
 __all__ = ["InputPadder", "predict", "PreparedPair", "prepare_pair", "TorchRunner", "run_network", "finish_outputs",
@@ -143,13 +143,13 @@ def predict(
         except (RuntimeError, TypeError) as e:
             raise InputError(f"invalid device {device!r}: {e}") from None
     # The accuracy models take the count per call (one predictor, one set of graphs for every count).
-    per_call = getattr(model, "iterations_at_run_time", False)
-    predictor = shared_predictor(model, runtime, device, precision, None if per_call else iters, max_disp)
+    bound, per_call = split_iters(model, iters)
+    predictor = shared_predictor(model, runtime, device, precision, bound, max_disp)
     if device is not None:
         model.to(device)
     result = predictor(left, right, confidence=confidence, mono=mono, init_disp=init_disp, lr_check=lr_check,
                        max_memory=max_memory, strip_rows=strip_rows, strip_overlap=strip_overlap,
-                       iters=iters if per_call else None, until=until, time_budget=time_budget)
+                       iters=per_call, until=until, time_budget=time_budget)
     return result if confidence or lr_check or mono else result.disparity
 
 

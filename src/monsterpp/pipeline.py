@@ -23,7 +23,7 @@ from monsterpp.errors import InputError
 from monsterpp.precision import channels_last_, warn_if_emulated
 from monsterpp.results import StereoResult
 
-__all__ = ["InputPadder", "PreparedPair", "prepare_pair", "run_network", "finish_outputs", "ImageInput"]
+__all__ = ["InputPadder", "PreparedPair", "prepare_pair", "run_network", "finish_outputs", "ImageInput", "views_differ"]
 
 ImageInput = Union[np.ndarray, torch.Tensor, str, "os.PathLike[str]"]
 
@@ -131,10 +131,7 @@ def prepare_pair(model: torch.nn.Module, left: ImageInput, right: ImageInput, *,
     lt, batched = _to_batch(left, "left")
     rt, _ = _to_batch(right, "right")
     if lt.shape != rt.shape:
-        raise InputError(
-            f"left and right images differ in size: left is {_describe(lt)}, right is {_describe(rt)}; "
-            "a rectified stereo pair has two views of the same size"
-        )
+        raise views_differ(_describe(lt), _describe(rt))
     if device is not None:
         try:
             device = torch.device(device)
@@ -218,6 +215,12 @@ def _init_batch(init_disp: Union[np.ndarray, torch.Tensor], batch: int, padder: 
     if not bool(torch.isfinite(t).all()):
         raise InputError("init_disp holds NaN or infinite values; a warm start needs a finite disparity everywhere")
     return t.expand(batch, 1, *size).contiguous()
+
+
+def views_differ(left: str, right: str) -> InputError:
+    """The error of two views of different sizes (``left``, ``right``: their sizes as ``HxW (HxW)``)."""
+    return InputError(f"left and right images differ in size: left is {left}, right is {right}; a rectified "
+                      "stereo pair has two views of the same size")
 
 
 def _describe(t: torch.Tensor) -> str:

@@ -47,7 +47,7 @@ from monsterpp.pipeline import ImageInput, _eval_mode, _model_device, finish_out
 from monsterpp.precision import autocast
 from monsterpp.results import StereoResult, check_mono_model
 
-__all__ = ["Predictor", "PassStats"]
+__all__ = ["Predictor", "PassStats", "split_iters"]
 
 #: Relative cost of a step kind before this predictor has timed one (a mutual step runs two GRUs).
 _PRIOR_COST = {"stereo": 1.0, "align": 2.0, "mutual": 2.0, "finish": 1.0}
@@ -345,6 +345,13 @@ class Predictor:
 
         flipped, _, _, _ = self._pass(right.flip(-1), left.flip(-1), None, False, plan)
         return left_right_consistency(disp, flipped.flip(-1))
+
+
+def split_iters(model: Any, iters: Optional[int]) -> Tuple[Optional[int], Optional[int]]:
+    """``(at construction, per call)`` of a run's iteration count: the models that declare
+    ``iterations_at_run_time`` take it per call (one predictor and one set of graphs serve every count), a
+    fixed schedule (RT-MonSter++, plug-ins) takes it when the predictor is built."""
+    return (None, iters) if getattr(model, "iterations_at_run_time", False) else (iters, None)
 
 
 def _mono_maps(model: torch.nn.Module, left: torch.Tensor, disp: torch.Tensor, prior: Optional[torch.Tensor]

@@ -168,21 +168,13 @@ def test_predict_bag_on_openvino_equals_torch(vits, tmp_path, monkeypatch, capsy
     pytest.importorskip("rosbags")
     from monsterpp import cli
     from monsterpp.data.formats import read_pfm
-    from monsterpp.testing.bags import camera_info_message, image_message, write_test_bag
+    from monsterpp.testing.bags import stereo_sequence_bag
 
     monkeypatch.setenv("MONSTERPP_CACHE", str(vits.root))  # its runtimes/ folder holds the module's export
     h, w = vits.left.shape[:2]
     frames = [(vits.left, vits.right), (np.roll(vits.left, 2, axis=1), np.roll(vits.right, 2, axis=1))]
-    records = []
-    for k, (left, right) in enumerate(frames):
-        stamp = 1_700_000_000_000_000_000 + k * 100_000_000
-        for side, img in (("left", left), ("right", right)):
-            t, msg = image_message("ros2", stamp, f"cam_{side}", img)
-            records.append((f"/cam/{side}/image_raw", t, stamp, msg))
-            t, msg = camera_info_message("ros2", stamp, f"cam_{side}", w, h, fx=100.0, cx=w / 2, cy=h / 2,
-                                         tx=-20.0 if side == "right" else 0.0)
-            records.append((f"/cam/{side}/camera_info", t, stamp, msg))
-    bag = write_test_bag(str(tmp_path / "drive"), "ros2", records)
+    bag, _ = stereo_sequence_bag(str(tmp_path / "drive"), "ros2", frames=frames, fx=100.0, baseline=0.2, cx=w / 2,
+                                 cy=h / 2, doffs=0.0)
     outs = {}
     for runtime in ("torch", "openvino"):
         out = tmp_path / runtime

@@ -140,8 +140,9 @@ def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, 
     out_dir = out_dir or tempfile.mkdtemp(prefix="monsterpp_app_")
     os.makedirs(out_dir, exist_ok=True)
     path = lambda name: os.path.join(out_dir, name)  # noqa: E731
-    color = colorize_disparity(disp)
-    write_disparity(path("disparity"), disp)  # disparity.pfm, .png and _color.png (the same colours)
+    color = colorize_disparity(disp)  # shown on the page and written as disparity_color.png
+    write_disparity(path("disparity"), disp, color=False)  # disparity.pfm and .png
+    write_image(path("disparity_color.png"), color)
     files = [path("disparity.pfm"), path("disparity.png"), path("disparity_color.png")]
 
     mono_img = None

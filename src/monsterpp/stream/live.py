@@ -127,10 +127,6 @@ class _Grabber:
                 self.cond.wait(left)
             return self.recent[-1]
 
-    def nearest(self, stamp: int) -> Optional[_Shot]:
-        with self.cond:
-            return min(self.recent, key=lambda s: abs(s.stamp - stamp), default=None)
-
     def stop(self) -> None:
         self._stop.set()
         self.thread.join(timeout=5.0)
@@ -214,14 +210,16 @@ class CameraFrames:
         right = self._grabbers[1]
         tol_ns = int(round(self.tolerance * 1e9))
         deadline = time.perf_counter() + self.tolerance
-        while True:
-            shot = right.nearest(left.stamp)
-            if shot is not None and abs(shot.stamp - left.stamp) <= tol_ns:
-                return left.image[:, :, ::-1].copy(), shot.image[:, :, ::-1].copy(), shot.seq
-            newest = right.recent[-1].stamp if right.recent else -1
-            if newest > left.stamp or time.perf_counter() >= deadline or right.ended:
-                return None
-            time.sleep(0.001)
+        with right.cond:
+            while True:
+                shot = min(right.recent, key=lambda s: abs(s.stamp - left.stamp), default=None)
+                if shot is not None and abs(shot.stamp - left.stamp) <= tol_ns:
+                    return left.image[:, :, ::-1].copy(), shot.image[:, :, ::-1].copy(), shot.seq
+                wait = deadline - time.perf_counter()
+                newer = bool(right.recent) and right.recent[-1].stamp > left.stamp  # no closer one will come
+                if newer or wait <= 0 or right.ended:
+                    return None
+                right.cond.wait(wait)
 
     def _frame(self, index: int, left: np.ndarray, right: np.ndarray, stamp: int) -> StereoFrame:
         where = f"{self.name} frame {index}"

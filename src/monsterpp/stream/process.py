@@ -71,10 +71,10 @@ class FrameProcessor:
         left, right = frame.left, frame.right
         if left is None or right is None:
             raise InputError("the frame has no images")
-        if left.shape != right.shape:
-            raise InputError(f"left and right images differ in size: left is {left.shape[0]}x{left.shape[1]} (HxW), "
-                             f"right is {right.shape[0]}x{right.shape[1]} (HxW); a rectified stereo pair has two "
-                             "views of the same size")
+        if left.shape != right.shape:  # before rectifying or checking them, as the predictor would
+            from monsterpp.pipeline import views_differ
+
+            raise views_differ(*(f"{v.shape[0]}x{v.shape[1]} (HxW)" for v in (left, right)))
         rect = None
         if self.geometry.raw is not None:
             rect = self.rectifier(left.shape[1], left.shape[0])
@@ -108,10 +108,11 @@ def process_pair(model: Any, left: np.ndarray, right: np.ndarray, *, runtime: An
     """One pair in memory through the frame processor, for one-shot callers (the demo, the app): on a graph
     runtime the predictor stays open between calls (:func:`monsterpp.inference.shared_predictor`)."""
     from monsterpp.inference import shared_predictor
+    from monsterpp.predictor import split_iters
     from monsterpp.stream.run import iter_results
     from monsterpp.stream.sources import ArrayFrames
 
-    per_call = getattr(model, "iterations_at_run_time", False)
-    predictor = shared_predictor(model, runtime, device, precision, None if per_call else iters, max_disp)
-    process = FrameProcessor(predictor, geometry, options, confidence=confidence, iters=iters if per_call else None)
+    bound, per_call = split_iters(model, iters)
+    predictor = shared_predictor(model, runtime, device, precision, bound, max_disp)
+    process = FrameProcessor(predictor, geometry, options, confidence=confidence, iters=per_call)
     return next(iter_results(ArrayFrames([(left, right)]), process))

@@ -64,6 +64,16 @@ class _Failures:
         self.report.fail(frame, message)
 
 
+def _load(frame: StereoFrame) -> StereoFrame:
+    """Read ``frame``'s views; a frame that cannot be read keeps the reason as its ``error``."""
+    if frame.error is None:
+        try:
+            frame.load()
+        except FRAME_ERRORS as e:
+            frame.error = e
+    return frame
+
+
 def _read_ahead(source: Iterable[StereoFrame], size: int, stop: threading.Event) -> Iterator[StereoFrame]:
     """``source``'s frames, decoded by a thread up to ``size`` frames ahead, in order; the thread's exception
     is raised where its frame would have been."""
@@ -81,12 +91,7 @@ def _read_ahead(source: Iterable[StereoFrame], size: int, stop: threading.Event)
     def work() -> None:
         try:
             for frame in source:
-                if frame.error is None:
-                    try:
-                        frame.load()
-                    except FRAME_ERRORS as e:
-                        frame.error = e
-                if not put(frame):
+                if not put(_load(frame)):
                     return
             put(_END)
         except BaseException as e:  # handed to the consumer, which raises it in order
@@ -187,11 +192,7 @@ def iter_results(source: Iterable[StereoFrame], process: Callable[[StereoFrame, 
             frame = next(frames, None)
             if frame is None:
                 return
-            try:
-                if frame.error is None:
-                    frame.load()
-            except FRAME_ERRORS as e:
-                frame.error = e
+            _load(frame)  # at once (read ahead: already done in the reader thread)
             t1 = time.perf_counter()
             report.reading += t1 - t0
             if frame.error is not None:

@@ -1,10 +1,11 @@
 """Where a stream's results go: files per frame (:class:`FileSink`), a colour video (:class:`VideoSink`), the
 messages of an output bag (:class:`BagSink`).
 
-A sink has ``write(result)``, ``complete(frame)`` (whether an earlier run finished the frame: resume),
-``suffixes`` (the files a frame may write, ``NAME`` + suffix, for the check that no input is overwritten),
-``close()`` after the last frame and ``abort()`` when the run stops on an error or Ctrl-C. Every file is written
-atomically, so a file under its final name is complete, and a frame's marker file is written last.
+A sink has ``write(result)``, ``suffixes`` (the files a frame may write, ``NAME`` + suffix, for the check that
+no input is overwritten), ``close()`` after the last frame and ``abort()`` when the run stops on an error or
+Ctrl-C. Every file is written atomically, so a file under its final name is complete, and a frame's marker file
+is written last (``NAME.pfm``, a bag frame's spool file): what :func:`monsterpp.pairs.pair_complete` and
+:func:`monsterpp.bags.pair_complete` look for when a run resumes.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Optional, Tuple, Union
 import numpy as np
 
 from monsterpp.errors import InputError
-from monsterpp.stream.frames import FrameResult, StereoFrame
+from monsterpp.stream.frames import FrameResult
 from monsterpp.stream.options import MONO_SUFFIXES, ExtraOptions, Geometry
 from monsterpp.stream.writers import DISPARITY_SUFFIXES, write_confidence, write_depth, write_disparity, write_mono
 from monsterpp.types import PathLike
@@ -30,9 +31,6 @@ class Sink:
 
     def write(self, result: FrameResult) -> None:
         raise NotImplementedError
-
-    def complete(self, frame: StereoFrame) -> bool:
-        return False
 
     def close(self) -> None:
         pass
@@ -119,9 +117,6 @@ class FileSink(Sink):
         if o.save_mono:
             out += list(MONO_SUFFIXES)
         return tuple(out)
-
-    def complete(self, frame: StereoFrame) -> bool:
-        return os.path.isfile(os.path.join(self.out, frame.name + ".pfm"))
 
     def write(self, result: FrameResult) -> None:
         from monsterpp.data.formats import write_image
@@ -237,15 +232,14 @@ class BagSink(Sink):
         """Where the frames of ``out_bag`` are spooled until the bag is written."""
         return os.path.abspath(os.fspath(out_bag)).rstrip(os.sep) + ".parts"
 
+    @staticmethod
+    def spool_file_of(out_bag: PathLike, index: int) -> str:
+        """The spool file of frame ``index`` of ``out_bag`` (written last for the frame: its marker)."""
+        return os.path.join(BagSink.spool_folder_of(out_bag), f"{index:08d}.spool")
+
     @property
     def spool_folder(self) -> str:
         return self.spool_folder_of(self.out_bag)
-
-    def spool_path(self, index: int) -> str:
-        return os.path.join(self.spool_folder, f"{index:08d}.spool")
-
-    def complete(self, frame: StereoFrame) -> bool:
-        return os.path.isfile(self.spool_path(frame.index))
 
     def write(self, result: FrameResult) -> None:
         from monsterpp.data.bag_writer import DISPARITY, IMAGE, POINTS, write_spool
@@ -261,4 +255,4 @@ class BagSink(Sink):
             msgs.append((f"{p}/confidence", IMAGE, stamp, m.image32(stamp, frame_id, result.confidence)))
         if self.points:
             msgs.append((f"{p}/points", POINTS, stamp, m.points(stamp, frame_id, *result.points())))
-        write_spool(self.spool_path(frame.index), msgs)
+        write_spool(self.spool_file_of(self.out_bag, frame.index), msgs)

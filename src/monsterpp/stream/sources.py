@@ -54,8 +54,6 @@ class VideoFrames(Source):
 
     def __init__(self, source: Any) -> None:
         self.source = source
-        self.fps = getattr(source, "fps", None)
-        self.name = getattr(source, "name", "video")
 
     def __len__(self) -> int:
         return len(self.source)

@@ -48,19 +48,18 @@ class Stream:
                  max_memory: Optional[Union[int, str]] = None, until: Optional[float] = None,
                  time_budget: Optional[float] = None, warm_start: bool = False, keep_going: bool = False,
                  overlap: Union[bool, str] = "auto", queue: int = 2, **predictor_kw: Any) -> None:
-        from monsterpp.predictor import Predictor
+        from monsterpp.predictor import Predictor, split_iters
 
         self.source, self.sinks, self.options = source, list(sinks), options
         self.geometry = geometry if geometry is not None else resolve_geometry(options, getattr(source, "geometry",
                                                                                                 None))
-        model = predictor.model if isinstance(predictor, Predictor) else predictor
-        per_call = isinstance(predictor, Predictor) or getattr(model, "iterations_at_run_time", False)
-        if not per_call and iters is not None:
-            predictor_kw["iters"] = iters  # a fixed schedule (RT-MonSter++, plug-ins) takes its count once
+        # A bound predictor takes the count per call (and refuses it where its schedule is fixed).
+        bound, per_call = (None, iters) if isinstance(predictor, Predictor) else split_iters(predictor, iters)
+        if bound is not None:
+            predictor_kw["iters"] = bound
         self.predictor = bind_predictor(predictor, **predictor_kw)
         self.processor = FrameProcessor(self.predictor, self.geometry, options, confidence=confidence,
-                                        iters=iters if per_call else None, max_memory=max_memory, until=until,
-                                        time_budget=time_budget)
+                                        iters=per_call, max_memory=max_memory, until=until, time_budget=time_budget)
         if overlap == "auto":
             overlap = _network_off_the_cpu(self.predictor)
         self.warm_start, self.keep_going, self.overlap, self.queue = warm_start, keep_going, bool(overlap), queue

@@ -122,15 +122,19 @@ def stereo_sequence_bag(path: str, kind: str, *, n: int = 4, h: int = 32, w: int
                         compression: Optional[str] = None, fx: float = 50.0, baseline: float = 0.2,
                         cx: float = 23.5, cy: float = 15.5, doffs: float = 1.5, period_ns: int = 100_000_000,
                         right_delay_ns: int = 0, start_ns: int = 1_700_000_000_000_000_000, seed: int = 0,
-                        camera_info: bool = True, prefix: str = "/cam") -> Tuple[str, List[Tuple[int, np.ndarray,
-                                                                                                   np.ndarray]]]:
+                        camera_info: bool = True, prefix: str = "/cam",
+                        frames: Optional[Sequence[Tuple[np.ndarray, np.ndarray]]] = None
+                        ) -> Tuple[str, List[Tuple[int, np.ndarray, np.ndarray]]]:
     """A bag of ``n`` pairs on ``PREFIX/left/image_raw`` and ``PREFIX/right/image_raw`` (``/compressed``
     appended for jpeg/png) with ``camera_info`` of the rectified pair (focal ``fx``, ``baseline`` m, the
-    right principal point ``doffs`` px to the right). Returns the path and ``[(stamp, left, right)]``."""
+    right principal point ``doffs`` px to the right). ``frames``: the ``(left, right)`` views to write
+    (default: :func:`stereo_frames` of ``n``, ``h``, ``w``, ``seed``). Returns the path and
+    ``[(stamp, left, right)]``."""
     topic = "image_raw/compressed" if encoding in ("jpeg", "png") else "image_raw"
     records: List[Record] = []
     truth = []
-    for k, (left, right) in enumerate(stereo_frames(n, h, w, seed)):
+    for k, (left, right) in enumerate(stereo_frames(n, h, w, seed) if frames is None else frames):
+        h, w = left.shape[:2]
         stamp = start_ns + k * period_ns
         for side, img, delay in (("left", left, 0), ("right", right, right_delay_ns)):
             msgtype, msg = image_message(kind, stamp + delay, f"{prefix.strip('/')}_{side}_optical", img, encoding)
