@@ -91,7 +91,7 @@ def test_a_bag_job_writes_an_output_bag_and_then_is_complete(tmp_path):
     with AnyReader([out_bag]) as r:
         topics = sorted({c.topic for c in r.connections})
         stamps = sorted({t for _, t, _ in r.messages()})
-    assert topics == ["/monsterpp/confidence", "/monsterpp/depth", "/monsterpp/disparity", "/monsterpp/points"]
+    assert topics == ["/monsterpp/confidence", "/monsterpp/depth", "/monsterpp/disparity", "/monsterpp/points2"]
     assert stamps == [s for s, _, _ in truth] and not os.path.exists(str(out_bag) + ".parts")
     done = BagJob(bag, "/cam/left/image_raw", "/cam/right/image_raw", out_bag=out_bag, job=JobOptions(skip_existing=True))
     assert done.prepare().finished and done.run(SnapshotFake()).summary.total == 0

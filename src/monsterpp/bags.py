@@ -20,7 +20,7 @@ rectified left camera. Per pair:
   ``STAMP_depth.*``, ``STAMP.ply``, ``STAMP_rect_left/right.png``); ``STAMP.pfm`` is written last, so it
   marks a complete pair.
 * with ``out_bag``: ``PREFIX/disparity`` (``stereo_msgs/DisparityImage``), ``PREFIX/depth`` (32FC1 m, NaN
-  where none), and as asked ``PREFIX/confidence`` and ``PREFIX/points`` (``PointCloud2``), stamped with
+  where none), and as asked ``PREFIX/confidence`` and ``PREFIX/points2`` (``PointCloud2``), stamped with
   the left image's header (:class:`~monsterpp.stream.BagSink`); spooled per pair into ``OUT_BAG.parts/``
   and merged in stamp order into the bag by :func:`finish_out_bag` (temporary folder, then a rename).
 

@@ -91,7 +91,7 @@ def test_bag_in_bag_out_disparity_depth_points(capsys, fake, tmp_path, kind, nam
     assert "3 matched pairs (equal stamps)" in text and "unmatched: 0 left, 0 right; running 3" in text
     assert f"to {out}" in text
     msgs = read_bag(out)
-    assert sorted(msgs) == ["/monsterpp/confidence", "/monsterpp/depth", "/monsterpp/disparity", "/monsterpp/points"]
+    assert sorted(msgs) == ["/monsterpp/confidence", "/monsterpp/depth", "/monsterpp/disparity", "/monsterpp/points2"]
     assert os.path.isdir(out) == (kind != "ros1") and not os.path.exists(out + ".parts")
     if kind != "ros1":  # the input's storage
         assert any(f.endswith(".mcap" if kind == "ros2-mcap" else ".db3") for f in os.listdir(out))
@@ -114,7 +114,7 @@ def test_bag_in_bag_out_disparity_depth_points(capsys, fake, tmp_path, kind, nam
         np.testing.assert_allclose(depth[~far], hand[~far], rtol=1e-5)
         conf = f32(msgs["/monsterpp/confidence"][k][2])
         np.testing.assert_allclose(conf, left[:, :, 0] / 255.0, atol=1e-6)
-        pc = msgs["/monsterpp/points"][k][2]
+        pc = msgs["/monsterpp/points2"][k][2]
         assert [f.name for f in pc.fields] == ["x", "y", "z", "rgb"] and pc.point_step == 16 and pc.height == 1
         rec = np.frombuffer(np.asarray(pc.data, np.uint8).tobytes(),
                             [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])

@@ -51,7 +51,7 @@ def add_bag_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--out-prefix", default="/monsterpp", metavar="PREFIX",
                    help="topic prefix in --out-bag (default /monsterpp)")
     g.add_argument("--out-points", action="store_true",
-                   help="also write PREFIX/points (sensor_msgs/PointCloud2, xyz + rgb) into --out-bag")
+                   help="also write PREFIX/points2 (sensor_msgs/PointCloud2, xyz + rgb) into --out-bag")
     add_skip_existing_argument(p, "pairs")
 
 

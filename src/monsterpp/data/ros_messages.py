@@ -1,22 +1,44 @@
-"""ROS messages as arrays: camera images (``sensor_msgs/Image``, ``CompressedImage``) and the stereo
-geometry of two ``sensor_msgs/CameraInfo`` (the conventions are in :mod:`monsterpp.data.bags`).
+"""ROS messages and arrays, both ways: camera images (``sensor_msgs/Image``, ``CompressedImage``) and the
+stereo geometry of two ``sensor_msgs/CameraInfo`` in (the conventions are in :mod:`monsterpp.data.bags`); the
+output messages out (:class:`OutputMessages`).
 
-The functions take the deserialised messages ``rosbags`` gives (attributes, not dicts) and need no ROS
-install; errors are :class:`~monsterpp.data.formats.FormatError` naming the topic and frame.
+The readers take any message with the standard fields as attributes: what ``rosbags`` deserialises, or
+``rclpy``'s own classes. :class:`OutputMessages` builds through a given constructor, so a bag and a live
+node fill their messages in one way. Nothing here needs a ROS install; errors are
+:class:`~monsterpp.data.formats.FormatError` naming the topic and frame.
+
+The output messages:
+
+* ``stereo_msgs/DisparityImage``: a 32FC1 image of the disparity (px), ``f`` (px) and ``T`` (baseline, m),
+  ``min_disparity`` / ``max_disparity`` (the range searched), the whole image as ``valid_window``, and
+  ``delta_d`` (1/256 px: the resolution of the 16-bit KITTI files);
+* ``sensor_msgs/Image`` 32FC1: depth in metres with NaN where there is none (REP 118), or a confidence
+  in [0, 1];
+* ``sensor_msgs/PointCloud2``: the valid points, ``x y z`` float32 (m, the camera's optical frame) and
+  ``rgb`` (float32 holding ``0x00RRGGBB``, PCL's packing), unordered (height 1);
+* ``sensor_msgs/CameraInfo`` of a rectified view: ``K``, ``P = [K | 0]``, ``R`` the identity, no distortion
+  (what the depth image is in).
 """
 
 from __future__ import annotations
 
 import io
 from dataclasses import dataclass
-from typing import Any, Dict, Tuple
+from typing import Any, Callable, Dict, Optional, Tuple
 
 import numpy as np
 
 from monsterpp.data.calib import StereoCalibration
 from monsterpp.data.formats import FormatError
 
-__all__ = ["IMAGE_ENCODINGS", "CameraInfo", "decode_image", "calibration_from_camera_info", "default_info_topic"]
+__all__ = ["IMAGE_ENCODINGS", "CameraInfo", "decode_image", "calibration_from_camera_info", "default_info_topic",
+           "OutputMessages", "DISPARITY", "IMAGE", "POINTS", "CAMERA_INFO"]
+
+DISPARITY = "stereo_msgs/msg/DisparityImage"
+IMAGE = "sensor_msgs/msg/Image"
+POINTS = "sensor_msgs/msg/PointCloud2"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+_FLOAT32 = 7  # sensor_msgs/PointField.FLOAT32
 
 #: ``sensor_msgs/Image`` encodings read: channels and bytes per channel.
 IMAGE_ENCODINGS: Dict[str, Tuple[int, int]] = {"rgb8": (3, 1), "bgr8": (3, 1), "rgba8": (4, 1), "bgra8": (4, 1),
@@ -152,3 +174,77 @@ def calibration_from_camera_info(left: CameraInfo, right: CameraInfo) -> StereoC
     T = -r2.T @ np.array([baseline, 0.0, 0.0])
     return StereoCalibration(width=size[0], height=size[1], K1=left.K.copy(), D1=left.D.copy(), K2=right.K.copy(),
                              D2=right.D.copy(), R=R, T=T, kind="camera_info", source=src)
+
+
+# ------------------------------------------------------------------------------------------ output messages
+def _uint8_view(data: bytes) -> np.ndarray:
+    return np.frombuffer(data, dtype=np.uint8)
+
+
+class OutputMessages:
+    """The output messages (module docstring) built with ``make(typename, **fields)`` (``typename`` as
+    ``"sensor_msgs/msg/Image"``): ``rosbags``' types for a bag, ``rclpy``'s classes for a live node.
+    ``ros1``: ROS 1 field names (``Header.seq``, ``DisparityImage.T``); ``buffer``: how byte arrays are
+    given to ``make`` (default: a uint8 array over the bytes)."""
+
+    def __init__(self, make: Callable[..., Any], *, ros1: bool = False,
+                 buffer: Callable[[bytes], Any] = _uint8_view) -> None:
+        self.make, self.ros1, self.buffer = make, ros1, buffer
+
+    def header(self, stamp: int, frame_id: str) -> Any:
+        """A ``std_msgs/Header`` of ``stamp`` (ns) and ``frame_id``."""
+        time = self.make("builtin_interfaces/msg/Time", sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)
+        if self.ros1:
+            return self.make("std_msgs/msg/Header", seq=0, stamp=time, frame_id=frame_id)
+        return self.make("std_msgs/msg/Header", stamp=time, frame_id=frame_id)
+
+    def image32(self, header: Any, values: np.ndarray) -> Any:
+        """A 32FC1 ``sensor_msgs/Image`` of ``(H, W)`` ``values``."""
+        a = np.ascontiguousarray(np.asarray(values, dtype="<f4"))
+        if a.ndim != 2:
+            raise FormatError(f"a 32FC1 image takes (H, W) values, got shape {tuple(a.shape)}")
+        h, w = a.shape
+        return self.make(IMAGE, header=header, height=h, width=w, encoding="32FC1", is_bigendian=0, step=4 * w,
+                         data=self.buffer(a.tobytes()))
+
+    def disparity(self, header: Any, disp: np.ndarray, *, focal: float, baseline: float, min_disparity: float,
+                  max_disparity: float, delta_d: float = 1.0 / 256.0) -> Any:
+        """A ``stereo_msgs/DisparityImage`` of ``disp`` ``(H, W)`` px."""
+        h, w = np.asarray(disp).shape
+        roi = self.make("sensor_msgs/msg/RegionOfInterest", x_offset=0, y_offset=0, height=h, width=w,
+                        do_rectify=False)
+        fields = dict(header=header, image=self.image32(header, disp), f=float(focal), valid_window=roi,
+                      min_disparity=float(min_disparity), max_disparity=float(max_disparity), delta_d=float(delta_d))
+        fields["T" if self.ros1 else "t"] = float(baseline)
+        return self.make(DISPARITY, **fields)
+
+    def points(self, header: Any, xyz: np.ndarray, rgb: Optional[np.ndarray]) -> Any:
+        """A ``sensor_msgs/PointCloud2`` of ``xyz`` ``(N, 3)`` m and uint8 ``rgb`` ``(N, 3)``."""
+        pts = np.asarray(xyz, dtype="<f4").reshape(-1, 3)
+        n = pts.shape[0]
+        rec = np.zeros(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
+        rec["x"], rec["y"], rec["z"] = pts[:, 0], pts[:, 1], pts[:, 2]
+        if rgb is not None:
+            c = np.asarray(rgb, dtype=np.uint32).reshape(-1, 3)
+            rec["rgb"] = (c[:, 0] << 16) | (c[:, 1] << 8) | c[:, 2]
+        fields = [self.make("sensor_msgs/msg/PointField", name=nm, offset=4 * k, datatype=_FLOAT32, count=1)
+                  for k, nm in enumerate(("x", "y", "z", "rgb"))]
+        return self.make(POINTS, header=header, height=1, width=n, fields=fields, is_bigendian=False, point_step=16,
+                         row_step=16 * n, data=self.buffer(rec.tobytes()), is_dense=True)
+
+    def camera_info(self, header: Any, calib: StereoCalibration) -> Any:
+        """The ``sensor_msgs/CameraInfo`` of the rectified left view of ``calib`` (its size and ``K``)."""
+        if calib.K is None or calib.width is None or calib.height is None:
+            raise FormatError(f"{calib.source or 'calibration'}: a camera_info needs the rectified intrinsics "
+                              "and the image size")
+        k = np.asarray(calib.K, dtype=np.float64)
+        p = np.concatenate([k, np.zeros((3, 1))], axis=1)
+        roi = self.make("sensor_msgs/msg/RegionOfInterest", x_offset=0, y_offset=0, height=0, width=0,
+                        do_rectify=False)
+        names = ("D", "K", "R", "P") if self.ros1 else ("d", "k", "r", "p")
+        values = (np.zeros(5), k.reshape(-1), np.eye(3).reshape(-1), p.reshape(-1))
+        fields: Dict[str, Any] = dict(header=header, height=int(calib.height), width=int(calib.width),
+                                      distortion_model="plumb_bob", binning_x=0, binning_y=0, roi=roi)
+        for name, value in zip(names, values):
+            fields[name] = np.array(value, dtype=np.float64)
+        return self.make(CAMERA_INFO, **fields)

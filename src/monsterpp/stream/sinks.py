@@ -11,7 +11,7 @@ is written last (``NAME.pfm``, a bag frame's spool file): what :func:`monsterpp.
 from __future__ import annotations
 
 import os
-from typing import Optional, Tuple, Union
+from typing import Any, List, Optional, Tuple, Union
 
 import numpy as np
 
@@ -21,7 +21,8 @@ from monsterpp.stream.options import MONO_SUFFIXES, ExtraOptions, Geometry
 from monsterpp.stream.writers import DISPARITY_SUFFIXES, write_confidence, write_depth, write_disparity, write_mono
 from monsterpp.types import PathLike
 
-__all__ = ["Sink", "FileSink", "VideoSink", "BagSink", "ColorScale", "fixed_disparity_range", "check_range"]
+__all__ = ["Sink", "FileSink", "VideoSink", "BagSink", "ColorScale", "fixed_disparity_range", "check_range",
+           "result_messages", "OUTPUT_TOPICS"]
 
 
 class Sink:
@@ -210,12 +211,44 @@ class VideoSink(Sink):
             w.abort()
 
 
+#: The output topics of a frame, relative to a bag's prefix or a node's namespace (:func:`result_messages`).
+OUTPUT_TOPICS = ("disparity", "depth", "depth/camera_info", "confidence", "points2")
+
+
+def result_messages(result: FrameResult, out: Any, *, depth: bool = True, camera_info: bool = False,
+                    confidence: bool = False, points: bool = False, max_disp: Optional[float] = None
+                    ) -> List[Tuple[str, str, Any]]:
+    """The output messages of ``result`` built by ``out`` (a :class:`~monsterpp.data.ros_messages.OutputMessages`),
+    as ``[(topic, typename, message)]`` with topics of :data:`OUTPUT_TOPICS`, every header the frame's stamp and
+    frame id: ``disparity`` (maximum disparity ``max_disp``, else the map's largest), ``depth`` (32FC1 m, NaN
+    where none), and as asked ``depth/camera_info``, ``confidence`` and ``points2`` (xyz + rgb)."""
+    from monsterpp.data.ros_messages import CAMERA_INFO, DISPARITY, IMAGE, POINTS
+
+    frame, disp, calib = result.frame, result.disparity, result.calib
+    if calib is None or frame.stamp is None:
+        raise InputError(f"{frame.where or 'the frame'}: ROS messages need a stamp and the focal length and "
+                         "baseline (a camera_info, `calib`, or `focal` and `baseline`)")
+    header = out.header(frame.stamp, frame.frame_id)
+    hi = float(max_disp) if max_disp else float(np.nanmax(np.where(np.isfinite(disp), disp, 0.0)))
+    msgs = [("disparity", DISPARITY, out.disparity(header, disp, focal=calib.focal, baseline=float(calib.baseline),
+                                                   min_disparity=0.0, max_disparity=hi))]
+    if depth:
+        msgs.append(("depth", IMAGE, out.image32(header, np.where(result.keep, result.depth, np.nan))))
+    if camera_info:
+        msgs.append(("depth/camera_info", CAMERA_INFO, out.camera_info(header, calib)))
+    if confidence:
+        msgs.append(("confidence", IMAGE, out.image32(header, result.confidence)))
+    if points:
+        msgs.append(("points2", POINTS, out.points(header, *result.points())))
+    return msgs
+
+
 class BagSink(Sink):
     """The messages of an output bag, spooled per frame into ``OUT_BAG.parts/`` (a frame's spool file is its
     marker) and merged into the bag by :func:`monsterpp.bags.finish_out_bag`: ``PREFIX/disparity``
     (``stereo_msgs/DisparityImage``, maximum disparity ``max_disp`` or the map's largest), ``PREFIX/depth``
-    (32FC1 m, NaN where none), ``PREFIX/confidence`` (``confidence``) and ``PREFIX/points`` (``points``:
-    ``PointCloud2`` xyz + rgb), stamped with the frame's stamp and frame id."""
+    (32FC1 m, NaN where none), ``PREFIX/confidence`` (``confidence``) and ``PREFIX/points2`` (``points``:
+    ``PointCloud2`` xyz + rgb), stamped with the frame's stamp and frame id (:func:`result_messages`)."""
 
     def __init__(self, out_bag: PathLike, kind: str, *, prefix: str = "/monsterpp", points: bool = False,
                  confidence: bool = False, max_disp: Optional[float] = None) -> None:
@@ -242,17 +275,10 @@ class BagSink(Sink):
         return self.spool_folder_of(self.out_bag)
 
     def write(self, result: FrameResult) -> None:
-        from monsterpp.data.bag_writer import DISPARITY, IMAGE, POINTS, write_spool
+        from monsterpp.data.bag_writer import write_spool
 
-        m, p, frame = self.messages, self.prefix, result.frame
-        stamp, frame_id, disp, calib = frame.stamp, frame.frame_id, result.disparity, result.calib
-        hi = float(self.max_disp) if self.max_disp else float(np.nanmax(np.where(np.isfinite(disp), disp, 0.0)))
-        msgs = [(f"{p}/disparity", DISPARITY, stamp,
-                 m.disparity(stamp, frame_id, disp, focal=calib.focal, baseline=float(calib.baseline),
-                             min_disparity=0.0, max_disparity=hi)),
-                (f"{p}/depth", IMAGE, stamp, m.image32(stamp, frame_id, np.where(result.keep, result.depth, np.nan)))]
-        if self.confidence:
-            msgs.append((f"{p}/confidence", IMAGE, stamp, m.image32(stamp, frame_id, result.confidence)))
-        if self.points:
-            msgs.append((f"{p}/points", POINTS, stamp, m.points(stamp, frame_id, *result.points())))
-        write_spool(self.spool_file_of(self.out_bag, frame.index), msgs)
+        m, stamp = self.messages, result.frame.stamp
+        msgs = result_messages(result, m.out, confidence=self.confidence, points=self.points, max_disp=self.max_disp)
+        write_spool(self.spool_file_of(self.out_bag, result.frame.index),
+                    [(f"{self.prefix}/{topic}", typename, stamp, m.serialize(msg, typename))
+                     for topic, typename, msg in msgs])
