@@ -138,3 +138,48 @@ def test_a_bound_predictor_takes_no_second_set_of_options():
     with pytest.raises(InputError, match="runtime, max_disp: a bound Predictor already has them"):
         Stream(ArrayFrames([]), predictor, runtime="openvino", max_disp=64)
     assert Stream(ArrayFrames([]), predictor).predictor is predictor
+
+
+def test_a_frame_s_own_geometry_replaces_the_run_s_and_gives_its_depth():
+    from monsterpp.data.calib import calibration_from_focal_baseline
+    from monsterpp.stream import Geometry
+
+    a, b = random_rgb(24, 40, seed=1), random_rgb(24, 40, seed=2)
+    near = Geometry(rectified=calibration_from_focal_baseline(100.0, 0.5))
+    far = Geometry(rectified=calibration_from_focal_baseline(100.0, 2.0))
+    frames = [StereoFrame(0, "a", a, b, geometry=near), StereoFrame(1, "b", a, b), StereoFrame(2, "c", a, b,
+                                                                                               geometry=far)]
+    r = list(Stream(frames, SnapshotFake(), geometry=near))
+    np.testing.assert_allclose(r[0].depth, 100.0 * 0.5 / r[0].disparity, rtol=1e-5)
+    np.testing.assert_allclose(r[1].depth, r[0].depth)  # no geometry of its own: the run's
+    np.testing.assert_allclose(r[2].depth, 4.0 * r[0].depth, rtol=1e-5)
+
+
+def test_scale_shrinks_the_views_and_scales_the_geometry_with_them():
+    from monsterpp.data.calib import calibration_from_focal_baseline
+    from monsterpp.stream import Geometry
+
+    a, b = random_rgb(24, 40, seed=1), random_rgb(24, 40, seed=2)
+    geometry = Geometry(rectified=calibration_from_focal_baseline(100.0, 0.5, doffs=2.0))
+    full, = Stream(ArrayFrames([(a, b)]), SnapshotFake(), geometry=geometry)
+    half, = Stream(ArrayFrames([(a, b)]), SnapshotFake(), geometry=geometry, scale=0.5)
+    assert half.disparity.shape == half.left.shape[:2] == (12, 20)
+    c = half.calib
+    assert (c.focal, c.doffs, c.baseline, c.width, c.height) == (50.0, 1.0, 0.5, 20, 12)
+    np.testing.assert_allclose(c.K[:2, 2], [(19.5 + 0.5) * 0.5 - 0.5, (11.5 + 0.5) * 0.5 - 0.5])
+    np.testing.assert_allclose(half.depth, 50.0 * 0.5 / (half.disparity + 1.0), rtol=1e-5)
+    assert full.calib.focal == 100.0 and half.rectifier is None
+    with pytest.raises(InputError, match=r"`scale` must be in \(0, 1\]"):
+        Stream(ArrayFrames([(a, b)]), SnapshotFake(), scale=1.5)
+
+
+def test_on_failure_hears_each_failed_frame_and_the_report_keeps_no_list():
+    a, b = random_rgb(24, 40, seed=1), random_rgb(24, 40, seed=2)
+    heard = []
+    frames = [StereoFrame(0, "a", a, b, where="frame a"), StereoFrame(1, "b", a, b[:20], where="frame b"),
+              StereoFrame(2, "c", a, b, where="frame c")]
+    stream = Stream(frames, SnapshotFake(), keep_going=True, on_failure=lambda f, m: heard.append((f.name, m)))
+    assert [r.frame.name for r in stream] == ["a", "c"]
+    (name, message), = heard
+    assert name == "b" and message.startswith("frame b: ") and "size" in message
+    assert stream.report.failed == []

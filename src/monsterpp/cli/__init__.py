@@ -43,10 +43,12 @@ SUBCOMMANDS: Dict[str, Union[str, Callable[[], ModuleType]]] = {
     "mvs": "monsterpp.cli.mvs",
     "train": "monsterpp.cli.train",
     "app": "monsterpp.cli.app",
+    "ros2": "monsterpp.cli.ros2",
+    "ros2-play": "monsterpp.cli.ros2_play",
     "weights": "monsterpp.cli.weights",
     "cache": "monsterpp.cli.cache",
 }
-_EXTRAS = "dev,export,eval,train,video,app,docs,ros,deploy"
+_EXTRAS = "dev,export,eval,train,video,app,docs,ros,ros2,deploy"
 
 
 def _placeholder(name: str, missing: str) -> Callable[[argparse.Namespace, Context], int]:

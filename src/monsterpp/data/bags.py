@@ -41,7 +41,7 @@ from monsterpp.types import PathLike
 
 __all__ = ["BAG_KINDS", "IMAGE_ENCODINGS", "BagFrame", "BagPair", "CameraInfo", "StereoBag", "bag_kind",
            "match_stamps", "select_pairs", "decode_image", "calibration_from_camera_info", "default_info_topic",
-           "stamp_text", "rosbags_module"]
+           "stamp_text", "rosbags_module", "bag_topics", "ros2_messages", "ros2_typestore"]
 
 #: What :func:`bag_kind` returns: ROS 1, ROS 2 with sqlite3 storage, ROS 2 with MCAP storage.
 BAG_KINDS: Tuple[str, ...] = ("ros1", "ros2-sqlite3", "ros2-mcap")
@@ -230,6 +230,58 @@ class _Reader:
                                   "(a corrupt or truncated bag?)") from None
             last = f"{conn.topic} at {stamp_text(t)}"
             yield conn.topic, conn.msgtype, t, msg
+
+
+def bag_topics(path: PathLike) -> Dict[str, str]:
+    """A bag's topics and their message types (``{"/cam/left/image_raw": "sensor_msgs/msg/Image"}``)."""
+    p = os.fspath(path)
+    bag_kind(p)
+    reader = _Reader(p)
+    try:
+        return reader.topics()
+    finally:
+        reader.close()
+
+
+def ros2_messages(path: PathLike, topics: Sequence[str]) -> Iterator[Tuple[str, str, int, Any]]:
+    """The messages of ``topics`` in ``path`` (any bag kind) in log-time order, as ``(topic, msgtype, log time
+    ns, message)`` with ``message`` of the ROS 2 (Humble) type: a ROS 1 message is converted field by field
+    (``D`` -> ``d``, ``Header.seq`` dropped), so that :func:`ros2_typestore`'s ``serialize_cdr`` writes
+    what a ROS 2 subscriber reads."""
+    p = os.fspath(path)
+    kind = bag_kind(p)
+    ts2 = ros2_typestore()
+    reader = _Reader(p)
+    try:
+        for topic, msgtype, t, msg in reader.messages(topics):
+            yield topic, msgtype, t, (msg if kind != "ros1" else _to_ros2(msg, msgtype, ts2))
+    finally:
+        reader.close()
+
+
+def ros2_typestore() -> Any:
+    """``rosbags``' store of the ROS 2 Humble message types."""
+    rosbags_module()
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_HUMBLE)
+
+
+def _to_ros2(msg: Any, msgtype: str, ts2: Any) -> Any:
+    """A ROS 1 message object as the ROS 2 type of the same name (fields matched without regard to case)."""
+    import dataclasses
+
+    cls = ts2.types[msgtype]
+    have = {f.name.lower(): f.name for f in dataclasses.fields(msg) if f.name != "__msgtype__"}
+    values = {}
+    for f in dataclasses.fields(cls):
+        if f.name == "__msgtype__":
+            continue
+        v = getattr(msg, have[f.name.lower()])
+        if dataclasses.is_dataclass(v) and hasattr(v, "__msgtype__"):
+            v = _to_ros2(v, v.__msgtype__, ts2)
+        values[f.name] = v
+    return cls(**values)
 
 
 def _reason(e: BaseException) -> str:

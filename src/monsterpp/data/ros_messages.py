@@ -139,9 +139,14 @@ def default_info_topic(image_topic: str) -> str:
     return f"{ns}/camera_info"
 
 
-def calibration_from_camera_info(left: CameraInfo, right: CameraInfo) -> StereoCalibration:
+def calibration_from_camera_info(left: CameraInfo, right: CameraInfo, *, raw: Optional[bool] = None
+                                 ) -> StereoCalibration:
     """The pair's geometry from the two ``camera_info`` (module docstring): rectified, or the raw cameras
-    when the images are not rectified. Errors name the topic and frame."""
+    when the images are not rectified. Errors name the topic and frame.
+
+    ``raw``: ``None`` decides by the messages (the raw cameras when ``D`` is not zero or ``R`` not the
+    identity); ``False`` takes the rectified geometry of ``P`` alone, as for ``image_rect`` topics, whose
+    ``camera_info`` is the raw camera's; ``True`` the raw cameras, to rectify ``image_raw``."""
     where = f"camera_info on {right.topic} (frame_id {right.frame_id or '-'})"
     for info in (left, right):
         if info.P[0, 0] <= 0 or info.P[1, 1] <= 0:
@@ -160,7 +165,7 @@ def calibration_from_camera_info(left: CameraInfo, right: CameraInfo) -> StereoC
     if (right.width, right.height) != (left.width, left.height):
         raise FormatError(f"{where} is for {right.width}x{right.height} images, {left.topic} for "
                           f"{left.width}x{left.height}; a stereo pair has views of one size")
-    if left.rectified and right.rectified:
+    if not raw and (raw is False or (left.rectified and right.rectified)):
         k = np.array(left.P[:3, :3], dtype=np.float64)
         doffs = float(right.P[0, 2] - left.P[0, 2])
         return StereoCalibration(K=k, baseline=baseline, doffs=doffs, width=size[0], height=size[1],

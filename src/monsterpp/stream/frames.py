@@ -23,7 +23,8 @@ class StereoFrame:
     ``where``: how messages name the frame; ``mentions``: texts whose presence in an error's message means
     it already names the frame; ``label``: the name the pair checks report it by; ``error``: why the source
     could not read it (the frame is then a failure, not a pair); ``item``: the source's own record (a
-    ``BagPair``, a path pair)."""
+    ``BagPair``, a path pair); ``geometry``: the frame's own :class:`~monsterpp.stream.options.Geometry`
+    (a live source whose ``camera_info`` comes with the frames), replacing the run's, or ``None``."""
 
     index: int
     name: str
@@ -36,6 +37,7 @@ class StereoFrame:
     label: str = ""
     error: Optional[BaseException] = None
     item: Any = None
+    geometry: Any = None
     loader: Optional[Callable[[], Tuple[np.ndarray, np.ndarray]]] = field(default=None, repr=False)
 
     def load(self) -> "StereoFrame":

@@ -5,7 +5,7 @@ depth and the pixels kept for depth and points."""
 from __future__ import annotations
 
 import logging
-from typing import Any, Dict, Optional, Tuple, Union
+from typing import Any, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
@@ -41,30 +41,44 @@ class FrameProcessor:
     """One frame in, a :class:`~monsterpp.stream.frames.FrameResult` out (module docstring).
 
     ``predictor``: a bound :class:`monsterpp.Predictor`; ``geometry``: the run's
-    (:func:`~monsterpp.stream.options.resolve_geometry`); ``options``: what to compute
-    (:class:`~monsterpp.stream.options.ExtraOptions`); ``confidence``: compute the confidence even if no
-    option asks for it (the app shows it); ``iters``, ``max_memory``, ``until``, ``time_budget``: per call, as
-    for :class:`monsterpp.Predictor` (``None``: the predictor's own)."""
+    (:func:`~monsterpp.stream.options.resolve_geometry`), unless a frame carries its own
+    (:attr:`StereoFrame.geometry <monsterpp.stream.frames.StereoFrame>`, a live source's ``camera_info``);
+    ``options``: what to compute (:class:`~monsterpp.stream.options.ExtraOptions`); ``confidence``: compute the
+    confidence even if no option asks for it (the app shows it); ``iters``, ``max_memory``, ``until``,
+    ``time_budget``: per call, as for :class:`monsterpp.Predictor` (``None``: the predictor's own).
+
+    ``scale``: resize the (rectified) views by this factor, in (0, 1], before the network, for speed; every
+    output is then at the resized size, with the geometry to match (:meth:`StereoCalibration.scaled
+    <monsterpp.data.calib.StereoCalibration.scaled>`), and nothing is mapped back onto the original image."""
 
     def __init__(self, predictor: Any, geometry: Geometry = Geometry(), options: ExtraOptions = ExtraOptions(), *,
                  confidence: bool = False, iters: Optional[int] = None, max_memory: Optional[Union[int, str]] = None,
-                 until: Optional[float] = None, time_budget: Optional[float] = None) -> None:
-        self.predictor, self.geometry, self.options = predictor, geometry, options
+                 until: Optional[float] = None, time_budget: Optional[float] = None, scale: float = 1.0) -> None:
+        if not (isinstance(scale, (int, float)) and 0.0 < float(scale) <= 1.0):
+            raise InputError(f"`scale` must be in (0, 1] (the views are shrunk for speed), got {scale}")
+        self.predictor, self.geometry, self.options, self.scale = predictor, geometry, options, float(scale)
         self.confidence = bool(confidence or options.needs_confidence)
-        self.preflight = bool(options.preflight or (geometry.raw is not None and not options.no_preflight))
         cfg = getattr(predictor.model, "config", None)
         self.max_disp = predictor.max_disp or getattr(cfg, "max_disp", None)
         self.call_kw: Dict[str, Any] = dict(iters=iters, max_memory=max_memory, until=until, time_budget=time_budget)
-        self._rectifiers: Dict[Tuple[int, int], Any] = {}
+        self._rectifiers: List[Tuple[Any, int, int, Any]] = []
 
-    def rectifier(self, width: int, height: int) -> Any:
-        """The rectifier of the raw cameras at one image size (built once per size)."""
+    def preflight(self, geometry: Geometry) -> bool:
+        """Whether the pair checks run for frames of ``geometry`` (asked for, or raw cameras unless refused)."""
+        return bool(self.options.preflight or (geometry.raw is not None and not self.options.no_preflight))
+
+    def rectifier(self, width: int, height: int, raw: Any = None) -> Any:
+        """The rectifier of the raw cameras ``raw`` (default: the run's) at one image size, built once (the
+        last few are kept: a live source's calibration may change)."""
         from monsterpp.rig.rectify import StereoRectifier
 
-        if (width, height) not in self._rectifiers:
-            self._rectifiers[(width, height)] = StereoRectifier(self.geometry.raw, width, height,
-                                                                alpha=self.options.rectify_alpha or 0.0)
-        return self._rectifiers[(width, height)]
+        raw = self.geometry.raw if raw is None else raw
+        for cal, w, h, rect in self._rectifiers:
+            if cal is raw and (w, h) == (width, height):
+                return rect
+        rect = StereoRectifier(raw, width, height, alpha=self.options.rectify_alpha or 0.0)
+        self._rectifiers = [(raw, width, height, rect)] + self._rectifiers[:3]
+        return rect
 
     def __call__(self, frame: StereoFrame, init_disp: Optional[np.ndarray] = None) -> FrameResult:
         frame.load()
@@ -75,11 +89,16 @@ class FrameProcessor:
             from monsterpp.pipeline import views_differ
 
             raise views_differ(*(f"{v.shape[0]}x{v.shape[1]} (HxW)" for v in (left, right)))
+        geometry = self.geometry if frame.geometry is None else frame.geometry
         rect = None
-        if self.geometry.raw is not None:
-            rect = self.rectifier(left.shape[1], left.shape[0])
+        if geometry.raw is not None:
+            rect = self.rectifier(left.shape[1], left.shape[0], geometry.raw)
             left, right = rect.rectify(left, right)
-        if self.preflight:
+        valid = None if rect is None else rect.valid_left
+        view_size = (left.shape[1], left.shape[0])
+        if self.scale != 1.0:
+            left, right, valid = _shrink(left, right, valid, self.scale)
+        if self.preflight(geometry):
             from monsterpp.rig.preflight import check_pair
 
             report = check_pair(left, right, max_disp=self.max_disp)
@@ -88,17 +107,33 @@ class FrameProcessor:
             report.raise_if_unusable(frame.label or frame.where)
         out = self.predictor(left, right, confidence=self.confidence, lr_check=self.options.lr_check,
                              mono=self.options.save_mono, init_disp=init_disp, **self.call_kw)
-        result = FrameResult(frame, out.disparity, out.confidence, out, left, right, rect)
-        calib = self.geometry.rectified if rect is None else rect.rectified
+        # A shrunk frame stays in its own (rectified, resized) frame: the rectifier's maps are full size.
+        result = FrameResult(frame, out.disparity, out.confidence, out, left, right,
+                             rect if self.scale == 1.0 else None)
+        calib = geometry.rectified if rect is None else rect.rectified
         if calib is not None:
             disp = out.disparity
-            result.calib = calib = calib.for_size(disp.shape[1], disp.shape[0])
+            calib = calib.for_size(*view_size)
+            result.calib = calib = calib if self.scale == 1.0 else calib.scaled(disp.shape[1], disp.shape[0])
             result.depth = calib.depth(disp)
             keep = depth_valid_mask(result.depth, out.confidence, self.options.max_depth, self.options.min_confidence)
-            if rect is not None:
-                keep &= rect.valid_left  # no depth for the black border of the rectified view
+            if valid is not None:
+                keep &= valid  # no depth for the black border of the rectified view
             result.keep = keep
         return result
+
+
+def _shrink(left: np.ndarray, right: np.ndarray, valid: Optional[np.ndarray], scale: float
+            ) -> Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
+    """The views resized by ``scale`` (box filter) and the valid-pixel mask with them (nearest)."""
+    from PIL import Image
+
+    h, w = left.shape[:2]
+    size = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
+    views = [np.array(Image.fromarray(v).resize(size, Image.BOX)) for v in (left, right)]
+    if valid is not None:
+        valid = np.asarray(Image.fromarray(valid.astype(np.uint8) * 255).resize(size, Image.NEAREST)) > 0
+    return views[0], views[1], valid
 
 
 def process_pair(model: Any, left: np.ndarray, right: np.ndarray, *, runtime: Any = "torch", device: Any = None,

@@ -52,16 +52,21 @@ class StreamReport:
 
 
 class _Failures:
-    """Records a frame's failure, or raises it naming the frame (without ``keep_going``)."""
+    """Records a frame's failure (or hands it to ``on_failure``), or raises it naming the frame (without
+    ``keep_going``)."""
 
-    def __init__(self, report: StreamReport, keep_going: bool) -> None:
-        self.report, self.keep_going = report, keep_going
+    def __init__(self, report: StreamReport, keep_going: bool,
+                 on_failure: Optional[Callable[[StereoFrame, str], None]] = None) -> None:
+        self.report, self.keep_going, self.on_failure = report, keep_going, on_failure
 
     def __call__(self, frame: StereoFrame, error: BaseException) -> None:
         message = frame_error_message(frame, error)
         if not self.keep_going:
             raise (error if message == str(error) else InputError(message)) from None
-        self.report.fail(frame, message)
+        if self.on_failure is not None:
+            self.on_failure(frame, message)
+        else:
+            self.report.fail(frame, message)
 
 
 def _load(frame: StereoFrame) -> StereoFrame:
@@ -175,12 +180,14 @@ class _Writer:
 
 def iter_results(source: Iterable[StereoFrame], process: Callable[[StereoFrame, Optional[np.ndarray]], FrameResult],
                  *, warm_start: bool = False, keep_going: bool = False, report: Optional[StreamReport] = None,
-                 overlap: bool = False, queue: int = 2) -> Iterator[FrameResult]:
+                 overlap: bool = False, queue: int = 2,
+                 on_failure: Optional[Callable[[StereoFrame, str], None]] = None) -> Iterator[FrameResult]:
     """The results of ``source``'s frames, in order (module docstring): the loop :func:`run_stream` writes
     from, for a caller that consumes the results itself. ``report`` (optional) collects the counts and
-    times; ``keep_going``: record a failed frame there and go on, else raise its error naming it."""
+    times; ``keep_going``: record a failed frame there and go on (or, with ``on_failure``, hand it
+    ``(frame, message)`` instead, as a long-running source does), else raise its error naming it."""
     report = StreamReport() if report is None else report
-    failed = _Failures(report, keep_going)
+    failed = _Failures(report, keep_going, on_failure)
     stop = threading.Event()
     read_ahead = overlap and not getattr(source, "live", False)  # a live source's frames would go stale queued
     frames = _read_ahead(source, queue, stop) if read_ahead else iter(source)
@@ -217,19 +224,19 @@ def iter_results(source: Iterable[StereoFrame], process: Callable[[StereoFrame, 
 
 def run_stream(source: Iterable[StereoFrame], process: Callable[[StereoFrame, Optional[np.ndarray]], FrameResult],
                sinks: Sequence[Any], *, warm_start: bool = False, keep_going: bool = False,
-               progress: Optional[Callable[[int], None]] = None, overlap: bool = False, queue: int = 2
-               ) -> StreamReport:
+               progress: Optional[Callable[[int], None]] = None, overlap: bool = False, queue: int = 2,
+               on_failure: Optional[Callable[[StereoFrame, str], None]] = None) -> StreamReport:
     """Run every frame of ``source`` through ``process`` (a :class:`~monsterpp.stream.process.FrameProcessor`)
-    into ``sinks`` (module docstring). ``keep_going``: record a frame that fails and go on, else raise its
-    error naming it; ``progress(n)`` hears after each frame written. Sinks are closed after the last frame,
-    or aborted when the run stops."""
+    into ``sinks`` (module docstring). ``keep_going``: record a frame that fails (or hand it to
+    ``on_failure``) and go on, else raise its error naming it; ``progress(n)`` hears after each frame
+    written. Sinks are closed after the last frame, or aborted when the run stops."""
     report = StreamReport()
-    writer = _Writer(sinks, report, _Failures(report, keep_going), progress, overlap, queue)
+    writer = _Writer(sinks, report, _Failures(report, keep_going, on_failure), progress, overlap, queue)
     t_start = time.perf_counter()
     ok = False
     try:
         for result in iter_results(source, process, warm_start=warm_start, keep_going=keep_going, report=report,
-                                   overlap=overlap, queue=queue):
+                                   overlap=overlap, queue=queue, on_failure=on_failure):
             writer.put(result)
         ok = True
     finally:

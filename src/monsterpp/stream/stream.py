@@ -36,8 +36,9 @@ class Stream:
     :func:`~monsterpp.stream.options.resolve_geometry`); ``confidence``: compute the confidence although no
     option writes it. ``iters``, ``max_memory``, ``until``, ``time_budget``: per frame
     (:class:`monsterpp.Predictor`). ``warm_start``: a frame directly following the previous one starts from
-    its disparity; ``keep_going``: a frame that fails is reported in the :class:`StreamReport` and the run
-    goes on (else it raises, naming the frame); ``overlap``: decode and encode in threads while the network
+    its disparity; ``keep_going``: a frame that fails is reported in the :class:`StreamReport` (or handed to
+    ``on_failure(frame, message)``) and the run goes on (else it raises, naming the frame); ``scale``: shrink
+    the views by this factor before the network (:class:`~monsterpp.stream.process.FrameProcessor`); ``overlap``: decode and encode in threads while the network
     runs (queues of ``queue`` frames); ``"auto"`` overlaps when the network runs off the CPU (a GPU), since
     on the CPU the threads compete with the network for the same cores (docs: performance, "Reading and
     writing beside the network"). The delivery rules are :mod:`monsterpp.stream.run`'s."""
@@ -47,6 +48,7 @@ class Stream:
                  confidence: bool = False, iters: Optional[int] = None,
                  max_memory: Optional[Union[int, str]] = None, until: Optional[float] = None,
                  time_budget: Optional[float] = None, warm_start: bool = False, keep_going: bool = False,
+                 on_failure: Optional[Callable[[StereoFrame, str], None]] = None, scale: float = 1.0,
                  overlap: Union[bool, str] = "auto", queue: int = 2, **predictor_kw: Any) -> None:
         from monsterpp.predictor import Predictor, split_iters
 
@@ -59,10 +61,12 @@ class Stream:
             predictor_kw["iters"] = bound
         self.predictor = bind_predictor(predictor, **predictor_kw)
         self.processor = FrameProcessor(self.predictor, self.geometry, options, confidence=confidence,
-                                        iters=per_call, max_memory=max_memory, until=until, time_budget=time_budget)
+                                        iters=per_call, max_memory=max_memory, until=until, time_budget=time_budget,
+                                        scale=scale)
         if overlap == "auto":
             overlap = _network_off_the_cpu(self.predictor)
         self.warm_start, self.keep_going, self.overlap, self.queue = warm_start, keep_going, bool(overlap), queue
+        self.on_failure = on_failure
         self.report = StreamReport()
 
     def run(self, progress: Optional[Callable[[int], None]] = None) -> StreamReport:
@@ -70,7 +74,7 @@ class Stream:
         after each frame written."""
         self.report = run_stream(self.source, self.processor, self.sinks, warm_start=self.warm_start,
                                  keep_going=self.keep_going, progress=progress, overlap=self.overlap,
-                                 queue=self.queue)
+                                 queue=self.queue, on_failure=self.on_failure)
         return self.report
 
     def __iter__(self) -> Iterator[FrameResult]:
@@ -78,7 +82,7 @@ class Stream:
         counts and times go to :attr:`report`."""
         self.report = StreamReport()
         return iter_results(self.source, self.processor, warm_start=self.warm_start, keep_going=self.keep_going,
-                            report=self.report, overlap=self.overlap, queue=self.queue)
+                            report=self.report, overlap=self.overlap, queue=self.queue, on_failure=self.on_failure)
 
 
 def _network_off_the_cpu(predictor: Any) -> bool:

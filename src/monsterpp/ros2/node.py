@@ -1,0 +1,241 @@
+"""The ROS 2 node of ``monsterpp ros2``: :func:`run_node`.
+
+A node named ``monsterpp`` (renamed and namespaced by ROS's remapping: ``--ros-args -r __ns:=/stereo -r
+__node:=depth``) subscribes to ``left/image_rect`` and ``right/image_rect`` (``image_raw`` with ``rectify``,
+``.../compressed`` with ``compressed``) and ``left/camera_info``, ``right/camera_info``, and publishes
+``disparity``, ``depth`` with ``depth/camera_info``, and as asked ``confidence`` and ``points2``, all relative
+to its namespace, every output with the left image's stamp and frame id; and its status on ``/diagnostics``.
+
+Threads: an executor thread runs the subscriptions and timers (they only store messages and read counters);
+the calling thread runs the stream (:class:`monsterpp.Stream` of a :class:`~monsterpp.ros2.topics.TopicFrames`
+into a :class:`~monsterpp.ros2.publish.TopicSink`), so the network never holds up a callback. SIGINT and
+SIGTERM end the node after the pair in progress (a second one at once), without a traceback.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any, Callable, Dict, Optional, Sequence
+
+from monsterpp.errors import InputError, MonsterError
+from monsterpp.ros2.context import ros_node, stop_on_signals
+from monsterpp.ros2.params import PARAMS, QOS_CHOICES, NodeParams
+from monsterpp.ros2.status import NodeStatus, RateLimited
+from monsterpp.ros2.topics import TopicFrames, TopicNames
+
+__all__ = ["run_node", "NODE_NAME"]
+
+NODE_NAME = "monsterpp"
+#: Parameters rclpy declares itself, beside the node's.
+_RCLPY_PARAMS = ("use_sim_time", "start_type_description_service")
+
+
+def _read_params(node: Any) -> NodeParams:
+    """The table's parameters, declared where no override declared them, read and checked; a parameter the
+    node does not have (a typo in a params file) is an error naming it."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    known = {p.name for p in PARAMS}
+    given = {name for name in node.list_parameters([], 0).names
+             if name not in _RCLPY_PARAMS and not name.startswith("qos_overrides.")}
+    unknown = sorted(given - known)
+    if unknown:
+        raise InputError(f"unknown parameter{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; the node's: "
+                         f"{', '.join(p.name for p in PARAMS)} (monsterpp ros2 --help)")
+    values = {}
+    for p in PARAMS:
+        if not node.has_parameter(p.name):
+            node.declare_parameter(p.name, p.default, ParameterDescriptor(description=p.help, dynamic_typing=True))
+        values[p.name] = node.get_parameter(p.name).value
+    return NodeParams.from_values(values)
+
+
+def _qos(params: NodeParams) -> Any:
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                           qos_profile_system_default)
+
+    assert params.qos in QOS_CHOICES
+    if params.qos == "system_default":
+        return qos_profile_system_default
+    reliability = ReliabilityPolicy.BEST_EFFORT if params.qos == "sensor_data" else ReliabilityPolicy.RELIABLE
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=params.qos_depth, reliability=reliability,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def _predictor(params: NodeParams, load_model: Optional[Callable[..., Any]]) -> Dict[str, Any]:
+    """The model, runtime and options the stream is built with (errors before any subscription)."""
+    from monsterpp.device import resolve_device
+    from monsterpp.runtimes import RUNTIMES, check_precision, make_runtime
+    from monsterpp.weights import resolve_weights
+
+    cls = RUNTIMES.get(params.runtime)
+    check_precision(params.precision, params.runtime)
+    if cls.exported and params.device not in ("auto", "cpu"):
+        raise InputError(f"parameter runtime {params.runtime} runs on the CPU, not on device {params.device}; use "
+                         "runtime torch for a GPU")
+    device = resolve_device("cpu" if cls.exported else params.device)
+    weights_file = str(resolve_weights(params.weights, kind="stereo"))
+    if load_model is None:
+        from monsterpp.models.factory import load_model
+    model = load_model(weights_file, device=device, max_disp=params.max_disp or None)
+    if (params.until or params.time_budget) and not getattr(model, "iterations_at_run_time", False):
+        raise InputError(f"parameters until and time_budget apply to models whose iterations are chosen at run "
+                         f"time (MonSter++); {type(model).__name__} runs a fixed schedule")
+    options: Dict[str, Any] = {"threads": params.threads or None}
+    if cls.exported:
+        options["weights_file"] = weights_file
+    return dict(predictor=model, runtime=make_runtime(params.runtime, **options), device=device,
+                precision=params.precision, iters=params.iters or None, max_disp=params.max_disp or None,
+                until=params.until or None, time_budget=params.time_budget or None)
+
+
+class _Guarded:
+    """The frame processor with any exception of a frame turned into a frame failure: a live node reports a
+    pair that raises (a network error at an odd size, say) and goes on."""
+
+    def __init__(self, process: Any) -> None:
+        self.process = process
+
+    def __call__(self, frame: Any, init: Any = None) -> Any:
+        try:
+            return self.process(frame, init)
+        except (MonsterError, OSError, ValueError):
+            raise
+        except Exception as e:
+            raise MonsterError(f"{type(e).__name__}: {' '.join(str(e).split())}") from e
+
+
+def _diagnostics(node: Any, status: NodeStatus, params: NodeParams, hardware: str) -> None:
+    """``/diagnostics`` every ``diagnostics_period`` s and a status line every ``log_period`` s."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    if params.diagnostics_period > 0:
+        pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        name = f"{node.get_fully_qualified_name().lstrip('/')}: stereo depth"
+
+        def publish() -> None:
+            snap = status.snapshot()
+            msg = DiagnosticArray()
+            msg.header.stamp = node.get_clock().now().to_msg()
+            msg.status = [DiagnosticStatus(level=bytes([snap.level]), name=name, message=snap.message,
+                                           hardware_id=hardware,
+                                           values=[KeyValue(key=k, value=v) for k, v in snap.values()])]
+            pub.publish(msg)
+
+        node.create_timer(params.diagnostics_period, publish)
+    if params.log_period > 0:
+        node.create_timer(params.log_period, lambda: node.get_logger().info(status.snapshot().line()))
+
+
+def _subscribe(node: Any, source: TopicFrames, params: NodeParams) -> None:
+    from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+
+    qos = _qos(params)
+    image_type = CompressedImage if params.compressed else Image
+    for side in (0, 1):
+        node.create_subscription(image_type, source.names.image(side), lambda m, s=side: source.image(s, m), qos)
+        node.create_subscription(CameraInfo, source.names.info(side), lambda m, s=side: source.camera_info(s, m), qos)
+
+
+def _publishers(node: Any, params: NodeParams) -> Dict[str, Any]:
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+    from stereo_msgs.msg import DisparityImage
+
+    wanted = [("disparity", DisparityImage, True), ("depth", Image, params.publish_depth),
+              ("depth/camera_info", CameraInfo, params.publish_depth),
+              ("confidence", Image, params.publish_confidence), ("points2", PointCloud2, params.publish_points)]
+    return {topic: node.create_publisher(kind, topic, QoSProfile(depth=5)) for topic, kind, on in wanted if on}
+
+
+def run_node(flags: Optional[Dict[str, Any]] = None, ros_args: Sequence[str] = (), *,
+             load_model: Optional[Callable[..., Any]] = None) -> int:
+    """Run the node until SIGINT or SIGTERM (module docstring); returns the exit status (0).
+
+    ``flags``: parameter values given by the command's flags (they win over ``--ros-args``); ``ros_args``:
+    what follows ``--ros-args`` (remapping, ``-p``, ``--params-file``, ``--log-level``); ``load_model(path,
+    device=, max_disp=)``: the checkpoint loader (default :func:`monsterpp.load_model`). Bad parameters,
+    weights or runtimes raise before anything is subscribed."""
+    from rclpy.parameter import Parameter
+
+    overrides = [Parameter(k, value=v) for k, v in (flags or {}).items()]
+    with ros_node(NODE_NAME, ros_args, automatically_declare_parameters_from_overrides=True,
+                  parameter_overrides=overrides) as (node, context):
+        return _run(node, context, _read_params(node), load_model)
+
+
+def _run(node: Any, context: Any, params: NodeParams, load_model: Optional[Callable[..., Any]]) -> int:
+    from dataclasses import replace
+
+    from rcl_interfaces.msg import SetParametersResult
+    from rclpy.executors import SingleThreadedExecutor
+
+    from monsterpp.ros2.publish import TopicSink
+    from monsterpp.stream import Geometry, Stream
+
+    logger = node.get_logger()
+    status = NodeStatus()
+    warn = RateLimited(logger.warning, params.warn_period)
+    built = _predictor(params, load_model)
+    options = replace(params.extra_options(), no_preflight=True)  # a live rig is checked once, not every pair
+    stream: Optional[Stream] = None
+
+    def on_size(height: int, width: int) -> None:
+        h, w = max(1, round(height * params.scale)), max(1, round(width * params.scale))
+        logger.info(f"preparing the network for {width}x{height} images" + (f" ({w}x{h} after scale)"
+                                                                             if params.scale != 1 else ""))
+        assert stream is not None
+        try:
+            stream.predictor.prepare(h, w, confidence=confidence, warm_start=params.warm_start)
+        except (MonsterError, OSError, ValueError, RuntimeError) as e:
+            warn(f"prepare:{width}x{height}", f"cannot prepare the network for {width}x{height} images: {e}")
+
+    source = TopicFrames(TopicNames.of(rectify=params.rectify, compressed=params.compressed), options=options,
+                         raw=params.rectify, tolerance=params.sync_tolerance, warn=warn, say=logger.info,
+                         on_size=on_size, status=status, quiet=params.match_timeout)
+
+    def failed(frame: Any, message: str) -> None:
+        status.count("failed")
+        warn(f"frame:{message[:40]}", f"{frame.where}: {message}")
+
+    stream = Stream(source, built.pop("predictor"), options=options, geometry=Geometry(), warm_start=params.warm_start,
+                    keep_going=True, on_failure=failed, scale=params.scale, overlap=False, **built)
+    max_disp, confidence = stream.processor.max_disp, stream.processor.confidence
+    stream.processor = _Guarded(stream.processor)  # type: ignore[assignment]
+
+    def published(result: Any, times: Dict[str, Optional[float]]) -> None:
+        status.output(times["latency"], times["processing"], times["network"], result.prediction.iterations)
+
+    stream.sinks = [TopicSink(_publishers(node, params), depth=params.publish_depth,
+                              confidence=params.publish_confidence, points=params.publish_points,
+                              max_disp=max_disp, on_publish=published)]
+    if params.width:
+        source.set_size(params.width, params.height, "the width and height parameters")
+    node.add_on_set_parameters_callback(lambda changes: SetParametersResult(
+        successful=False, reason="monsterpp reads its parameters at start; restart the node to change them"))
+    _diagnostics(node, status, params, f"{params.runtime} {params.precision} {built['device']}")
+    _subscribe(node, source, params)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=_spin, args=(executor,), name="monsterpp-ros2-executor", daemon=True)
+    spinner.start()
+    logger.info(f"ready: {source.names.left_image} + {source.names.right_image} -> "
+                f"{', '.join(stream.sinks[0].publishers)} ({params.runtime} {params.precision} on {built['device']})")
+    try:
+        with stop_on_signals(source.stop, logger.info):
+            stream.run()
+    finally:
+        source.stop()
+        executor.shutdown(timeout_sec=5.0)
+        spinner.join(timeout=5.0)
+    logger.info(f"stopped: {status.snapshot().line()}")
+    return 0
+
+
+def _spin(executor: Any) -> None:
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass

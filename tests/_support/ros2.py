@@ -1,0 +1,210 @@
+"""Real DDS in the tests: a domain of its own per test, the node as a subprocess, and a peer in the test
+process that publishes stereo pairs (the bags' own messages, serialised by rosbags) and collects the node's
+outputs.
+
+Every process of a test gets ``ROS_DOMAIN_ID`` (unique in the run), ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+(no traffic off this machine), the package's Fast DDS profile and a log folder in the test's own folder.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from monsterpp.testing.bags import camera_info_message, image_message
+
+_COUNTER = itertools.count()
+FX, B, DOFFS = 60.0, 0.12, 0.0
+
+
+def domain_id() -> int:
+    """A ROS domain id no other test of this run uses (the xdist worker's range, then a counter)."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    index = int(worker[2:]) if worker[2:].isdigit() else 0
+    return 1 + (index * 40 + next(_COUNTER)) % 100
+
+
+def ros_env(domain: int, folder: Path) -> Dict[str, str]:
+    """The environment of a test's ROS processes (module docstring)."""
+    from monsterpp.ros2 import DDS_PROFILE
+
+    env = dict(os.environ)
+    for k in ("ROS_LOCALHOST_ONLY", "RMW_IMPLEMENTATION", "ROS_STATIC_PEERS"):
+        env.pop(k, None)
+    log = folder / "ros-log"
+    log.mkdir(parents=True, exist_ok=True)
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_LOG_DIR=str(log),
+               FASTDDS_DEFAULT_PROFILES_FILE=DDS_PROFILE, PYTHONUNBUFFERED="1")
+    return env
+
+
+class NodeProcess:
+    """``monsterpp ARGS`` as a subprocess (stderr and stdout into a file of the test's folder)."""
+
+    def __init__(self, args: Sequence[str], env: Dict[str, str], folder: Path, name: str = "node") -> None:
+        self.log_path = folder / f"{name}.log"
+        self._log = open(self.log_path, "wb")
+        self.proc = subprocess.Popen([sys.executable, "-m", "monsterpp", *args], env=env, stdout=self._log,
+                                     stderr=subprocess.STDOUT)
+
+    @property
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+    def wait_log(self, text: str, timeout: float = 60.0) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            log = self.log
+            if text in log:
+                return log
+            if self.proc.poll() is not None:
+                raise AssertionError(f"the process ended ({self.proc.returncode}) before {text!r}:\n{log}")
+            time.sleep(0.05)
+        raise AssertionError(f"no {text!r} within {timeout} s:\n{self.log}")
+
+    def stop(self, sig: int, timeout: float = 30.0) -> int:
+        self.proc.send_signal(sig)
+        try:
+            return self.proc.wait(timeout)
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(10)
+        self._log.close()
+
+
+class Peer:
+    """The test's side of the DDS link: publishers of the node's inputs under ``ns`` and subscribers of its
+    outputs, in a context of its own with an executor thread. ``outputs[topic]`` lists the received messages."""
+
+    def __init__(self, domain: int, folder: Path, ns: str = "/stereo", *, image: str = "image_rect",
+                 compressed: bool = False, outputs: Sequence[str] = ("disparity", "depth", "depth/camera_info"),
+                 qos: str = "reliable") -> None:
+        os.environ.update({k: v for k, v in ros_env(domain, folder).items() if k.startswith(("ROS_", "FASTDDS_"))})
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from monsterpp.ros2.publish import message_class
+
+        self.rclpy, self.ns = rclpy, ns
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("peer", context=self.context)
+        pub_qos = QoSProfile(depth=10) if qos == "reliable" else QoSProfile(depth=5,
+                                                                            reliability=ReliabilityPolicy.BEST_EFFORT)
+        kind = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
+        suffix = "/compressed" if compressed else ""
+        self.pubs = {
+            "left": self.node.create_publisher(message_class(kind), f"{ns}/left/{image}{suffix}", pub_qos),
+            "right": self.node.create_publisher(message_class(kind), f"{ns}/right/{image}{suffix}", pub_qos),
+            "left_info": self.node.create_publisher(message_class("sensor_msgs/msg/CameraInfo"),
+                                                    f"{ns}/left/camera_info", pub_qos),
+            "right_info": self.node.create_publisher(message_class("sensor_msgs/msg/CameraInfo"),
+                                                     f"{ns}/right/camera_info", pub_qos)}
+        self.outputs: Dict[str, List[Any]] = {t: [] for t in outputs}
+        self.cond = threading.Condition()
+        types = {"disparity": "stereo_msgs/msg/DisparityImage", "depth": "sensor_msgs/msg/Image",
+                 "depth/camera_info": "sensor_msgs/msg/CameraInfo", "confidence": "sensor_msgs/msg/Image",
+                 "points2": "sensor_msgs/msg/PointCloud2", "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
+        for t in outputs:
+            name = t if t.startswith("/") else f"{ns}/{t}"
+            self.node.create_subscription(message_class(types[t]), name, lambda m, t=t: self._got(t, m),
+                                          QoSProfile(depth=50))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:
+            pass
+
+    def _got(self, topic: str, msg: Any) -> None:
+        with self.cond:
+            self.outputs[topic].append(msg)
+            self.cond.notify_all()
+
+    def wait_subscribed(self, timeout: float = 60.0, keys: Sequence[str] = ("left", "right")) -> None:
+        """Until the node subscribed to the image topics (and, discovery being symmetric, we see its outputs)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if all(self.pubs[k].get_subscription_count() for k in keys):
+                return
+            time.sleep(0.02)
+        raise AssertionError(f"the node did not subscribe to {self.ns}'s images within {timeout} s")
+
+    def wait_for(self, topic: str, count: int, timeout: float = 60.0, where: Optional[Callable[[], str]] = None) -> None:
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while len(self.outputs[topic]) < count:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"{len(self.outputs[topic])} of {count} {topic} messages within {timeout} s"
+                                         + (f"\n{where()}" if where else ""))
+                self.cond.wait(min(left, 0.5))
+
+    def publish(self, key: str, msgtype: str, msg: Any) -> None:
+        """A rosbags message (the bag tests' builders), serialised as CDR."""
+        from monsterpp.testing.bags import typestore
+
+        self.pubs[key].publish(typestore("ros2").serialize_cdr(msg, msgtype).tobytes())
+
+    def publish_pair(self, left: np.ndarray, right: np.ndarray, stamp: int, *, encoding: str = "rgb8",
+                     right_stamp: Optional[int] = None, info: bool = True, tx: Optional[float] = None,
+                     right_encoding: Optional[str] = None) -> None:
+        """A stereo pair at ``stamp`` (the right at ``right_stamp``), with both camera_info unless ``info`` is
+        false; ``tx``: the right P's Tx (default -FX B)."""
+        h, w = left.shape[:2]
+        if info:
+            for key, t in (("left_info", 0.0), ("right_info", -FX * B if tx is None else tx)):
+                self.publish(key, *camera_info_message("ros2", stamp, "cam", w, h, fx=FX, cx=(w - 1) / 2,
+                                                        cy=(h - 1) / 2, tx=t))
+        self.publish("left", *image_message("ros2", stamp, "cam", left, encoding))
+        self.publish("right", *image_message("ros2", stamp if right_stamp is None else right_stamp, "cam", right,
+                                             right_encoding or encoding))
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=5)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+def stamp_of(msg: Any) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def image32(msg: Any) -> np.ndarray:
+    assert msg.encoding == "32FC1" and msg.step == 4 * msg.width
+    return np.frombuffer(bytes(msg.data), dtype="<f4").reshape(msg.height, msg.width)
+
+
+def frames_bag(path: Path, frames: Sequence[Tuple[np.ndarray, np.ndarray]], stamps: Sequence[int]) -> Path:
+    """A ROS 2 bag of ``frames`` at ``stamps`` with the camera_info the peer publishes (``/stereo/left/image_rect``,
+    ...), for ``predict --bag`` on the same frames."""
+    from monsterpp.testing.bags import write_test_bag
+
+    records = []
+    for (left, right), s in zip(frames, stamps):
+        h, w = left.shape[:2]
+        for side, view, tx in (("left", left, 0.0), ("right", right, -FX * B)):
+            records.append((f"/stereo/{side}/camera_info", *camera_info_message("ros2", s, "cam", w, h, fx=FX,
+                                                                                   cx=(w - 1) / 2, cy=(h - 1) / 2,
+                                                                                   tx=tx), ))
+            records.append((f"/stereo/{side}/image_rect", *image_message("ros2", s, "cam", view, "rgb8")))
+    recs = [(topic, msgtype, stamps[k // 4], msg) for k, (topic, msgtype, msg) in enumerate(records)]
+    write_test_bag(str(path), "ros2-sqlite3", recs)
+    return path

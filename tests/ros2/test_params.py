@@ -1,0 +1,70 @@
+"""The node's parameters: one table for the ROS parameters, the flags and the params YAML; every value
+checked with a message naming the parameter (:mod:`monsterpp.ros2.params`)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+import pytest
+
+from monsterpp.errors import InputError
+from monsterpp.ros2.params import PARAMS, NodeParams, add_flags, flag_values, params_yaml
+
+yaml = pytest.importorskip("yaml", reason="reads the params YAML (pip install pyyaml)")
+
+
+def test_the_dataclass_has_one_field_per_parameter_with_its_default():
+    fields = {f.name: f.default for f in dataclasses.fields(NodeParams)}
+    assert fields == {p.name: p.default for p in PARAMS}
+    assert NodeParams.from_values({}) == NodeParams()
+
+
+@pytest.mark.parametrize("values, message", [
+    ({"scale": 0.0}, "parameter scale must be above 0, got 0.0"),
+    ({"scale": 1.5}, "parameter scale must be at most 1, got 1.5"),
+    ({"iters": 2.5}, "parameter iters takes a number (an integer), got 2.5"),
+    ({"warm_start": "yes"}, "parameter warm_start takes bool, got 'yes'"),
+    ({"qos": "fast"}, "parameter qos is one of sensor_data, reliable, system_default, got 'fast'"),
+    ({"runtime": "tensorrt"}, "parameter runtime is one of onnxruntime, openvino, torch, got 'tensorrt'"),
+    ({"scael": 0.5}, "unknown parameter scael; the node's: weights, runtime"),
+    ({"focal": 500.0}, "parameters focal and baseline go together"),
+    ({"width": 640}, "parameters width and height go together"),
+    ({"rectify": True, "focal": 1.0, "baseline": 0.1}, "parameter rectify takes the raw cameras from camera_info"),
+    ({"lr_check": True}, "parameter lr_check multiplies the published confidence"),
+])
+def test_bad_values_are_refused_naming_the_parameter(values, message):
+    with pytest.raises(InputError) as e:
+        NodeParams.from_values(values)
+    assert str(e.value).startswith(message)
+
+
+def test_an_integer_is_a_double_and_the_options_follow_the_parameters():
+    p = NodeParams.from_values({"scale": 1, "focal": 700, "baseline": 0.12, "max_depth": 30,
+                                "publish_confidence": True, "min_confidence": 0.5})
+    assert p.scale == 1.0 and isinstance(p.scale, float)
+    o = p.extra_options()
+    assert (o.focal, o.baseline, o.doffs, o.max_depth, o.min_confidence, o.confidence) == (700.0, 0.12, 0.0, 30.0,
+                                                                                          0.5, True)
+    assert NodeParams().extra_options().explicit_geometry is False
+    assert p.changed() == {"focal": 700.0, "baseline": 0.12, "max_depth": 30.0, "publish_confidence": True,
+                           "min_confidence": 0.5}
+
+
+def test_every_parameter_is_a_flag_that_sets_it():
+    parser = argparse.ArgumentParser()
+    add_flags(parser)
+    args = parser.parse_args(["--scale", "0.5", "--no-warm-start", "--publish-points", "--runtime", "openvino",
+                              "--iters", "6"])
+    assert flag_values(args) == {"scale": 0.5, "warm_start": False, "publish_points": True, "runtime": "openvino",
+                                 "iters": 6}
+    assert flag_values(parser.parse_args([])) == {}
+    for p in PARAMS:
+        assert ("--" + p.name.replace("_", "-")) in parser.format_help()
+
+
+def test_the_params_yaml_holds_every_parameter_and_reads_back_as_ros_reads_it():
+    text = params_yaml(values={"runtime": "openvino", "scale": 0.5})
+    data = yaml.safe_load(text)["monsterpp"]["ros__parameters"]
+    assert list(data) == [p.name for p in PARAMS]
+    assert NodeParams.from_values(data) == NodeParams(runtime="openvino", scale=0.5)
