@@ -12,10 +12,10 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${MONSTERPP_VENV:-$ROOT/.venv}"
 # The one list of extras every setup installs: the test suite needs dev (pytest, playwright), export
 # (onnx, onnxruntime), eval (opencv-python-headless, ...), train, video (PyAV), app (Gradio) and docs
-# (mkdocs, mkdocs-material, mkdocstrings: tests/docs builds the site with --strict), ros (rosbags) and
-# deploy (openvino, nncf).
+# (mkdocs, mkdocs-material, mkdocstrings: tests/docs builds the site with --strict), ros (rosbags), ros2
+# (rclpy and the standard messages: the node's tests run over real DDS) and deploy (openvino, nncf).
 # Add new extras here and nowhere else.
-EXTRAS="dev,export,eval,train,video,app,docs,ros,deploy"
+EXTRAS="dev,export,eval,train,video,app,docs,ros,ros2,deploy"
 # Pinned, and installed before anything else: resolving the package's loose torch>=2.2 from the
 # index would pull a multi-GB CUDA build, while this version has a CPU wheel at hand.
 TORCH_PIN="torch==2.13.0"

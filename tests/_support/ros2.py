@@ -26,10 +26,13 @@ FX, B, DOFFS = 60.0, 0.12, 0.0
 
 
 def domain_id() -> int:
-    """A ROS domain id no other test of this run uses (the xdist worker's range, then a counter)."""
+    """A ROS domain id (1..100) no other test of this run uses: the xdist worker's range of 40, then a counter,
+    from an offset that depends on the run (the parent process of the workers), so that runs side by side on
+    one machine are unlikely to meet."""
     worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
     index = int(worker[2:]) if worker[2:].isdigit() else 0
-    return 1 + (index * 40 + next(_COUNTER)) % 100
+    run = os.getppid() if "PYTEST_XDIST_WORKER" in os.environ else os.getpid()
+    return 1 + (run * 7 + index * 40 + next(_COUNTER)) % 100
 
 
 def ros_env(domain: int, folder: Path) -> Dict[str, str]:
@@ -46,6 +49,10 @@ def ros_env(domain: int, folder: Path) -> Dict[str, str]:
     return env
 
 
+#: Every process started, so that a fixture kills what a failing test left running (:func:`kill_all`).
+RUNNING: List["NodeProcess"] = []
+
+
 class NodeProcess:
     """``monsterpp ARGS`` as a subprocess (stderr and stdout into a file of the test's folder)."""
 
@@ -54,6 +61,7 @@ class NodeProcess:
         self._log = open(self.log_path, "wb")
         self.proc = subprocess.Popen([sys.executable, "-m", "monsterpp", *args], env=env, stdout=self._log,
                                      stderr=subprocess.STDOUT)
+        RUNNING.append(self)
 
     @property
     def log(self) -> str:
@@ -82,6 +90,14 @@ class NodeProcess:
             self.proc.kill()
             self.proc.wait(10)
         self._log.close()
+        if self in RUNNING:
+            RUNNING.remove(self)
+
+
+def kill_all() -> None:
+    """Close every process a test started and left running."""
+    for p in list(RUNNING):
+        p.close()
 
 
 class Peer:
@@ -118,10 +134,11 @@ class Peer:
         types = {"disparity": "stereo_msgs/msg/DisparityImage", "depth": "sensor_msgs/msg/Image",
                  "depth/camera_info": "sensor_msgs/msg/CameraInfo", "confidence": "sensor_msgs/msg/Image",
                  "points2": "sensor_msgs/msg/PointCloud2", "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
+        self.subs = {}
         for t in outputs:
             name = t if t.startswith("/") else f"{ns}/{t}"
-            self.node.create_subscription(message_class(types[t]), name, lambda m, t=t: self._got(t, m),
-                                          QoSProfile(depth=50))
+            self.subs[t] = self.node.create_subscription(message_class(types[t]), name,
+                                                         lambda m, t=t: self._got(t, m), QoSProfile(depth=50))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -143,9 +160,37 @@ class Peer:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if all(self.pubs[k].get_subscription_count() for k in keys):
+                self.wait_matched(max(1.0, deadline - time.monotonic()))
                 return
             time.sleep(0.02)
         raise AssertionError(f"the node did not subscribe to {self.ns}'s images within {timeout} s")
+
+    def wait_matched(self, timeout: float = 60.0) -> None:
+        """Until the node publishes every output topic to us (then a moment more: discovery runs both ways)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if all(sub.get_publisher_count() for sub in self.subs.values()):
+                time.sleep(0.3)
+                return
+            time.sleep(0.02)
+        missing = [t for t, sub in self.subs.items() if not sub.get_publisher_count()]
+        raise AssertionError(f"no publisher of {', '.join(missing)} within {timeout} s")
+
+    def publish_until(self, publish: Callable[[], None], topic: str, count: int, timeout: float = 120.0,
+                      every: float = 2.0, where: Optional[Callable[[], str]] = None) -> None:
+        """``publish()`` again every ``every`` s until ``topic`` has ``count`` messages: the first message after
+        discovery may be lost (the node's side may not know this publisher yet); a copy with the same stamp is
+        dropped by the node once the pair was made."""
+        deadline = time.monotonic() + timeout
+        while True:
+            publish()
+            try:
+                self.wait_for(topic, count, timeout=min(every, max(0.1, deadline - time.monotonic())))
+                return
+            except AssertionError:
+                if time.monotonic() >= deadline:
+                    raise AssertionError(f"no {topic} after {timeout} s of publishing"
+                                         + (f"\n{where()}" if where else "")) from None
 
     def wait_for(self, topic: str, count: int, timeout: float = 60.0, where: Optional[Callable[[], str]] = None) -> None:
         deadline = time.monotonic() + timeout

@@ -293,7 +293,7 @@ def test_subcommand_modules_register_and_placeholders(capsys, monkeypatch):
     assert rc == 2
     assert assert_one_error_line(capsys.readouterr().err) == (
         "monsterpp: error: monsterpp train needs the Python module 'onnxruntime', which is not installed; "
-        "install the extras with: pip install -e '.[dev,export,eval,train,video,app,docs,ros,deploy]'"
+        "install the extras with: pip install -e '.[dev,export,eval,train,video,app,docs,ros,ros2,deploy]'"
     )
     with pytest.raises(SystemExit):  # a subcommand whose module does not exist is simply not there
         cli.main(["export"], subcommands=subcommands)

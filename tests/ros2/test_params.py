@@ -65,6 +65,6 @@ def test_every_parameter_is_a_flag_that_sets_it():
 
 def test_the_params_yaml_holds_every_parameter_and_reads_back_as_ros_reads_it():
     text = params_yaml(values={"runtime": "openvino", "scale": 0.5})
-    data = yaml.safe_load(text)["monsterpp"]["ros__parameters"]
+    data = yaml.safe_load(text)["/**"]["ros__parameters"]
     assert list(data) == [p.name for p in PARAMS]
     assert NodeParams.from_values(data) == NodeParams(runtime="openvino", scale=0.5)

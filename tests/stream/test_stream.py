@@ -183,3 +183,10 @@ def test_on_failure_hears_each_failed_frame_and_the_report_keeps_no_list():
     (name, message), = heard
     assert name == "b" and message.startswith("frame b: ") and "size" in message
     assert stream.report.failed == []
+
+
+def test_a_warm_start_from_a_frame_of_another_size_starts_cold():
+    small, big = random_rgb(24, 40, seed=1), random_rgb(32, 48, seed=2)
+    frames = [StereoFrame(0, "a", small, small), StereoFrame(1, "b", big, big)]
+    r = list(Stream(frames, SnapshotFake(), warm_start=True))
+    np.testing.assert_allclose(r[1].disparity, expected_fake_disparity(big), rtol=1e-6)

@@ -196,7 +196,7 @@ def _run(node: Any, context: Any, params: NodeParams, load_model: Optional[Calla
 
     def failed(frame: Any, message: str) -> None:
         status.count("failed")
-        warn(f"frame:{message[:40]}", f"{frame.where}: {message}")
+        warn(f"frame:{message[:60]}", message)  # the message names the frame
 
     stream = Stream(source, built.pop("predictor"), options=options, geometry=Geometry(), warm_start=params.warm_start,
                     keep_going=True, on_failure=failed, scale=params.scale, overlap=False, **built)

@@ -193,9 +193,10 @@ def _yaml_value(value: Any) -> str:
     return str(value)
 
 
-def params_yaml(node_name: str = "monsterpp", values: Optional[Dict[str, Any]] = None) -> str:
+def params_yaml(node_name: str = "/**", values: Optional[Dict[str, Any]] = None) -> str:
     """A params YAML (``--ros-args --params-file FILE``) of every parameter, with its help as a comment:
-    the defaults, or ``values`` where given."""
+    the defaults, or ``values`` where given. ``node_name``: the node it applies to, by its full name
+    (``/stereo/monsterpp``); the default ``/**`` applies to whichever node is given the file."""
     values = values or {}
     lines = ["# Parameters of `monsterpp ros2` (docs: ROS 2 node). Use: monsterpp ros2 --ros-args --params-file "
              "FILE", f"{node_name}:", "  ros__parameters:"]

@@ -22,6 +22,8 @@ from monsterpp.types import PathLike
 
 __all__ = ["play_bag", "run_play", "stereo_topics", "playable", "PlayReport", "PLAYABLE"]
 
+#: Seconds between seeing a subscriber and the first message.
+_SETTLE = 0.5
 #: The message types the replayer publishes.
 PLAYABLE = (IMAGE, COMPRESSED, CAMERA_INFO)
 
@@ -70,6 +72,9 @@ def _wait_for_subscribers(publishers: Dict[str, Any], stop: threading.Event, tim
         if deadline is not None and time.monotonic() > deadline:
             raise InputError(f"no subscriber on {', '.join(images)} within {timeout:g} s")
         stop.wait(0.05)
+    # Seeing the subscription does not mean it sees us yet (discovery runs both ways): a message sent now
+    # could be lost, so give the other side a moment.
+    stop.wait(_SETTLE)
 
 
 def _shift(msg: Any, offset: int, ts: Any) -> Any:

@@ -105,6 +105,8 @@ class FrameProcessor:
             for issue in report.warnings:
                 log.warning("preflight warning: %s: %s", frame.label or frame.where, issue)
             report.raise_if_unusable(frame.label or frame.where)
+        if init_disp is not None and np.shape(init_disp)[-2:] != left.shape[:2]:
+            init_disp = None  # the previous frame was of another size (a camera that changed it): start cold
         out = self.predictor(left, right, confidence=self.confidence, lr_check=self.options.lr_check,
                              mono=self.options.save_mono, init_disp=init_disp, **self.call_kw)
         # A shrunk frame stays in its own (rectified, resized) frame: the rectifier's maps are full size.
