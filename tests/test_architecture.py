@@ -20,7 +20,8 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "monsterpp"
 LAYERS: List[Tuple[str, ...]] = [
     ("cli",),
     ("app", "__init__"),        # __init__: the package's facade (monsterpp.load_model, ...)
-    ("train", "eval", "mvs", "methods", "video", "pairs", "demo", "stream", "jobs", "testing", "bags", "shards"),
+    ("train", "eval", "mvs", "methods", "video", "pairs", "demo", "stream", "jobs", "testing", "bags", "shards",
+     "ros2"),
     ("inference", "predictor"),
     ("runtimes", "export"),
     ("pipeline", "results", "tiling", "precision", "hostmem", "rig"),

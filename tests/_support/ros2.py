@@ -107,7 +107,10 @@ class Peer:
     def __init__(self, domain: int, folder: Path, ns: str = "/stereo", *, image: str = "image_rect",
                  compressed: bool = False, outputs: Sequence[str] = ("disparity", "depth", "depth/camera_info"),
                  qos: str = "reliable") -> None:
-        os.environ.update({k: v for k, v in ros_env(domain, folder).items() if k.startswith(("ROS_", "FASTDDS_"))})
+        # Fast DDS and rcl read these when the context starts; restored by close().
+        wanted = {k: v for k, v in ros_env(domain, folder).items() if k.startswith(("ROS_", "FASTDDS_"))}
+        self._saved = {k: os.environ.get(k) for k in wanted}
+        os.environ.update(wanted)
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -226,6 +229,11 @@ class Peer:
         self.executor.shutdown(timeout_sec=5)
         self.node.destroy_node()
         self.context.try_shutdown()
+        for k, v in self._saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def stamp_of(msg: Any) -> int:

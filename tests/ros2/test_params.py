@@ -9,7 +9,8 @@ import dataclasses
 import pytest
 
 from monsterpp.errors import InputError
-from monsterpp.ros2.params import PARAMS, NodeParams, add_flags, flag_values, params_yaml
+from monsterpp.cli.ros2 import add_flags, flag_values
+from monsterpp.ros2.params import PARAMS, NodeParams, params_yaml
 
 yaml = pytest.importorskip("yaml", reason="reads the params YAML (pip install pyyaml)")
 
@@ -68,3 +69,63 @@ def test_the_params_yaml_holds_every_parameter_and_reads_back_as_ros_reads_it():
     data = yaml.safe_load(text)["/**"]["ros__parameters"]
     assert list(data) == [p.name for p in PARAMS]
     assert NodeParams.from_values(data) == NodeParams(runtime="openvino", scale=0.5)
+
+
+def test_the_shipped_params_file_is_the_defaults_and_the_launch_file_runs_the_node_with_it(monkeypatch):
+    """The launch file is run against stand-ins of ROS's launch classes (no ROS installation here): its
+    command is ``monsterpp ros2`` in the namespace with the params file beside it."""
+    import runpy
+    import sys
+    import types
+
+    from monsterpp.ros2 import LAUNCH_FILE, PARAMS_FILE
+
+    with open(PARAMS_FILE) as f:
+        assert f.read() == params_yaml()
+
+    class Arg:
+        def __init__(self, name, default_value="", description=""):
+            self.name, self.default = name, default_value
+
+    class Config:
+        def __init__(self, name):
+            self.name = name
+
+    class Process:
+        def __init__(self, cmd, **kw):
+            self.cmd, self.kw = cmd, kw
+
+    stubs = {"launch": types.SimpleNamespace(LaunchDescription=list),
+             "launch.actions": types.SimpleNamespace(DeclareLaunchArgument=Arg, ExecuteProcess=Process),
+             "launch.substitutions": types.SimpleNamespace(LaunchConfiguration=Config)}
+    for name, module in stubs.items():
+        monkeypatch.setitem(sys.modules, name, module)
+    actions = runpy.run_path(LAUNCH_FILE)["generate_launch_description"]()
+    defaults = {a.name: a.default for a in actions if isinstance(a, Arg)}
+    (proc,) = [a for a in actions if isinstance(a, Process)]
+
+    def resolve(part):
+        if isinstance(part, list):
+            return "".join(resolve(p) for p in part)
+        return defaults[part.name] if isinstance(part, Config) else part
+
+    assert [resolve(p) for p in proc.cmd] == ["monsterpp", "ros2", "--ros-args", "-r", "__ns:=/stereo",
+                                              "--params-file", PARAMS_FILE]
+
+
+def test_the_dds_profile_is_used_unless_the_environment_names_one_or_another_middleware(monkeypatch):
+    from monsterpp.ros2 import DDS_PROFILE, use_dds_profile
+
+    for name in ("FASTDDS_DEFAULT_PROFILES_FILE", "RMW_IMPLEMENTATION"):
+        monkeypatch.delenv(name, raising=False)
+    use_dds_profile()
+    import os
+
+    assert os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] == DDS_PROFILE and os.path.isfile(DDS_PROFILE)
+    monkeypatch.setenv("FASTDDS_DEFAULT_PROFILES_FILE", "/mine.xml")
+    use_dds_profile()
+    assert os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] == "/mine.xml"
+    monkeypatch.delenv("FASTDDS_DEFAULT_PROFILES_FILE")
+    monkeypatch.setenv("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp")
+    use_dds_profile()
+    assert "FASTDDS_DEFAULT_PROFILES_FILE" not in os.environ

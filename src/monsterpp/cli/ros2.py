@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from typing import Any, Dict
 
 from .common import Context
 
-__all__ = ["add_parser", "run"]
+__all__ = ["add_parser", "run", "add_flags", "flag_values"]
 
 _EPILOG = """examples:
   monsterpp ros2 --ros-args -r __ns:=/stereo
@@ -22,8 +22,6 @@ docs: ROS 2 node"""
 
 
 def add_parser(subparsers: Any) -> None:
-    from monsterpp.ros2.params import add_flags
-
     p = subparsers.add_parser(
         "ros2", help="a live ROS 2 node: stereo images in; disparity, depth and point clouds out",
         description="A ROS 2 node named monsterpp: subscribes to left/image_rect, right/image_rect and their "
@@ -44,7 +42,7 @@ def add_parser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
     """Execute ``ros2``; returns the exit status."""
-    from monsterpp.ros2.params import NodeParams, flag_values, params_yaml
+    from monsterpp.ros2.params import NodeParams, params_yaml
 
     flags = flag_values(args)
     if args.write_params:
@@ -62,3 +60,27 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from monsterpp.ros2.node import run_node
 
     return run_node(flags, args.ros_args, load_model=ctx.load_model)
+
+
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """One flag per parameter on an ``argparse`` parser (``--publish-points`` / ``--no-publish-points`` for a
+    bool), each defaulting to ``None`` (not given), grouped as :data:`PARAMS`."""
+    from monsterpp.ros2.params import PARAMS, yaml_value
+
+    groups: Dict[str, Any] = {}
+    for p in PARAMS:
+        g = groups.get(p.group) or groups.setdefault(p.group, parser.add_argument_group(p.group))
+        flag = "--" + p.name.replace("_", "-")
+        help_text = f"{p.help} (parameter {p.name}, default {yaml_value(p.default)})"
+        if isinstance(p.default, bool):
+            g.add_argument(flag, dest=p.name, action=argparse.BooleanOptionalAction, default=None, help=help_text)
+        else:
+            g.add_argument(flag, dest=p.name, type=type(p.default), default=None, metavar=p.name.upper(),
+                           help=help_text)
+
+
+def flag_values(args: Any) -> Dict[str, Any]:
+    """The parameters the flags of :func:`add_flags` set (those given)."""
+    from monsterpp.ros2.params import PARAMS
+
+    return {p.name: getattr(args, p.name) for p in PARAMS if getattr(args, p.name, None) is not None}

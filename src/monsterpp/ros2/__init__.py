@@ -24,11 +24,16 @@ from typing import Any
 
 from monsterpp.errors import InputError
 
-__all__ = ["rclpy_module", "use_dds_profile", "DDS_PROFILE"]
+__all__ = ["rclpy_module", "use_dds_profile", "DDS_PROFILE", "LAUNCH_FILE", "PARAMS_FILE"]
 
+_HERE = os.path.dirname(os.path.abspath(__file__))
+#: A launch file for ROS installations (``ros2 launch LAUNCH_FILE namespace:=/stereo params_file:=FILE``).
+LAUNCH_FILE = os.path.join(_HERE, "share", "monsterpp.launch.py")
+#: Every parameter at its default, as :func:`monsterpp.ros2.params.params_yaml` writes it (the launch file's default).
+PARAMS_FILE = os.path.join(_HERE, "share", "params.yaml")
 #: The Fast DDS profile the node and the replayer use unless ``FASTDDS_DEFAULT_PROFILES_FILE`` names another:
 #: shared-memory segments and socket buffers large enough for camera images sent best effort.
-DDS_PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "fastdds.xml")
+DDS_PROFILE = os.path.join(_HERE, "fastdds.xml")
 
 
 def rclpy_module() -> Any:

@@ -1,6 +1,7 @@
 """Every option of the ROS 2 node as a ROS parameter: one table (:data:`PARAMS`) gives the parameters the node
-declares, the flags of ``monsterpp ros2`` (``--name-with-dashes``, which set the parameter of that name), the
-params YAML (:func:`params_yaml`) and the checks (:meth:`NodeParams.from_values`).
+declares, the flags of ``monsterpp ros2`` (``--name-with-dashes``, which set the parameter of that name;
+:mod:`monsterpp.cli.ros2` makes them), the params YAML (:func:`params_yaml`) and the checks
+(:meth:`NodeParams.from_values`).
 
 A parameter's type is its default's (string, integer, double, bool); an integer is accepted for a double.
 Zero means "not set" for the numeric options that have no natural default (``iters``: the model's,
@@ -15,7 +16,7 @@ from typing import Any, Dict, Optional, Tuple
 
 from monsterpp.errors import InputError
 
-__all__ = ["Param", "PARAMS", "NodeParams", "params_yaml", "add_flags", "flag_values", "QOS_CHOICES"]
+__all__ = ["Param", "PARAMS", "NodeParams", "params_yaml", "yaml_value", "QOS_CHOICES"]
 
 #: The input QoS profiles: ``sensor_data`` (best effort, keep the last ``qos_depth``; what camera drivers
 #: publish), ``reliable`` (reliable, keep last), ``system_default`` (the middleware's).
@@ -183,7 +184,8 @@ NodeParams = dataclasses.make_dataclass(
                           "default). Build with :meth:`from_values`, which checks them."})
 
 
-def _yaml_value(value: Any) -> str:
+def yaml_value(value: Any) -> str:
+    """``value`` as the params YAML writes it."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
@@ -205,27 +207,5 @@ def params_yaml(node_name: str = "/**", values: Optional[Dict[str, Any]] = None)
         if p.group != group:
             group = p.group
             lines.append(f"    # {group}")
-        lines.append(f"    {p.name}: {_yaml_value(values.get(p.name, p.default))}  # {p.help}")
+        lines.append(f"    {p.name}: {yaml_value(values.get(p.name, p.default))}  # {p.help}")
     return "\n".join(lines) + "\n"
-
-
-def add_flags(parser: Any) -> None:
-    """One flag per parameter on an ``argparse`` parser (``--publish-points`` / ``--no-publish-points`` for a
-    bool), each defaulting to ``None`` (not given), grouped as :data:`PARAMS`."""
-    import argparse
-
-    groups: Dict[str, Any] = {}
-    for p in PARAMS:
-        g = groups.get(p.group) or groups.setdefault(p.group, parser.add_argument_group(p.group))
-        flag = "--" + p.name.replace("_", "-")
-        help_text = f"{p.help} (parameter {p.name}, default {_yaml_value(p.default)})"
-        if isinstance(p.default, bool):
-            g.add_argument(flag, dest=p.name, action=argparse.BooleanOptionalAction, default=None, help=help_text)
-        else:
-            g.add_argument(flag, dest=p.name, type=type(p.default), default=None, metavar=p.name.upper(),
-                           help=help_text)
-
-
-def flag_values(args: Any) -> Dict[str, Any]:
-    """The parameters the flags of :func:`add_flags` set (those given)."""
-    return {p.name: getattr(args, p.name) for p in PARAMS if getattr(args, p.name, None) is not None}
