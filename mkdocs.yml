@@ -76,6 +76,7 @@ nav:
   - Video: video.md
   - ROS bags: ros-bags.md
   - Live camera: live-camera.md
+  - ROS 2 node: ros2.md
   - Many machines: many-machines.md
   - Browser app: app.md
   - Multi-view stereo: mvs.md
@@ -108,3 +109,4 @@ nav:
           - monsterpp.runtimes: reference/api/runtimes.md
           - monsterpp.bags, shards: reference/api/bags.md
           - monsterpp.stream, jobs: reference/api/stream.md
+          - monsterpp.ros2: reference/api/ros2.md

@@ -129,3 +129,22 @@ def test_the_dds_profile_is_used_unless_the_environment_names_one_or_another_mid
     monkeypatch.setenv("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp")
     use_dds_profile()
     assert "FASTDDS_DEFAULT_PROFILES_FILE" not in os.environ
+
+
+def test_the_docs_table_lists_every_parameter_with_its_default():
+    import re
+    from pathlib import Path
+
+    from monsterpp.ros2.params import yaml_value
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "ros2.md").read_text()
+    rows = {}
+    for line in text.splitlines():
+        m = re.match(r"^\| ((?:`\w+`(?:, )?)+) \| `([^`]*)` \|", line)
+        if m:
+            for name in re.findall(r"`(\w+)`", m.group(1)):
+                rows[name] = m.group(2)
+    for p in PARAMS:
+        assert p.name in rows, f"docs/ros2.md has no row for {p.name}"
+        want = yaml_value(p.default)  # a string without its quotes, except the empty one
+        assert rows[p.name] == (want if p.default == "" else want.strip('"')), p.name

@@ -104,7 +104,7 @@ def test_nearest_within_the_tolerance_pairs_and_images_older_than_the_newest_pai
     src.image(1, image(10 * S + 9_000_000, view(2)))  # 9 ms: too far
     src.image(1, image(10 * S + 3_000_000, view(3)))  # 3 ms: the nearest within 5 ms
     assert src.paired == 1
-    src.image(0, image(9 * S, view(4)))  # older than the pair just made: never used
+    src.image(0, image(10 * S - S // 2, view(4)))  # older than the pair just made: never used
     assert src.unmatched[0] == 1
     frames = consume(src, lambda s: s.delivered == 1)
     np.testing.assert_array_equal(frames[0].right, view(3))
@@ -246,3 +246,20 @@ def test_image_rect_takes_the_rectified_geometry_of_p_and_rectify_the_raw_camera
 def test_topic_names_follow_stereo_image_proc():
     assert TopicNames.of() == TopicNames("left/image_rect", "right/image_rect")
     assert TopicNames.of(rectify=True, compressed=True).right_image == "right/image_raw/compressed"
+
+
+def test_stamps_that_go_back_start_the_pairing_over():
+    src, log = source()
+    with_info(src)
+    src.image(0, image(100 * S, view(1)))
+    src.image(1, image(100 * S, view(2)))
+    consume(src, lambda s: s.delivered == 1)
+    src._stop.clear()
+    src.image(0, image(100 * S - 1000, view(3)))  # a late image: dropped
+    assert src.unmatched[0] == 1 and not log.said
+    src.image(0, image(5 * S, view(3)))  # the camera restarted: its clock begins again
+    src.image(1, image(5 * S, view(4)))
+    f, = consume(src, lambda s: s.delivered == 2)
+    assert f.stamp == 5 * S and f.index == 1
+    assert log.said == ["left/image_rect: the stamps went back by 95.000 s (a camera restarted, or a recording "
+                        "replayed again); pairing starts over"]

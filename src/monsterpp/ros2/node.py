@@ -155,86 +155,111 @@ def run_node(flags: Optional[Dict[str, Any]] = None, ros_args: Sequence[str] = (
     ``flags``: parameter values given by the command's flags (they win over ``--ros-args``); ``ros_args``:
     what follows ``--ros-args`` (remapping, ``-p``, ``--params-file``, ``--log-level``); ``load_model(path,
     device=, max_disp=)``: the checkpoint loader (default :func:`monsterpp.load_model`). Bad parameters,
-    weights or runtimes raise before anything is subscribed."""
+    weights or runtimes raise before anything is subscribed. A signal while the model loads ends the node
+    once it has loaded (a second one at once)."""
     from rclpy.parameter import Parameter
 
     overrides = [Parameter(k, value=v) for k, v in (flags or {}).items()]
+    stop = threading.Event()
     with ros_node(NODE_NAME, ros_args, automatically_declare_parameters_from_overrides=True,
                   parameter_overrides=overrides) as (node, context):
-        return _run(node, context, _read_params(node), load_model)
+        with stop_on_signals(stop.set, node.get_logger().info):
+            return _NodeRun(node, _read_params(node), load_model, stop).run(context)
 
 
-def _run(node: Any, context: Any, params: NodeParams, load_model: Optional[Callable[..., Any]]) -> int:
-    from dataclasses import replace
+class _NodeRun:
+    """The node's parts, built from its parameters: the stream (source of paired topics -> predictor ->
+    publishing sink), its status and warnings, the diagnostics and the subscriptions."""
 
-    from rcl_interfaces.msg import SetParametersResult
-    from rclpy.executors import SingleThreadedExecutor
+    def __init__(self, node: Any, params: NodeParams, load_model: Optional[Callable[..., Any]],
+                 stop: threading.Event) -> None:
+        from dataclasses import replace
 
-    from monsterpp.ros2.publish import TopicSink
-    from monsterpp.stream import Geometry, Stream
+        from monsterpp.ros2.publish import TopicSink
+        from monsterpp.stream import Geometry, Stream
 
-    logger = node.get_logger()
-    status = NodeStatus()
-    warn = RateLimited(logger.warning, params.warn_period)
-    built = _predictor(params, load_model)
-    options = replace(params.extra_options(), no_preflight=True)  # a live rig is checked once, not every pair
-    stream: Optional[Stream] = None
+        self.node, self.params, self.stop = node, params, stop
+        self.logger = node.get_logger()
+        self.status = NodeStatus()
+        self.warn = RateLimited(self.logger.warning, params.warn_period)
+        built = _predictor(params, load_model)
+        self.hardware = f"{params.runtime} {params.precision} on {built['device']}"
+        options = replace(params.extra_options(), no_preflight=True)  # a live rig is checked once, not every pair
+        self.source = TopicFrames(TopicNames.of(rectify=params.rectify, compressed=params.compressed),
+                                  options=options, raw=params.rectify, tolerance=params.sync_tolerance,
+                                  warn=self.warn, say=self.logger.info, on_size=self.prepare, status=self.status,
+                                  quiet=params.match_timeout)
+        self.stream = Stream(self.source, built.pop("predictor"), options=options, geometry=Geometry(),
+                             warm_start=params.warm_start, keep_going=True, on_failure=self.failed,
+                             scale=params.scale, overlap=False, **built)
+        self.confidence = self.stream.processor.confidence
+        self.stream.sinks = [TopicSink(_publishers(node, params), depth=params.publish_depth,
+                                       confidence=params.publish_confidence, points=params.publish_points,
+                                       max_disp=self.stream.processor.max_disp, on_publish=self.published)]
+        self.stream.processor = _Guarded(self.stream.processor)  # type: ignore[assignment]
 
-    def on_size(height: int, width: int) -> None:
-        h, w = max(1, round(height * params.scale)), max(1, round(width * params.scale))
-        logger.info(f"preparing the network for {width}x{height} images" + (f" ({w}x{h} after scale)"
-                                                                             if params.scale != 1 else ""))
-        assert stream is not None
+    def prepare(self, height: int, width: int) -> None:
+        """Export, compile and warm up the network for ``width`` x ``height`` images (after ``scale``): the
+        first pair (no warm start) and, with ``warm_start``, the later ones."""
+        scale = self.params.scale
+        h, w = max(1, round(height * scale)), max(1, round(width * scale))
+        self.logger.info(f"preparing the network for {width}x{height} images"
+                         + (f" ({w}x{h} after scale)" if scale != 1 else ""))
         try:
-            stream.predictor.prepare(h, w, confidence=confidence, warm_start=params.warm_start)
+            for warm in sorted({False, self.params.warm_start}):
+                self.stream.predictor.prepare(h, w, confidence=self.confidence, warm_start=warm)
         except (MonsterError, OSError, ValueError, RuntimeError) as e:
-            warn(f"prepare:{width}x{height}", f"cannot prepare the network for {width}x{height} images: {e}")
+            self.warn(f"prepare:{width}x{height}", f"cannot prepare the network for {width}x{height} images: {e}")
 
-    source = TopicFrames(TopicNames.of(rectify=params.rectify, compressed=params.compressed), options=options,
-                         raw=params.rectify, tolerance=params.sync_tolerance, warn=warn, say=logger.info,
-                         on_size=on_size, status=status, quiet=params.match_timeout)
+    def failed(self, frame: Any, message: str) -> None:
+        self.status.count("failed")
+        self.warn(f"frame:{message[:60]}", message)  # the message names the frame
 
-    def failed(frame: Any, message: str) -> None:
-        status.count("failed")
-        warn(f"frame:{message[:60]}", message)  # the message names the frame
+    def published(self, result: Any, times: Dict[str, Optional[float]]) -> None:
+        self.status.output(times["latency"], times["processing"], times["network"], result.prediction.iterations)
 
-    stream = Stream(source, built.pop("predictor"), options=options, geometry=Geometry(), warm_start=params.warm_start,
-                    keep_going=True, on_failure=failed, scale=params.scale, overlap=False, **built)
-    max_disp, confidence = stream.processor.max_disp, stream.processor.confidence
-    stream.processor = _Guarded(stream.processor)  # type: ignore[assignment]
+    def run(self, context: Any) -> int:
+        """Subscribe and run the stream until a signal; returns the exit status."""
+        from rcl_interfaces.msg import SetParametersResult
+        from rclpy.executors import SingleThreadedExecutor
 
-    def published(result: Any, times: Dict[str, Optional[float]]) -> None:
-        status.output(times["latency"], times["processing"], times["network"], result.prediction.iterations)
-
-    stream.sinks = [TopicSink(_publishers(node, params), depth=params.publish_depth,
-                              confidence=params.publish_confidence, points=params.publish_points,
-                              max_disp=max_disp, on_publish=published)]
-    if params.width:
-        source.set_size(params.width, params.height, "the width and height parameters")
-    node.add_on_set_parameters_callback(lambda changes: SetParametersResult(
-        successful=False, reason="monsterpp reads its parameters at start; restart the node to change them"))
-    _diagnostics(node, status, params, f"{params.runtime} {params.precision} {built['device']}")
-    _subscribe(node, source, params)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    spinner = threading.Thread(target=_spin, args=(executor,), name="monsterpp-ros2-executor", daemon=True)
-    spinner.start()
-    logger.info(f"ready: {source.names.left_image} + {source.names.right_image} -> "
-                f"{', '.join(stream.sinks[0].publishers)} ({params.runtime} {params.precision} on {built['device']})")
-    try:
-        with stop_on_signals(source.stop, logger.info):
-            stream.run()
-    finally:
-        source.stop()
-        executor.shutdown(timeout_sec=5.0)
-        spinner.join(timeout=5.0)
-    logger.info(f"stopped: {status.snapshot().line()}")
-    return 0
+        node, params, source = self.node, self.params, self.source
+        if self.stop.is_set():  # a signal came while the model loaded
+            return 0
+        if params.width:
+            source.set_size(params.width, params.height, "the width and height parameters")
+        node.add_on_set_parameters_callback(lambda changes: SetParametersResult(
+            successful=False, reason="monsterpp reads its parameters at start; restart the node to change them"))
+        _diagnostics(node, self.status, params, self.hardware)
+        _subscribe(node, source, params)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        spinner = threading.Thread(target=_spin, args=(executor,), name="monsterpp-ros2-executor", daemon=True)
+        spinner.start()
+        self.logger.info(f"ready: {source.names.left_image} + {source.names.right_image} -> "
+                         f"{', '.join(self.stream.sinks[0].publishers)} ({self.hardware})")
+        watcher = threading.Thread(target=lambda: (self.stop.wait(), source.stop()), daemon=True)
+        watcher.start()
+        try:
+            self.stream.run()
+        finally:
+            self.stop.set()
+            source.stop()
+            executor.shutdown(timeout_sec=5.0)
+            spinner.join(timeout=5.0)
+        self.logger.info(f"stopped: {self.status.snapshot().line()}")
+        return 0
 
 
 def _spin(executor: Any) -> None:
+    import os
+
     from rclpy.executors import ExternalShutdownException
 
+    try:  # the callbacks only store messages: below the network's threads, they still keep up
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
+    except (AttributeError, OSError):
+        pass
     try:
         executor.spin()
     except ExternalShutdownException:

@@ -36,6 +36,9 @@ from monsterpp.stream.options import ExtraOptions, Geometry, SourceGeometry, res
 
 __all__ = ["TopicNames", "TopicFrames", "PendingPair", "stamp_of"]
 
+#: Stamps this far (ns) behind the newest pair are a restart of the stream, not late images.
+_JUMP_BACK = 1_000_000_000
+
 
 def stamp_of(msg: Any) -> int:
     """A message's header stamp in nanoseconds."""
@@ -140,47 +143,60 @@ class TopicFrames:
     def image(self, side: int, msg: Any) -> None:
         """An image of camera ``side`` (0 left, 1 right) arrived."""
         stamp, now = stamp_of(msg), self.clock()
+        went_back = 0
         with self._cond:
             self.received[side] += 1
             self._seen[side] = (stamp, now)
             if self._first_image is None:
                 self._first_image = now
-            if stamp <= self._paired_stamp:  # older than the newest pair
+            if stamp <= self._paired_stamp - _JUMP_BACK:  # a camera restarted, a recording replayed again
+                went_back = self._paired_stamp - stamp
+                self._paired_stamp = -1
+                for q in self._recent:
+                    q.clear()
+            elif stamp <= self._paired_stamp:  # older than the newest pair
                 self.unmatched[side] += 1
                 return
-            others = self._recent[1 - side]
-            best = None
-            for k, (s, _, _) in enumerate(others):
-                d = abs(s - stamp)
-                if d <= self._tol and (best is None or d < best[0]):
-                    best = (d, k)
-            if best is None:
-                own = self._recent[side]
-                if len(own) >= self._keep:
-                    own.popleft()
-                    self.unmatched[side] += 1
-                own.append((stamp, msg, now))
-                return
-            other_stamp, other_msg, _ = others[best[1]]
-            for _ in range(best[1] + 1):  # the partner, and the older images of its camera
-                others.popleft()
-            self.unmatched[1 - side] += best[1]
+            self._pair(side, stamp, msg, now)
+        if went_back:
+            self.say(f"{self.names.image(side)}: the stamps went back by {went_back / 1e9:.3f} s (a camera "
+                     "restarted, or a recording replayed again); pairing starts over")
+
+    def _pair(self, side: int, stamp: int, msg: Any, now: float) -> None:
+        """Pair the image with the other camera's, or keep it (module docstring); called under the lock."""
+        others = self._recent[1 - side]
+        best = None
+        for k, (s, _, _) in enumerate(others):
+            d = abs(s - stamp)
+            if d <= self._tol and (best is None or d < best[0]):
+                best = (d, k)
+        if best is None:
             own = self._recent[side]
-            newest = max(stamp, other_stamp)
-            while own and own[0][0] <= newest:
+            if len(own) >= self._keep:
                 own.popleft()
                 self.unmatched[side] += 1
-            left, right = (msg, other_msg) if side == 0 else (other_msg, msg)
-            self._paired_stamp = newest
-            self._last_pair = now
-            self.paired += 1
-            if self._pending is not None:
-                self.skipped += 1
-                self._count("skipped")
-            self._pending = PendingPair(left, right, stamp_of(left), now)
-            if self.status is not None:
-                self.status.pair_in()
-            self._cond.notify_all()
+            own.append((stamp, msg, now))
+            return
+        other_stamp, other_msg, _ = others[best[1]]
+        for _ in range(best[1] + 1):  # the partner, and the older images of its camera
+            others.popleft()
+        self.unmatched[1 - side] += best[1]
+        own = self._recent[side]
+        newest = max(stamp, other_stamp)
+        while own and own[0][0] <= newest:
+            own.popleft()
+            self.unmatched[side] += 1
+        left, right = (msg, other_msg) if side == 0 else (other_msg, msg)
+        self._paired_stamp = newest
+        self._last_pair = now
+        self.paired += 1
+        if self._pending is not None:
+            self.skipped += 1
+            self._count("skipped")
+        self._pending = PendingPair(left, right, stamp_of(left), now)
+        if self.status is not None:
+            self.status.pair_in()
+        self._cond.notify_all()
 
     def camera_info(self, side: int, msg: Any) -> None:
         """A ``camera_info`` of camera ``side`` arrived."""
