@@ -133,6 +133,7 @@ class Peer:
             "right_info": self.node.create_publisher(message_class("sensor_msgs/msg/CameraInfo"),
                                                      f"{ns}/right/camera_info", pub_qos)}
         self.outputs: Dict[str, List[Any]] = {t: [] for t in outputs}
+        self.arrivals: Dict[str, List[float]] = {}  # when each output came (monotonic s)
         self.cond = threading.Condition()
         types = {"disparity": "stereo_msgs/msg/DisparityImage", "depth": "sensor_msgs/msg/Image",
                  "depth/camera_info": "sensor_msgs/msg/CameraInfo", "confidence": "sensor_msgs/msg/Image",
@@ -156,6 +157,7 @@ class Peer:
     def _got(self, topic: str, msg: Any) -> None:
         with self.cond:
             self.outputs[topic].append(msg)
+            self.arrivals.setdefault(topic, []).append(time.monotonic())
             self.cond.notify_all()
 
     def wait_subscribed(self, timeout: float = 60.0, keys: Sequence[str] = ("left", "right")) -> None:
@@ -195,7 +197,8 @@ class Peer:
                     raise AssertionError(f"no {topic} after {timeout} s of publishing"
                                          + (f"\n{where()}" if where else "")) from None
 
-    def wait_for(self, topic: str, count: int, timeout: float = 60.0, where: Optional[Callable[[], str]] = None) -> None:
+    def wait_for(self, topic: str, count: int, timeout: float = 60.0,
+                 where: Optional[Callable[[], str]] = None) -> None:
         deadline = time.monotonic() + timeout
         with self.cond:
             while len(self.outputs[topic]) < count:
@@ -224,6 +227,28 @@ class Peer:
         self.publish("left", *image_message("ros2", stamp, "cam", left, encoding))
         self.publish("right", *image_message("ros2", stamp if right_stamp is None else right_stamp, "cam", right,
                                              right_encoding or encoding))
+
+    def serialized_pair(self, left: np.ndarray, right: np.ndarray) -> List[Tuple[str, bytearray]]:
+        """A pair's four messages serialised once, for :meth:`publish_serialized` (a fast camera)."""
+        from monsterpp.testing.bags import typestore
+
+        h, w = left.shape[:2]
+        ts, out = typestore("ros2"), []
+        for key, t in (("left_info", 0.0), ("right_info", -FX * B)):
+            mt, m = camera_info_message("ros2", 0, "cam", w, h, fx=FX, cx=(w - 1) / 2, cy=(h - 1) / 2, tx=t)
+            out.append((key, bytearray(ts.serialize_cdr(m, mt).tobytes())))
+        for key, view in (("left", left), ("right", right)):
+            mt, m = image_message("ros2", 0, "cam", view, "rgb8")
+            out.append((key, bytearray(ts.serialize_cdr(m, mt).tobytes())))
+        return out
+
+    def publish_serialized(self, msgs: List[Tuple[str, bytearray]], stamp: int) -> None:
+        """:meth:`serialized_pair`'s messages stamped ``stamp`` (CDR: the 8 bytes after the 4-byte header)."""
+        import struct
+
+        for key, data in msgs:
+            struct.pack_into("<iI", data, 4, stamp // 1_000_000_000, stamp % 1_000_000_000)
+            self.pubs[key].publish(bytes(data))
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=5)

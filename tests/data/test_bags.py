@@ -184,7 +184,8 @@ def test_written_bag_appears_whole_or_not_at_all(tmp_path, kind, name):
 
     m = BagMessages(kind)
     depth = np.array([[1.5, np.nan]], np.float32)
-    msgs = [("/m/depth", "sensor_msgs/msg/Image", 5_000_000_001 + k, m.image32(5_000_000_001 + k, "f", depth))
+    msgs = [("/m/depth", "sensor_msgs/msg/Image", 5_000_000_001 + k,
+             m.serialize(m.out.image32(m.out.header(5_000_000_001 + k, "f"), depth), "sensor_msgs/msg/Image"))
             for k in range(3)]
 
     def broken():

@@ -106,8 +106,9 @@ def test_a_paced_publisher_gets_what_predict_bag_writes(tmp_path, capsys):
 
 
 def test_the_latest_pair_wins_when_the_publisher_is_faster_than_the_network(tmp_path):
-    """30 pairs at 50 Hz into a network of a few pairs per second: the node answers the newest pair it has
-    when it is free, skips the rest (counted), never works through a backlog; SIGTERM ends it cleanly."""
+    """40 pairs at 100 Hz into a network of a few pairs per second: the node answers the newest pair it has
+    when it is free and skips the rest (counted). No backlog: once the camera stops, at most the pair in
+    progress and the newest one are still answered. SIGTERM ends it cleanly."""
     import time
 
     frames = stereo_frames(3, H, W)
@@ -115,16 +116,18 @@ def test_the_latest_pair_wins_when_the_publisher_is_faster_than_the_network(tmp_
     env = ros_env(domain, tmp_path)
     node = _node(tmp_path, env, "--log-period", "0.5", ros=["-p", "qos:=sensor_data"])
     peer = Peer(domain, tmp_path, outputs=("disparity",), qos="sensor_data")
+    packed = [peer.serialized_pair(*f) for f in frames]
     sent = []
     try:
         peer.wait_subscribed(timeout=120)
         # the first pair: the network is prepared and warm
-        peer.publish_until(lambda: peer.publish_pair(*frames[0], BASE), "disparity", 1, where=lambda: node.log)
-        for k in range(1, 31):
-            sent.append(BASE + k * 20_000_000)
-            peer.publish_pair(*frames[k % 3], sent[-1])
-            time.sleep(0.02)
-        deadline = time.monotonic() + 60
+        peer.publish_until(lambda: peer.publish_serialized(packed[0], BASE), "disparity", 1, where=lambda: node.log)
+        for k in range(1, 41):
+            sent.append(BASE + k * 10_000_000)
+            peer.publish_serialized(packed[k % 3], sent[-1])
+            time.sleep(0.01)
+        stopped = time.monotonic()
+        deadline = stopped + 60
         while stamp_of(peer.outputs["disparity"][-1]) != sent[-1] and time.monotonic() < deadline:
             time.sleep(0.05)
         time.sleep(0.6)  # a status line after the last output
@@ -135,11 +138,12 @@ def test_the_latest_pair_wins_when_the_publisher_is_faster_than_the_network(tmp_
     _clean_exit(node, rc, "SIGTERM")
     stamps = [stamp_of(m) for m in peer.outputs["disparity"]][1:]
     assert stamps[-1] == sent[-1], "the newest pair was answered"
-    assert stamps == sorted(set(stamps)) and set(stamps) <= set(sent)
-    assert len(stamps) < len(sent) / 2, f"{len(stamps)} outputs for {len(sent)} pairs: a backlog was worked through"
+    assert stamps == sorted(set(stamps)) and set(stamps) <= set(sent) and len(stamps) < len(sent)
+    after = [t for t in peer.arrivals["disparity"] if t > stopped]
+    assert len(after) <= 2, f"{len(after)} outputs after the camera stopped: a backlog was worked through"
     last = [ln for ln in node.log.splitlines() if "stopped: " in ln][-1]
     skipped = int(last.split(" skipped")[0].rsplit(" ", 1)[-1])
-    assert skipped >= len(sent) - len(stamps) - 2, last  # a pair or two may be lost on the best-effort link
+    assert skipped >= len(sent) - len(stamps) - 5, last  # a few pairs may be lost on the best-effort link
 
 
 def test_bad_inputs_are_warnings_naming_the_topic_and_the_node_keeps_running(tmp_path):

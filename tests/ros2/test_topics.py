@@ -210,7 +210,8 @@ def test_sizes_that_disagree_are_rejected_and_a_size_change_prepares_again():
     src.image(0, image(2 * S, view(1)))
     src.image(1, image(2 * S, view(2, H, W + 2)))
     consume(src, lambda s: s.rejected == 2)
-    assert log.warnings[-1][0] == "right/image_rect:size" and "a stereo pair has views of one size" in log.warnings[-1][1]
+    key, message = log.warnings[-1]
+    assert key == "right/image_rect:size" and "a stereo pair has views of one size" in message
     src._stop.clear()
     with_info(src, w=2 * W, h=2 * H)  # the camera changed its resolution, with its camera_info
     src.image(0, image(3 * S, view(1, 2 * H, 2 * W)))

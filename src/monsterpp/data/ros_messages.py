@@ -237,18 +237,17 @@ class OutputMessages:
         return self.make(POINTS, header=header, height=1, width=n, fields=fields, is_bigendian=False, point_step=16,
                          row_step=16 * n, data=self.buffer(rec.tobytes()), is_dense=True)
 
-    def camera_info(self, header: Any, calib: StereoCalibration) -> Any:
-        """The ``sensor_msgs/CameraInfo`` of the rectified left view of ``calib`` (its size and ``K``)."""
-        if calib.K is None or calib.width is None or calib.height is None:
-            raise FormatError(f"{calib.source or 'calibration'}: a camera_info needs the rectified intrinsics "
-                              "and the image size")
+    def camera_info(self, header: Any, calib: StereoCalibration, width: int, height: int) -> Any:
+        """The ``sensor_msgs/CameraInfo`` of a ``width`` x ``height`` rectified left view of ``calib`` (its ``K``)."""
+        if calib.K is None:
+            raise FormatError(f"{calib.source or 'calibration'}: a camera_info needs the rectified intrinsics")
         k = np.asarray(calib.K, dtype=np.float64)
         p = np.concatenate([k, np.zeros((3, 1))], axis=1)
         roi = self.make("sensor_msgs/msg/RegionOfInterest", x_offset=0, y_offset=0, height=0, width=0,
                         do_rectify=False)
         names = ("D", "K", "R", "P") if self.ros1 else ("d", "k", "r", "p")
         values = (np.zeros(5), k.reshape(-1), np.eye(3).reshape(-1), p.reshape(-1))
-        fields: Dict[str, Any] = dict(header=header, height=int(calib.height), width=int(calib.width),
+        fields: Dict[str, Any] = dict(header=header, height=int(height), width=int(width),
                                       distortion_model="plumb_bob", binning_x=0, binning_y=0, roi=roi)
         for name, value in zip(names, values):
             fields[name] = np.array(value, dtype=np.float64)

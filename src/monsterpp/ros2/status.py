@@ -76,7 +76,8 @@ class StatusSnapshot:
     def values(self) -> List[Tuple[str, str]]:
         """``(key, value)`` pairs of a ``DiagnosticStatus``."""
         sec = lambda v: "" if v is None else f"{v:.4f}"  # noqa: E731
-        return [("input rate (pairs/s)", f"{self.input_rate:.3f}"), ("output rate (pairs/s)", f"{self.output_rate:.3f}"),
+        return [("input rate (pairs/s)", f"{self.input_rate:.3f}"),
+                ("output rate (pairs/s)", f"{self.output_rate:.3f}"),
                 ("latency, stamp to publish (s)", sec(self.latency)),
                 ("latency, arrival to publish (s)", sec(self.processing)), ("network (s)", sec(self.network)),
                 ("iterations", "" if self.iterations is None else str(self.iterations)),
@@ -118,7 +119,8 @@ class NodeStatus:
         """A published output: its times in seconds (``None``: unknown) and the iterations it ran."""
         nan = float("nan")
         with self._lock:
-            self._outputs.append((self.clock(), *(nan if v is None else float(v) for v in (latency, processing, network))))
+            times = (nan if v is None else float(v) for v in (latency, processing, network))
+            self._outputs.append((self.clock(), *times))
             self.outputs += 1
             self.iterations = iterations
             self.waiting = None

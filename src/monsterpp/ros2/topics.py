@@ -326,9 +326,9 @@ class TopicFrames:
         left, right = views
         size = (left.shape[1], left.shape[0])
         if right.shape != left.shape:
-            return self._reject(f"{self.names.right_image}:size",
-                                f"{self.names.right_image} is {right.shape[1]}x{right.shape[0]}, {self.names.left_image} "
-                                f"{size[0]}x{size[1]}: a stereo pair has views of one size")
+            r_topic = self.names.right_image
+            return self._reject(f"{r_topic}:size", f"{r_topic} is {right.shape[1]}x{right.shape[0]}, "
+                                f"{self.names.left_image} {size[0]}x{size[1]}: a stereo pair has views of one size")
         info = infos[0]
         if self.explicit is None and info is not None and info.width and info.height and \
                 (info.width, info.height) != size:
@@ -338,8 +338,9 @@ class TopicFrames:
         self.set_size(*size, why="an image of the new size")
         stamp = pair.stamp
         where = f"the pair at stamp {_stamp_text(stamp)}"
-        return StereoFrame(self.delivered, str(stamp), left, right, stamp=stamp, frame_id=str(pair.left.header.frame_id),
-                           where=where, label=where, geometry=geometry, item=pair)
+        return StereoFrame(self.delivered, str(stamp), left, right, stamp=stamp,
+                           frame_id=str(pair.left.header.frame_id), where=where, label=where, geometry=geometry,
+                           item=pair)
 
     def _reject(self, key: str, message: str) -> None:
         self.rejected += 1

@@ -235,7 +235,7 @@ def result_messages(result: FrameResult, out: Any, *, depth: bool = True, camera
     if depth:
         msgs.append(("depth", IMAGE, out.image32(header, np.where(result.keep, result.depth, np.nan))))
     if camera_info:
-        msgs.append(("depth/camera_info", CAMERA_INFO, out.camera_info(header, calib)))
+        msgs.append(("depth/camera_info", CAMERA_INFO, out.camera_info(header, calib, disp.shape[1], disp.shape[0])))
     if confidence:
         msgs.append(("confidence", IMAGE, out.image32(header, result.confidence)))
     if points:
