@@ -1,5 +1,5 @@
 """OpenCV stereo calibration files (``cv2.FileStorage`` YAML / XML, and JSON) into a
-:class:`~monsterpp.data.calib.StereoCalibration`: the layouts and conventions are in :mod:`monsterpp.data.calib`,
+:class:`~monsterpp.data.stereo_calibration.StereoCalibration`: the layouts and conventions are in :mod:`monsterpp.data.calib`,
 whose :func:`~monsterpp.data.calib.read_stereo_calibration` dispatches here."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
-from monsterpp.data.calib import StereoCalibration, _from_projections, _metres
+from monsterpp.data.stereo_calibration import StereoCalibration, _from_projections, _metres
 from monsterpp.data.formats import FormatError
 
 __all__ = ["read_opencv_filestorage", "read_opencv_json"]
