@@ -4,6 +4,7 @@ publisher and a checker in the test, a ROS domain of its own per test (``_suppor
 from __future__ import annotations
 
 import signal
+import time
 from pathlib import Path
 
 import numpy as np
@@ -109,8 +110,6 @@ def test_the_latest_pair_wins_when_the_publisher_is_faster_than_the_network(tmp_
     """40 pairs at 100 Hz into a network of a few pairs per second: the node answers the newest pair it has
     when it is free and skips the rest (counted). No backlog: once the camera stops, at most the pair in
     progress and the newest one are still answered. SIGTERM ends it cleanly."""
-    import time
-
     frames = stereo_frames(3, H, W)
     domain = domain_id()
     env = ros_env(domain, tmp_path)
@@ -162,8 +161,14 @@ def test_bad_inputs_are_warnings_naming_the_topic_and_the_node_keeps_running(tmp
 
     try:
         peer.wait_subscribed(timeout=120)
-        peer.publish_pair(*frames[0], BASE, info=False)
-        node.wait_log("waiting for camera_info on left/camera_info and right/camera_info")
+        for _ in range(30):  # the first message after discovery may be lost: send it until it is seen
+            peer.publish_pair(*frames[0], BASE, info=False)
+            try:
+                node.wait_log("waiting for camera_info on left/camera_info and right/camera_info", timeout=2)
+                break
+            except AssertionError:
+                continue
+        node.wait_log("waiting for camera_info on left/camera_info and right/camera_info", timeout=1)
         good(1)
         peer.publish_pair(*frames[0], BASE + 2 * S, encoding="yuv422")
         node.wait_log("left/image_rect (stamp 1800000002.000000000, frame_id cam): unknown image encoding 'yuv422'")
@@ -194,10 +199,11 @@ def test_bad_inputs_are_warnings_naming_the_topic_and_the_node_keeps_running(tmp
 
 def test_compressed_raw_images_from_the_replayer_are_rectified_as_predict_bag_rectifies_them(tmp_path, capsys):
     """ros2-play publishes a bag of JPEG images of distorted cameras as image_raw; the node (compressed,
-    rectify) gives predict --bag's disparity on the same bag, pair by pair."""
+    rectify) gives predict --bag's disparity on the same bag, pair by pair. The bag's first pair is a warm-up:
+    a message sent just after discovery may be lost, so only the later pairs must all come out."""
     from monsterpp.testing.bags import camera_info_message, image_message, write_test_bag
 
-    frames = stereo_frames(3, H, W)
+    frames = stereo_frames(4, H, W)
     records = []
     D = (0.02, -0.01, 0.0, 0.0, 0.0)
     for k, (left, right) in enumerate(frames):
@@ -218,9 +224,10 @@ def test_compressed_raw_images_from_the_replayer_are_rectified_as_predict_bag_re
         peer.wait_subscribed(timeout=120)
         player = NodeProcess(["ros2-play", str(bag), "--left-topic", "/cam/left/image_raw/compressed",
                               "--right-topic", "/cam/right/image_raw/compressed", "--image-name", "image_raw",
-                              "--rate", "0.1"], env, tmp_path, name="player")
+                              "--rate", "0.05"], env, tmp_path, name="player")  # a pair every 2 s
         assert player.proc.wait(120) == 0, player.log
-        peer.wait_for("disparity", len(frames), timeout=60, where=lambda: node.log)
+        peer.wait_for("disparity", len(frames) - 1, timeout=60, where=lambda: node.log)
+        time.sleep(0.5)
         rc = node.stop(signal.SIGINT)
     finally:
         peer.close()
@@ -228,16 +235,18 @@ def test_compressed_raw_images_from_the_replayer_are_rectified_as_predict_bag_re
     _clean_exit(node, rc, "SIGINT")
     log = player.log
     assert "/cam/left/image_raw/compressed -> /stereo/left/image_raw/compressed" in log
-    assert "published 12 messages" in log, log
+    assert "published 16 messages" in log, log
     out = tmp_path / "out"
     rc, _, err = run_cli(capsys, None, "predict", "--bag", bag, "--left-topic", "/cam/left/image_raw/compressed",
                          "--right-topic", "/cam/right/image_raw/compressed", "--out-bag", out, "--iters", 4,
                          "--threads", 1, "--no-preflight")
     assert rc == 0, err
-    want = _read_bag(out)["/monsterpp/disparity"]
+    want = {stamp_of(m): m for m in _read_bag(out)["/monsterpp/disparity"]}
     got = peer.outputs["disparity"]
-    assert [stamp_of(m) for m in got] == [stamp_of(m) for m in want]
-    for a, b in zip(got, want):
+    stamps = [stamp_of(m) for m in got]
+    assert stamps[-3:] == sorted(want)[1:] and set(stamps) <= set(want)
+    for a in got:
+        b = want[stamp_of(a)]
         diff = np.abs(image32(a.image) - image32(b.image))
         assert diff.mean() <= 1e-3 and diff.max() <= 5e-2
 

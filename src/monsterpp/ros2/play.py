@@ -23,7 +23,7 @@ from monsterpp.types import PathLike
 __all__ = ["play_bag", "run_play", "stereo_topics", "playable", "PlayReport", "PLAYABLE"]
 
 #: Seconds between seeing a subscriber and the first message.
-_SETTLE = 0.5
+_SETTLE = 1.0
 #: The message types the replayer publishes.
 PLAYABLE = (IMAGE, COMPRESSED, CAMERA_INFO)
 
