@@ -186,15 +186,22 @@ def test_bad_inputs_are_warnings_naming_the_topic_and_the_node_keeps_running(tmp
                            where=lambda: node.log)
         assert image32(peer.outputs["disparity"][-1].image).shape == (48, 80)
         node.wait_log("the image size changed from 96x64 to 80x48")
-        peer.publish_pair(*frames[0], BASE + 8 * S, right_stamp=BASE + 8 * S + 30_000_000)
-        node.wait_log("right/image_rect: no image matches the stamps of left/image_rect (the latest are 0.030 s apart")
-        good(9)
+        # cameras that are not synchronised, streaming at 10 Hz: the right stamps are 30 ms after the left
+        text = "right/image_rect: no image matches the stamps of left/image_rect (the latest are 0.030 s apart"
+        for k in range(100):
+            t = BASE + 8 * S + k * 100_000_000
+            peer.publish_pair(*small, t, right_stamp=t + 30_000_000)
+            if text in node.log:
+                break
+            time.sleep(0.1)
+        node.wait_log(text, timeout=1)
+        good(19)
         rc = node.stop(signal.SIGINT)
     finally:
         peer.close()
         node.close()
     _clean_exit(node, rc, "SIGINT")
-    assert [stamp_of(m) for m in peer.outputs["disparity"]] == [BASE + k * S for k in (1, 3, 5, 7, 9)]
+    assert [stamp_of(m) for m in peer.outputs["disparity"]] == [BASE + k * S for k in (1, 3, 5, 7, 19)]
 
 
 def test_compressed_raw_images_from_the_replayer_are_rectified_as_predict_bag_rectifies_them(tmp_path, capsys):
