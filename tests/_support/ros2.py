@@ -19,6 +19,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from monsterpp.data.ros_messages import header_stamp as stamp_of  # noqa: F401  (the tests' name for it)
 from monsterpp.testing.bags import camera_info_message, image_message
 
 _COUNTER = itertools.count()
@@ -214,33 +215,35 @@ class Peer:
 
         self.pubs[key].publish(typestore("ros2").serialize_cdr(msg, msgtype).tobytes())
 
-    def publish_pair(self, left: np.ndarray, right: np.ndarray, stamp: int, *, encoding: str = "rgb8",
-                     right_stamp: Optional[int] = None, info: bool = True, tx: Optional[float] = None,
-                     right_encoding: Optional[str] = None) -> None:
-        """A stereo pair at ``stamp`` (the right at ``right_stamp``), with both camera_info unless ``info`` is
-        false; ``tx``: the right P's Tx (default -FX B)."""
+    def pair_messages(self, left: np.ndarray, right: np.ndarray, stamp: int, *, encoding: str = "rgb8",
+                      right_stamp: Optional[int] = None, info: bool = True, tx: Optional[float] = None,
+                      right_encoding: Optional[str] = None) -> List[Tuple[str, str, Any]]:
+        """``[(publisher, msgtype, rosbags message)]`` of a stereo pair at ``stamp`` (the right at
+        ``right_stamp``), with both camera_info unless ``info`` is false; ``tx``: the right P's Tx (default
+        -FX B)."""
         h, w = left.shape[:2]
+        out = []
         if info:
             for key, t in (("left_info", 0.0), ("right_info", -FX * B if tx is None else tx)):
-                self.publish(key, *camera_info_message("ros2", stamp, "cam", w, h, fx=FX, cx=(w - 1) / 2,
-                                                        cy=(h - 1) / 2, tx=t))
-        self.publish("left", *image_message("ros2", stamp, "cam", left, encoding))
-        self.publish("right", *image_message("ros2", stamp if right_stamp is None else right_stamp, "cam", right,
-                                             right_encoding or encoding))
+                out.append((key, *camera_info_message("ros2", stamp, "cam", w, h, fx=FX, cx=(w - 1) / 2,
+                                                       cy=(h - 1) / 2, tx=t)))
+        out.append(("left", *image_message("ros2", stamp, "cam", left, encoding)))
+        out.append(("right", *image_message("ros2", stamp if right_stamp is None else right_stamp, "cam", right,
+                                            right_encoding or encoding)))
+        return out
+
+    def publish_pair(self, left: np.ndarray, right: np.ndarray, stamp: int, **kw: Any) -> None:
+        """:meth:`pair_messages`, published."""
+        for key, msgtype, msg in self.pair_messages(left, right, stamp, **kw):
+            self.publish(key, msgtype, msg)
 
     def serialized_pair(self, left: np.ndarray, right: np.ndarray) -> List[Tuple[str, bytearray]]:
         """A pair's four messages serialised once, for :meth:`publish_serialized` (a fast camera)."""
         from monsterpp.testing.bags import typestore
 
-        h, w = left.shape[:2]
-        ts, out = typestore("ros2"), []
-        for key, t in (("left_info", 0.0), ("right_info", -FX * B)):
-            mt, m = camera_info_message("ros2", 0, "cam", w, h, fx=FX, cx=(w - 1) / 2, cy=(h - 1) / 2, tx=t)
-            out.append((key, bytearray(ts.serialize_cdr(m, mt).tobytes())))
-        for key, view in (("left", left), ("right", right)):
-            mt, m = image_message("ros2", 0, "cam", view, "rgb8")
-            out.append((key, bytearray(ts.serialize_cdr(m, mt).tobytes())))
-        return out
+        ts = typestore("ros2")
+        return [(key, bytearray(ts.serialize_cdr(msg, msgtype).tobytes()))
+                for key, msgtype, msg in self.pair_messages(left, right, 0)]
 
     def publish_serialized(self, msgs: List[Tuple[str, bytearray]], stamp: int) -> None:
         """:meth:`serialized_pair`'s messages stamped ``stamp`` (CDR: the 8 bytes after the 4-byte header)."""
@@ -261,28 +264,17 @@ class Peer:
                 os.environ[k] = v
 
 
-def stamp_of(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-
-
 def image32(msg: Any) -> np.ndarray:
     assert msg.encoding == "32FC1" and msg.step == 4 * msg.width
     return np.frombuffer(bytes(msg.data), dtype="<f4").reshape(msg.height, msg.width)
 
 
-def frames_bag(path: Path, frames: Sequence[Tuple[np.ndarray, np.ndarray]], stamps: Sequence[int]) -> Path:
-    """A ROS 2 bag of ``frames`` at ``stamps`` with the camera_info the peer publishes (``/stereo/left/image_rect``,
-    ...), for ``predict --bag`` on the same frames."""
-    from monsterpp.testing.bags import write_test_bag
+def frames_bag(path: Path, frames: Sequence[Tuple[np.ndarray, np.ndarray]], start: int, period: int) -> Path:
+    """A ROS 2 bag of ``frames`` stamped ``start``, ``start + period``, ... with the geometry the peer's
+    camera_info gives (``/stereo/left/image_raw``, ...), for ``predict --bag`` on the same frames."""
+    from monsterpp.testing.bags import stereo_sequence_bag
 
-    records = []
-    for (left, right), s in zip(frames, stamps):
-        h, w = left.shape[:2]
-        for side, view, tx in (("left", left, 0.0), ("right", right, -FX * B)):
-            records.append((f"/stereo/{side}/camera_info", *camera_info_message("ros2", s, "cam", w, h, fx=FX,
-                                                                                   cx=(w - 1) / 2, cy=(h - 1) / 2,
-                                                                                   tx=tx), ))
-            records.append((f"/stereo/{side}/image_rect", *image_message("ros2", s, "cam", view, "rgb8")))
-    recs = [(topic, msgtype, stamps[k // 4], msg) for k, (topic, msgtype, msg) in enumerate(records)]
-    write_test_bag(str(path), "ros2-sqlite3", recs)
+    h, w = frames[0][0].shape[:2]
+    stereo_sequence_bag(str(path), "ros2-sqlite3", frames=frames, fx=FX, baseline=B, cx=(w - 1) / 2, cy=(h - 1) / 2,
+                        doffs=0.0, start_ns=start, period_ns=period, prefix="/stereo")
     return path

@@ -75,10 +75,10 @@ def test_a_paced_publisher_gets_what_predict_bag_writes(tmp_path, capsys):
         node.close()
     _clean_exit(node, rc, "SIGINT")
     got = peer.outputs
-    bag = frames_bag(tmp_path / "in", frames, stamps)
+    bag = frames_bag(tmp_path / "in", frames, BASE, 100_000_000)
     out = tmp_path / "out"
-    rc, _, err = run_cli(capsys, None, "predict", "--bag", bag, "--left-topic", "/stereo/left/image_rect",
-                         "--right-topic", "/stereo/right/image_rect", "--out-bag", out, "--warm-start", "--iters", 4,
+    rc, _, err = run_cli(capsys, None, "predict", "--bag", bag, "--left-topic", "/stereo/left/image_raw",
+                         "--right-topic", "/stereo/right/image_raw", "--out-bag", out, "--warm-start", "--iters", 4,
                          "--threads", 1, "--confidence", "--out-points")
     assert rc == 0, err
     want = _read_bag(out)

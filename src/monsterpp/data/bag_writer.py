@@ -18,7 +18,7 @@ import struct
 import uuid
 from typing import Any, Dict, Iterable, List, Sequence, Tuple
 
-from monsterpp.data.bags import BAG_KINDS, rosbags_module
+from monsterpp.data.bags import rosbags_module, typestore
 from monsterpp.data.formats import FormatError, atomic_write
 from monsterpp.data.ros_messages import DISPARITY, IMAGE, POINTS, OutputMessages
 from monsterpp.errors import InputError
@@ -31,22 +31,13 @@ __all__ = ["BagMessages", "SpooledMessage", "write_spool", "read_spool", "write_
 SpooledMessage = Tuple[str, str, int, bytes]
 
 
-def _typestore(kind: str) -> Any:
-    rosbags_module()
-    from rosbags.typesys import Stores, get_typestore
-
-    if kind not in BAG_KINDS:
-        raise InputError(f"unknown bag kind {kind!r}; known: {', '.join(BAG_KINDS)}")
-    return get_typestore(Stores.ROS1_NOETIC if kind == "ros1" else Stores.ROS2_HUMBLE)
-
-
 class BagMessages:
     """The output messages of bags of ``kind``: :attr:`out` builds them (rosbags' types), :meth:`serialize`
     turns one into the bag's bytes."""
 
     def __init__(self, kind: str) -> None:
         self.kind = kind
-        self.ts = _typestore(kind)
+        self.ts = typestore(kind)
         self.ros1 = kind == "ros1"
         self.out = OutputMessages(lambda typename, **fields: self.ts.types[typename](**fields), ros1=self.ros1)
 
@@ -124,7 +115,7 @@ def write_bag(path: PathLike, kind: str, messages: Iterable[SpooledMessage]) -> 
     tmp = os.path.join(parent, f".{name}.partial-{uuid.uuid4().hex[:12]}")
     os.mkdir(tmp)
     inner = os.path.join(tmp, name)
-    ts = _typestore(kind)
+    ts = typestore(kind)
     count = 0
     try:
         if kind == "ros1":

@@ -35,13 +35,13 @@ import numpy as np
 from monsterpp.data.calib import StereoCalibration
 from monsterpp.data.formats import FormatError
 from monsterpp.data.ros_messages import (IMAGE_ENCODINGS, CameraInfo, calibration_from_camera_info, decode_image,
-                                         default_info_topic)
+                                         default_info_topic, header_stamp)
 from monsterpp.errors import InputError, MonsterError
 from monsterpp.types import PathLike
 
 __all__ = ["BAG_KINDS", "IMAGE_ENCODINGS", "BagFrame", "BagPair", "CameraInfo", "StereoBag", "bag_kind",
            "match_stamps", "select_pairs", "decode_image", "calibration_from_camera_info", "default_info_topic",
-           "stamp_text", "rosbags_module", "bag_topics", "ros2_messages", "ros2_typestore"]
+           "stamp_text", "rosbags_module", "bag_topics", "ros2_messages", "typestore"]
 
 #: What :func:`bag_kind` returns: ROS 1, ROS 2 with sqlite3 storage, ROS 2 with MCAP storage.
 BAG_KINDS: Tuple[str, ...] = ("ros1", "ros2-sqlite3", "ros2-mcap")
@@ -190,11 +190,10 @@ class _Reader:
         from pathlib import Path
 
         from rosbags.highlevel import AnyReader
-        from rosbags.typesys import Stores, get_typestore
 
         self.path = path
         try:
-            self.reader = AnyReader([Path(path)], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+            self.reader = AnyReader([Path(path)], default_typestore=typestore())
             self.reader.open()
         except FileNotFoundError:
             raise
@@ -246,11 +245,11 @@ def bag_topics(path: PathLike) -> Dict[str, str]:
 def ros2_messages(path: PathLike, topics: Sequence[str]) -> Iterator[Tuple[str, str, int, Any]]:
     """The messages of ``topics`` in ``path`` (any bag kind) in log-time order, as ``(topic, msgtype, log time
     ns, message)`` with ``message`` of the ROS 2 (Humble) type: a ROS 1 message is converted field by field
-    (``D`` -> ``d``, ``Header.seq`` dropped), so that :func:`ros2_typestore`'s ``serialize_cdr`` writes
+    (``D`` -> ``d``, ``Header.seq`` dropped), so that :func:`typestore`'s ``serialize_cdr`` writes
     what a ROS 2 subscriber reads."""
     p = os.fspath(path)
     kind = bag_kind(p)
-    ts2 = ros2_typestore()
+    ts2 = typestore()
     reader = _Reader(p)
     try:
         for topic, msgtype, t, msg in reader.messages(topics):
@@ -259,12 +258,15 @@ def ros2_messages(path: PathLike, topics: Sequence[str]) -> Iterator[Tuple[str, 
         reader.close()
 
 
-def ros2_typestore() -> Any:
-    """``rosbags``' store of the ROS 2 Humble message types."""
+def typestore(kind: str = "ros2-sqlite3") -> Any:
+    """``rosbags``' message types of a bag ``kind`` (:data:`BAG_KINDS`): ROS 1 Noetic's for ``ros1``, ROS 2
+    Humble's otherwise."""
     rosbags_module()
     from rosbags.typesys import Stores, get_typestore
 
-    return get_typestore(Stores.ROS2_HUMBLE)
+    if kind not in BAG_KINDS:
+        raise InputError(f"unknown bag kind {kind!r}; known: {', '.join(BAG_KINDS)}")
+    return get_typestore(Stores.ROS1_NOETIC if kind == "ros1" else Stores.ROS2_HUMBLE)
 
 
 def _to_ros2(msg: Any, msgtype: str, ts2: Any) -> Any:
@@ -287,11 +289,6 @@ def _to_ros2(msg: Any, msgtype: str, ts2: Any) -> Any:
 def _reason(e: BaseException) -> str:
     text = " ".join(str(e).split()) or type(e).__name__
     return text if len(text) < 300 else text[:297] + "..."
-
-
-def _stamp(msg: Any) -> int:
-    s = msg.header.stamp
-    return int(s.sec) * 1_000_000_000 + int(s.nanosec)
 
 
 @dataclass
@@ -352,7 +349,7 @@ class StereoBag:
                 k = counts.get((topic, t), 0)
                 counts[(topic, t)] = k + 1
                 raw = msgtype == IMAGE
-                frames[topic].append(BagFrame(topic, len(frames[topic]), t, k, _stamp(msg), str(msg.header.frame_id),
+                frames[topic].append(BagFrame(topic, len(frames[topic]), t, k, header_stamp(msg), str(msg.header.frame_id),
                                               int(msg.height) if raw else None, int(msg.width) if raw else None,
                                               str(msg.encoding) if raw else ""))
         finally:

@@ -32,7 +32,7 @@ from monsterpp.data.calib import StereoCalibration
 from monsterpp.data.formats import FormatError
 
 __all__ = ["IMAGE_ENCODINGS", "CameraInfo", "decode_image", "calibration_from_camera_info", "default_info_topic",
-           "OutputMessages", "DISPARITY", "IMAGE", "POINTS", "CAMERA_INFO"]
+           "header_stamp", "OutputMessages", "DISPARITY", "IMAGE", "POINTS", "CAMERA_INFO"]
 
 DISPARITY = "stereo_msgs/msg/DisparityImage"
 IMAGE = "sensor_msgs/msg/Image"
@@ -43,6 +43,12 @@ _FLOAT32 = 7  # sensor_msgs/PointField.FLOAT32
 #: ``sensor_msgs/Image`` encodings read: channels and bytes per channel.
 IMAGE_ENCODINGS: Dict[str, Tuple[int, int]] = {"rgb8": (3, 1), "bgr8": (3, 1), "rgba8": (4, 1), "bgra8": (4, 1),
                                                "mono8": (1, 1), "mono16": (1, 2)}
+
+
+def header_stamp(msg: Any) -> int:
+    """A message's header stamp in nanoseconds."""
+    s = msg.header.stamp
+    return int(s.sec) * 1_000_000_000 + int(s.nanosec)
 
 
 # ------------------------------------------------------------------------------------------ decoding

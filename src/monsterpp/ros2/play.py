@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Dict, Optional, Sequence
 
 from monsterpp.data.bags import CAMERA_INFO, COMPRESSED, IMAGE
+from monsterpp.data.ros_messages import header_stamp
 from monsterpp.errors import InputError
 from monsterpp.types import PathLike
 
@@ -79,8 +80,7 @@ def _wait_for_subscribers(publishers: Dict[str, Any], stop: threading.Event, tim
 
 def _shift(msg: Any, offset: int, ts: Any) -> Any:
     if offset:
-        s = msg.header.stamp
-        ns = int(s.sec) * 1_000_000_000 + int(s.nanosec) + offset
+        ns = header_stamp(msg) + offset
         msg.header.stamp = ts.types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
     return msg
 
@@ -91,7 +91,7 @@ def play_bag(path: PathLike, node: Any, topics: Dict[str, str], *, rate: float =
     """Publish the messages of ``topics`` (``{bag topic: published topic}``) of the bag at ``path`` on the rclpy
     ``node`` (module docstring). ``wait``: first wait until each image topic has a subscriber (at most
     ``wait_timeout`` s); ``stop``: an event that ends the replay (a signal handler sets it)."""
-    from monsterpp.data.bags import bag_topics, ros2_messages, ros2_typestore
+    from monsterpp.data.bags import bag_topics, ros2_messages, typestore
     from monsterpp.ros2.publish import message_class
 
     if not (rate > 0):
@@ -105,7 +105,7 @@ def play_bag(path: PathLike, node: Any, topics: Dict[str, str], *, rate: float =
     publishers = {out: node.create_publisher(message_class(known[t]), out, qos) for t, out in topics.items()}
     if wait:
         _wait_for_subscribers(publishers, stop, wait_timeout, log)
-    ts = ros2_typestore()
+    ts = typestore()
     report = PlayReport()
     offset, start = 0, time.monotonic()
     while not stop.is_set():
@@ -116,7 +116,7 @@ def play_bag(path: PathLike, node: Any, topics: Dict[str, str], *, rate: float =
             if first is None:
                 first = t
                 if restamp and report.passes == 0:
-                    offset = time.time_ns() - int(msg.header.stamp.sec) * 1_000_000_000 - int(msg.header.stamp.nanosec)
+                    offset = time.time_ns() - header_stamp(msg)
             if stop.wait(max(0.0, base + (t - first) / 1e9 / rate - time.monotonic())):
                 break
             publishers[topics[topic]].publish(ts.serialize_cdr(_shift(msg, offset, ts), msgtype).tobytes())

@@ -28,26 +28,17 @@ from typing import Any, Callable, Deque, Iterator, List, Optional, Tuple
 
 import numpy as np
 
+from monsterpp.data.bags import stamp_text
 from monsterpp.data.formats import FormatError
-from monsterpp.data.ros_messages import CameraInfo, calibration_from_camera_info, decode_image
+from monsterpp.data.ros_messages import CameraInfo, calibration_from_camera_info, decode_image, header_stamp
 from monsterpp.errors import InputError
 from monsterpp.stream.frames import StereoFrame
 from monsterpp.stream.options import ExtraOptions, Geometry, SourceGeometry, resolve_geometry
 
-__all__ = ["TopicNames", "TopicFrames", "PendingPair", "stamp_of"]
+__all__ = ["TopicNames", "TopicFrames", "PendingPair"]
 
 #: Stamps this far (ns) behind the newest pair are a restart of the stream, not late images.
 _JUMP_BACK = 1_000_000_000
-
-
-def stamp_of(msg: Any) -> int:
-    """A message's header stamp in nanoseconds."""
-    s = msg.header.stamp
-    return int(s.sec) * 1_000_000_000 + int(s.nanosec)
-
-
-def _stamp_text(stamp: int) -> str:
-    return f"{stamp // 1_000_000_000}.{stamp % 1_000_000_000:09d}"
 
 
 @dataclass(frozen=True)
@@ -142,7 +133,7 @@ class TopicFrames:
     # ------------------------------------------------------------------------------ callbacks
     def image(self, side: int, msg: Any) -> None:
         """An image of camera ``side`` (0 left, 1 right) arrived."""
-        stamp, now = stamp_of(msg), self.clock()
+        stamp, now = header_stamp(msg), self.clock()
         went_back = 0
         with self._cond:
             self.received[side] += 1
@@ -193,7 +184,7 @@ class TopicFrames:
         if self._pending is not None:
             self.skipped += 1
             self._count("skipped")
-        self._pending = PendingPair(left, right, stamp_of(left), now)
+        self._pending = PendingPair(left, right, header_stamp(left), now)
         if self.status is not None:
             self.status.pair_in()
         self._cond.notify_all()
@@ -318,7 +309,7 @@ class TopicFrames:
         views = []
         for side, msg in ((0, pair.left), (1, pair.right)):
             topic = self.names.image(side)
-            where = f"{topic} (stamp {_stamp_text(stamp_of(msg))}, frame_id {msg.header.frame_id or '-'})"
+            where = f"{topic} (stamp {stamp_text(header_stamp(msg))}, frame_id {msg.header.frame_id or '-'})"
             try:
                 views.append(decode_image(msg, where))
             except FormatError as e:
@@ -337,7 +328,7 @@ class TopicFrames:
                                 f"{info.width}x{info.height}: are they of one camera and one resolution?")
         self.set_size(*size, why="an image of the new size")
         stamp = pair.stamp
-        where = f"the pair at stamp {_stamp_text(stamp)}"
+        where = f"the pair at stamp {stamp_text(stamp)}"
         return StereoFrame(self.delivered, str(stamp), left, right, stamp=stamp,
                            frame_id=str(pair.left.header.frame_id), where=where, label=where, geometry=geometry,
                            item=pair)

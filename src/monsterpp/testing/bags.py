@@ -22,9 +22,10 @@ Record = Tuple[str, str, int, Any]
 
 
 def typestore(kind: str) -> Any:
-    from rosbags.typesys import Stores, get_typestore
+    """:func:`monsterpp.data.bags.typestore` (``"ros2"`` is any ROS 2 kind)."""
+    from monsterpp.data.bags import typestore as of_kind
 
-    return get_typestore(Stores.ROS1_NOETIC if kind == "ros1" else Stores.ROS2_HUMBLE)
+    return of_kind("ros1" if kind == "ros1" else "ros2-sqlite3")
 
 
 def _header(ts: Any, kind: str, stamp: int, frame_id: str) -> Any:
