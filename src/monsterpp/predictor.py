@@ -47,7 +47,7 @@ from monsterpp.pipeline import ImageInput, _eval_mode, _model_device, finish_out
 from monsterpp.precision import autocast
 from monsterpp.results import StereoResult, check_mono_model
 
-__all__ = ["Predictor", "PassStats", "split_iters"]
+__all__ = ["Predictor", "PassStats", "split_iters", "check_anytime"]
 
 #: Relative cost of a step kind before this predictor has timed one (a mutual step runs two GRUs).
 _PRIOR_COST = {"stereo": 1.0, "align": 2.0, "mutual": 2.0, "finish": 1.0}
@@ -345,6 +345,16 @@ class Predictor:
 
         flipped, _, _, _ = self._pass(right.flip(-1), left.flip(-1), None, False, plan)
         return left_right_consistency(disp, flipped.flip(-1))
+
+
+def check_anytime(model: Any, *, until: Optional[float] = None, time_budget: Optional[float] = None) -> None:
+    """Refuse ``until`` / ``time_budget`` (those given) for a model that runs a fixed schedule, in one line,
+    before any pair is read (a call would refuse them too, pair by pair)."""
+    given = [n for n, v in (("until", until), ("time_budget", time_budget)) if v is not None]
+    if given and not getattr(model, "iterations_at_run_time", False):
+        names = " and ".join(f"`{n}`" for n in given)
+        raise InputError(f"{names} {'apply' if len(given) > 1 else 'applies'} to models whose iterations are chosen "
+                         f"at run time (MonSter++); {type(model).__name__} runs a fixed schedule")
 
 
 def split_iters(model: Any, iters: Optional[int]) -> Tuple[Optional[int], Optional[int]]:

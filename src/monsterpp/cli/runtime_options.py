@@ -73,12 +73,10 @@ def runtime_from_args(args: argparse.Namespace, weights_file: Optional[str] = No
 def anytime_options(args: argparse.Namespace, model: Any = None) -> dict:
     """``until`` / ``time_budget`` of ``--until`` / ``--time-budget``, where given; refused in one line for a
     model that runs a fixed schedule (before any pair is read)."""
+    from monsterpp.predictor import check_anytime
+
     given = {k: v for k, v in (("until", getattr(args, "until", None)),
                                ("time_budget", getattr(args, "time_budget", None))) if v is not None}
-    if given and model is not None and not getattr(model, "iterations_at_run_time", False):
-        from monsterpp.errors import InputError
-
-        flags = " and ".join("--" + k.replace("_", "-") for k in given)
-        raise InputError(f"{flags} {'apply' if len(given) > 1 else 'applies'} to models whose iterations are chosen "
-                         f"at run time (MonSter++); {type(model).__name__} runs a fixed schedule")
+    if model is not None:
+        check_anytime(model, **given)
     return given

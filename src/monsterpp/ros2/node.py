@@ -22,6 +22,7 @@ from monsterpp.ros2.context import ros_node, stop_on_signals
 from monsterpp.ros2.params import PARAMS, QOS_CHOICES, NodeParams
 from monsterpp.ros2.status import NodeStatus, RateLimited
 from monsterpp.ros2.topics import TopicFrames, TopicNames
+from monsterpp.stream.run import FRAME_ERRORS
 
 __all__ = ["run_node", "NODE_NAME"]
 
@@ -65,28 +66,26 @@ def _qos(params: NodeParams) -> Any:
 def _predictor(params: NodeParams, load_model: Optional[Callable[..., Any]]) -> Dict[str, Any]:
     """The model, runtime and options the stream is built with (errors before any subscription)."""
     from monsterpp.device import resolve_device
+    from monsterpp.predictor import check_anytime
     from monsterpp.runtimes import RUNTIMES, check_precision, make_runtime
     from monsterpp.weights import resolve_weights
 
     cls = RUNTIMES.get(params.runtime)
     check_precision(params.precision, params.runtime)
-    if cls.exported and params.device not in ("auto", "cpu"):
-        raise InputError(f"parameter runtime {params.runtime} runs on the CPU, not on device {params.device}; use "
-                         "runtime torch for a GPU")
-    device = resolve_device("cpu" if cls.exported else params.device)
     weights_file = str(resolve_weights(params.weights, kind="stereo"))
-    if load_model is None:
-        from monsterpp.models.factory import load_model
-    model = load_model(weights_file, device=device, max_disp=params.max_disp or None)
-    if (params.until or params.time_budget) and not getattr(model, "iterations_at_run_time", False):
-        raise InputError(f"parameters until and time_budget apply to models whose iterations are chosen at run "
-                         f"time (MonSter++); {type(model).__name__} runs a fixed schedule")
     options: Dict[str, Any] = {"threads": params.threads or None}
     if cls.exported:
         options["weights_file"] = weights_file
-    return dict(predictor=model, runtime=make_runtime(params.runtime, **options), device=device,
-                precision=params.precision, iters=params.iters or None, max_disp=params.max_disp or None,
-                until=params.until or None, time_budget=params.time_budget or None)
+    runtime = make_runtime(params.runtime, **options)
+    runtime.check_device(params.device if params.device != "auto" else None)
+    device = resolve_device("cpu" if cls.exported else params.device)
+    if load_model is None:
+        from monsterpp.models.factory import load_model
+    model = load_model(weights_file, device=device, max_disp=params.max_disp or None)
+    anytime = dict(until=params.until or None, time_budget=params.time_budget or None)
+    check_anytime(model, **anytime)
+    return dict(predictor=model, runtime=runtime, device=device, precision=params.precision,
+                iters=params.iters or None, max_disp=params.max_disp or None, **anytime)
 
 
 class _Guarded:
@@ -99,7 +98,7 @@ class _Guarded:
     def __call__(self, frame: Any, init: Any = None) -> Any:
         try:
             return self.process(frame, init)
-        except (MonsterError, OSError, ValueError):
+        except FRAME_ERRORS:
             raise
         except Exception as e:
             raise MonsterError(f"{type(e).__name__}: {' '.join(str(e).split())}") from e
@@ -208,7 +207,7 @@ class _NodeRun:
         try:
             for warm in sorted({False, self.params.warm_start}):
                 self.stream.predictor.prepare(h, w, confidence=self.confidence, warm_start=warm)
-        except (MonsterError, OSError, ValueError, RuntimeError) as e:
+        except (*FRAME_ERRORS, RuntimeError) as e:
             self.warn(f"prepare:{width}x{height}", f"cannot prepare the network for {width}x{height} images: {e}")
 
     def failed(self, frame: Any, message: str) -> None:
