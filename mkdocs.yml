@@ -92,21 +92,21 @@ nav:
       - Benchmarks, formats and metrics: reference/benchmarks.md
       - API:
           - monsterpp.models.factory: reference/api/factory.md
-          - monsterpp.checkpoints: reference/api/checkpoints.md
+          - monsterpp.models.checkpoints: reference/api/checkpoints.md
           - monsterpp.mono.priors: reference/api/priors.md
           - monsterpp.inference: reference/api/inference.md
-          - monsterpp.predictor, pipeline: reference/api/predictor.md
-          - monsterpp.registry: reference/api/registry.md
+          - monsterpp.inference.predictor, pipeline: reference/api/predictor.md
+          - monsterpp.core.registry: reference/api/registry.md
           - monsterpp.weights.catalogue: reference/api/catalogue.md
           - monsterpp.methods: reference/api/methods.md
-          - monsterpp.data.inputs, pairs: reference/api/inputs.md
-          - monsterpp.config: reference/api/config.md
-          - monsterpp.errors: reference/api/errors.md
-          - monsterpp.video: reference/api/video.md
+          - monsterpp.io.inputs, pairs: reference/api/inputs.md
+          - monsterpp.core.config: reference/api/config.md
+          - monsterpp.core.errors: reference/api/errors.md
+          - monsterpp.jobs.video: reference/api/video.md
           - monsterpp.eval.evaluate: reference/api/evaluate.md
           - monsterpp.train.trainer: reference/api/trainer.md
           - monsterpp.export.onnx: reference/api/onnx.md
           - monsterpp.runtimes: reference/api/runtimes.md
-          - monsterpp.bags, shards: reference/api/bags.md
+          - monsterpp.jobs.bags, shards: reference/api/bags.md
           - monsterpp.stream, jobs: reference/api/stream.md
           - monsterpp.ros2: reference/api/ros2.md

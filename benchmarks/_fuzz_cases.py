@@ -3,12 +3,12 @@
 Each case writes one damaged file (valid seed files are made with the package's writers or plain
 numpy / Pillow / OpenEXR / h5py) and calls a reader on it. A case passes when the reader either
 returns a valid result (arrays of the documented shapes; finite disparity wherever it says valid)
-or raises :class:`monsterpp.data.formats.FormatError` (any subclass). Anything else fails: another
+or raises :class:`monsterpp.io.formats.FormatError` (any subclass). Anything else fails: another
 exception type, a case running longer than ``CASE_SECONDS`` (SIGALRM), or a MemoryError under the
 address-space limit set before the loop (the process may grow by at most ``MEMORY_HEADROOM``).
 
 Run as a script (``python benchmarks/_fuzz_cases.py --cases-per-reader 100 --seed 0``) it prints a JSON
-summary; ``tests/data/test_fuzz_readers.py`` and ``benchmarks/fuzz_readers.py`` run it in a subprocess so
+summary; ``tests/io/test_fuzz_readers.py`` and ``benchmarks/fuzz_readers.py`` run it in a subprocess so
 the limits never touch the caller.
 """
 
@@ -33,10 +33,10 @@ from PIL import Image
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src"))
 
-from monsterpp.data import calib  # noqa: E402
-from monsterpp.data import encodings as enc  # noqa: E402
 from monsterpp.data import encodings_fts as fts  # noqa: E402
-from monsterpp.data.formats import FormatError, read_image, read_kitti_disparity, read_pfm, write_pfm  # noqa: E402
+from monsterpp.io import calib  # noqa: E402
+from monsterpp.io import encodings as enc  # noqa: E402
+from monsterpp.io.formats import FormatError, read_image, read_kitti_disparity, read_pfm, write_pfm  # noqa: E402
 
 CASE_SECONDS = 10
 MEMORY_HEADROOM = 1536 << 20
@@ -215,9 +215,9 @@ def _sample(s: Any) -> None:
 def dataset_readers(tmp: str) -> List[Reader]:
     """Dataset GT readers: a tiny dataset in its real layout whose GT file (one role at a time) is
     replaced by the damaged input; the case reads sample 0 through ``__getitem__``."""
+    from monsterpp.data import datasets as D
     import monsterpp.testing.layouts as F
     import monsterpp.testing.layouts_fts as G
-    from monsterpp.data import datasets as D
 
     def rel(role: str) -> Callable[[Any], str]:
         return lambda ds: ds.records[0].disp if role == "disp" else ds.records[0].extra[role]

@@ -48,7 +48,7 @@ def main() -> int:
     import monsterpp
     from monsterpp.data.scenes import SyntheticStereo
     from monsterpp.eval.sparsification import sparsification_auc, sparsification_report
-    from monsterpp.inference import predict
+    from monsterpp.inference.oneshot import predict
     from monsterpp.models import confidence as C
     from monsterpp.models import monster as monster_mod
     from monsterpp.models import rt as rt_mod

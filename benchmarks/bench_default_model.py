@@ -42,8 +42,8 @@ def _default_weights() -> str:
 
 
 def _pairs(kind: str, n: int):
-    from monsterpp.data.formats import read_image, read_pfm
     from monsterpp.data.scenes import render_rich_pair, render_stereo_pair
+    from monsterpp.io.formats import read_image, read_pfm
     if kind == "motorcycle":
         from skimage.data import stereo_motorcycle
         left, right, gt = stereo_motorcycle()
@@ -85,8 +85,8 @@ def main() -> int:
 
     import monsterpp
     from monsterpp.eval.evaluate import _dense
+    from monsterpp.inference.oneshot import predict
     from monsterpp.methods import SGBMPredictor
-    from monsterpp.inference import predict
 
     weights = args.weights or _default_weights()
     model = monsterpp.load_model(weights)

@@ -13,7 +13,7 @@ Sections (``--sections``, default all):
 
 * ``ratio``: ``baseline`` (the model's inference options off: out-of-place batch norm, volumes kept to
   the end, unfused GRU gates: the path before this work) vs ``lean`` (the model changes) vs ``lean+heap`` (plus
-  :func:`monsterpp.hostmem.limit_heap_retention`, which a memory budget applies) at ``--size``
+  :func:`monsterpp.inference.hostmem.limit_heap_retention`, which a memory budget applies) at ``--size``
   (default 384x1248), per model, with the process CPU time of the forward.
 * ``sizes``: ``lean`` at three sizes (``--sizes``), working memory per megapixel.
 * ``budget``: MonSter++ at ``--big`` (default 773x2560) in one pass (``lean``, ``lean+heap``) and with
@@ -21,7 +21,7 @@ Sections (``--sections``, default all):
 * ``strips``: the shipped default model on generated scenes with ground truth (``--strip-size``) in one
   pass and in strips: mean |difference| and EPE of both.
 * ``--calibrate``: working bytes per pixel (slope between two heights at one width) per layout, the
-  figures ``monsterpp.tiling.BYTES_PER_PIXEL`` holds.
+  figures ``monsterpp.models.memory.BYTES_PER_PIXEL`` holds.
 
     python benchmarks/bench_memory.py [--threads 2] [--iters 4] [--sections ratio,sizes,budget,strips]
     python benchmarks/bench_memory.py --calibrate [--layouts monster_vits,monster_vitb,monster_vitl,rt_vits]
@@ -51,7 +51,7 @@ torch.set_num_threads(args["threads"])
 import monsterpp
 from monsterpp.inference import predict
 if args["config"] == "lean+heap":  # what predict(max_memory=...) and --max-memory do
-    from monsterpp.hostmem import limit_heap_retention
+    from monsterpp.inference.hostmem import limit_heap_retention
     assert limit_heap_retention()
 if args["layout"] == "default":
     from monsterpp.weights.hub import resolve_weights
@@ -142,7 +142,7 @@ def section_sizes(a) -> None:
 
 
 def section_budget(a) -> None:
-    from monsterpp.tiling import parse_memory
+    from monsterpp.inference.tiling import parse_memory
 
     budget = parse_memory(a.budget)
     layout = a.layouts[0]

@@ -19,8 +19,8 @@ import tempfile
 def write_scene(root: str, h: int, w: int, max_disp: float, ndisp: int, seed: int = 11) -> None:
     import numpy as np
 
-    from monsterpp.data.formats import write_image, write_pfm
     from monsterpp.data.scenes import render_stereo_pair
+    from monsterpp.io.formats import write_image, write_pfm
 
     r = render_stereo_pair(h, w, seed=seed, max_disp=max_disp, low_texture_prob=0.0)
     sd = os.path.join(root, "Generated-perfect")

@@ -39,7 +39,7 @@ def _scenes(n: int, h: int, w: int):
 
 
 def _inputs(root: str, n: int, h: int, w: int):
-    from monsterpp.data.formats import write_image
+    from monsterpp.io.formats import write_image
     from monsterpp.testing.bags import stereo_sequence_bag
 
     os.makedirs(os.path.join(root, "left"))
@@ -54,8 +54,8 @@ def _inputs(root: str, n: int, h: int, w: int):
 
 
 def _source(kind: str, root: str, bag_path: str):
-    from monsterpp.data.bags import StereoBag
-    from monsterpp.data.inputs import pair_inputs
+    from monsterpp.io.inputs import pair_inputs
+    from monsterpp.io.ros.bags import StereoBag
     from monsterpp.stream import BagFrames, PairFiles
 
     if kind == "folder":

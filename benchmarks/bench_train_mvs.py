@@ -41,9 +41,9 @@ def main() -> int:
     import numpy as np
     import torch
 
-    from monsterpp.train.recipes import build_config
     from monsterpp.train.data import build_val_datasets
     from monsterpp.train.mvs import score_depth
+    from monsterpp.train.recipes import build_config
     from monsterpp.train.trainer import Trainer
     from monsterpp.volume.planesweep import plane_sweep_depth
 

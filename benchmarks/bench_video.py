@@ -56,7 +56,7 @@ def run_lockstep(model, seq, settings: List[Tuple[object, bool]]) -> Dict[Tuple[
     the machine's load hits them alike). Returns per setting (EPE, flicker, seconds per frame), frames 1..T-1."""
     import torch
 
-    from monsterpp.inference import predict
+    from monsterpp.inference.oneshot import predict
 
     prev: Dict[Tuple[object, bool], np.ndarray] = {}
     errs: Dict[Tuple[object, bool], List[np.ndarray]] = {k: [] for k in settings}

@@ -1,4 +1,4 @@
-"""Fuzz every file reader at length (the suite runs a seeded sample: tests/data/test_fuzz_readers.py).
+"""Fuzz every file reader at length (the suite runs a seeded sample: tests/io/test_fuzz_readers.py).
 
     python benchmarks/fuzz_readers.py --cases-per-reader 1000 --seeds 0,1,2
 

@@ -30,8 +30,8 @@ def main() -> int:
     args = ap.parse_args()
 
     import monsterpp
+    from monsterpp.core.config import MonsterConfig
     from monsterpp.models.factory import build_model
-    from monsterpp.config import MonsterConfig
 
     info = {}
     if args.src.endswith(".pt"):

@@ -103,7 +103,7 @@ def main() -> None:
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     parser.add_argument("--out", default=os.path.join(root, "assets", "sample"))
     args = parser.parse_args()
-    from monsterpp.data.formats import write_image, write_pfm
+    from monsterpp.io.formats import write_image, write_pfm
 
     left, right, disp = render()
     os.makedirs(args.out, exist_ok=True)

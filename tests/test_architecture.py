@@ -16,19 +16,19 @@ import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "monsterpp"
 
-#: Top to bottom. A part is a subpackage or a top-level module of ``monsterpp``.
+#: Top to bottom. A part is a subpackage of ``monsterpp`` (``__init__``: the package's facade; ``version``: the
+#: one module beside it).
 LAYERS: List[Tuple[str, ...]] = [
-    ("cli",),
-    ("app", "__init__"),        # __init__: the package's facade (monsterpp.load_model, ...)
-    ("train", "eval", "mvs", "methods", "video", "pairs", "demo", "stream", "jobs", "testing", "bags", "shards",
-     "ros2"),
-    ("inference", "predictor"),
-    ("runtimes", "export"),
-    ("pipeline", "results", "tiling", "precision", "hostmem", "rig"),
-    ("models",),
-    ("checkpoints", "weights"),
-    ("mono", "volume", "refine", "layers"),
-    ("data", "registry", "config", "errors", "types", "viz", "device", "version"),
+    ("cli",),                                    # the command line
+    ("app", "ros2", "__init__"),                 # applications; the facade (monsterpp.load_model, ...)
+    ("jobs", "train", "methods"),                # jobs over streams, training recipes, evaluation methods
+    ("stream", "eval", "testing"),               # source -> predictor -> sinks; benchmarks; test weights
+    ("inference", "mvs"),                        # the predictor and its steps; the multi-view harness
+    ("runtimes", "export"),                      # execution back-ends and their graphs
+    ("models",),                                 # compositions, factory, checkpoints, memory model
+    ("weights", "mono", "volume", "refine", "layers", "data", "rig"),  # weights by name, parts, training data
+    ("io",),                                     # files and messages in and out
+    ("core", "version"),                         # errors, types, registry, precision, device, config
 ]
 LAYER_OF: Dict[str, int] = {part: i for i, parts in enumerate(LAYERS) for part in parts}
 
@@ -137,6 +137,7 @@ def test_every_part_has_a_layer():
     parts = {p.stem for p in SRC.glob("*.py") if p.stem not in ("__init__", "__main__")}
     parts |= {p.name for p in SRC.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
     assert parts - set(LAYER_OF) == set(), "parts without a layer (add them to LAYERS and the docs)"
+    assert set(LAYER_OF) - parts - {"__init__"} == set(), "layers name parts that do not exist"
 
 
 def test_no_import_runs_up_a_layer():
@@ -147,6 +148,31 @@ def test_no_import_cycle_between_parts():
     assert _cycles(_edges()) == []
 
 
+def _longest_chain(graph: Dict[str, Set[str]]) -> List[str]:
+    """The longest path of imports between parts (the graph has no circle)."""
+    best: Dict[str, List[str]] = {}
+
+    def chain(part: str) -> List[str]:
+        if part not in best:
+            below = [chain(nxt) for nxt in sorted(graph.get(part, ()))]
+            best[part] = [part] + max(below, key=len, default=[])
+        return best[part]
+
+    return max((chain(p) for p in sorted(graph)), key=len, default=[])
+
+
+def test_the_longest_import_chain_between_parts_is_at_most_the_layers():
+    chain = _longest_chain(_graph(_edges()))
+    assert len(chain) <= len(LAYERS) <= 10, " -> ".join(chain)
+
+
+def test_only_the_public_api_the_entry_point_and_the_version_stand_at_the_top():
+    loose = sorted(p.name for p in SRC.iterdir() if p.is_file() and p.name not in
+                   ("__init__.py", "__main__.py", "version.py", "py.typed"))
+    packages = [p for p in SRC.iterdir() if p.is_dir() and (p / "__init__.py").exists()]
+    assert loose == [] and len(packages) <= 25
+
+
 def test_checker_sees_a_violation(tmp_path):
     """A small ``monsterpp`` tree with one upward import (relative, inside a function) and one circle
     between two parts of a layer (a relative and an absolute import): the checker reports exactly those,
@@ -155,13 +181,15 @@ def test_checker_sees_a_violation(tmp_path):
     files = {
         "__init__.py": "",
         "__main__.py": "from .models import factory\n",  # an entry point may import anything
-        "errors.py": "class InputError(ValueError):\n    pass\n",
-        "config.py": "def build():\n    from .models import factory\n    return factory\n",
+        "core/__init__.py": "",
+        "core/errors.py": "class InputError(ValueError):\n    pass\n",
+        "io/__init__.py": "",
+        "io/formats.py": "def build():\n    from ..models import factory\n    return factory\n",
         "models/__init__.py": "",
-        "models/factory.py": "from ..errors import InputError\nfrom . import parts\n",
+        "models/factory.py": "from . import parts\nfrom ..mono import priors\n",
         "models/parts.py": "",
         "mono/__init__.py": "from ..volume import planes\n",
-        "mono/priors.py": "",
+        "mono/priors.py": "from ..core.errors import InputError\n",
         "volume/__init__.py": "",
         "volume/planes.py": "import monsterpp.mono.priors\n",
     }
@@ -171,7 +199,7 @@ def test_checker_sees_a_violation(tmp_path):
 
     edges = _edges(root)
     assert _upward_imports(edges) == [
-        f"monsterpp.config (config, layer {LAYER_OF['config']}) imports "
+        f"monsterpp.io.formats (io, layer {LAYER_OF['io']}) imports "
         f"monsterpp.models.factory (models, layer {LAYER_OF['models']})"]
     assert _cycles(edges) == [
         "mono -> volume -> mono (monsterpp.mono imports monsterpp.volume.planes; "

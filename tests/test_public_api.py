@@ -13,10 +13,10 @@ def test_public_names_are_pinned():
 
 
 def test_the_names_are_the_library_functions():
-    from monsterpp.checkpoints import save_model
-    from monsterpp.inference import predict
+    from monsterpp.inference.oneshot import predict
+    from monsterpp.inference.predictor import Predictor
+    from monsterpp.models.checkpoints import save_model
     from monsterpp.models.factory import convert_checkpoint, create_model, load_model
-    from monsterpp.predictor import Predictor
     from monsterpp.stream import Stream
     from monsterpp.weights.catalogue import RELEASES, model_config
 

@@ -19,30 +19,36 @@ import) are registered here, so that ``predict(..., runtime="openvino")`` knows 
 from importlib import import_module
 from typing import Any
 
-from .version import __version__
 from . import runtimes as _runtimes  # noqa: F401  (torch-free: registers predict's runtimes by name)
+from .core import compat as _compat
+from .version import __version__
+
+_compat.install()  # the modules' old import paths, for one release
 
 #: Public name -> the module that defines it (imported on first access).
 _LAZY = {
-    "save_model": ".checkpoints",
-    "MonsterConfig": ".config", "monster_config": ".config", "rt_config": ".config",
-    "CheckpointError": ".errors", "InputError": ".errors", "MonsterError": ".errors",
+    "save_model": ".models.checkpoints",
+    "MonsterConfig": ".core.config", "monster_config": ".core.config", "rt_config": ".core.config",
+    "CheckpointError": ".core.errors", "InputError": ".core.errors", "MonsterError": ".core.errors",
     "convert_checkpoint": ".models.factory", "create_model": ".models.factory", "load_model": ".models.factory",
     "RELEASES": ".weights.catalogue", "model_config": ".weights.catalogue",
     "resolve_weights": ".weights",
-    "predict": ".inference", "disparity_to_depth": ".inference", "disparity_to_pointcloud": ".inference",
-    "Predictor": ".predictor", "Stream": ".stream",
+    "predict": ".inference.oneshot", "disparity_to_depth": ".io.depth", "disparity_to_pointcloud": ".io.depth",
+    "Predictor": ".inference.predictor", "Stream": ".stream",
 }
 
-#: The submodules that ``import monsterpp`` used to import eagerly (still reachable as attributes).
-_SUBMODULES = ("checkpoints", "config", "errors", "models", "registry", "weights", "inference")
+#: Subpackages reachable as attributes after a bare ``import monsterpp`` (``monsterpp.weights.resolve_weights``).
+_SUBMODULES = ("core", "models", "weights", "inference", "io", "stream", "jobs", "runtimes")
 
 
 def __getattr__(name: str) -> Any:
     module = _LAZY.get(name)
     if module is None:
-        if name in _SUBMODULES:  # ``monsterpp.weights`` etc. after a bare ``import monsterpp``, as before
+        if name in _SUBMODULES:
             return import_module(f".{name}", __name__)
+        old = f"{__name__}.{name}"
+        if old in _compat.MOVED:  # an old top-level module, by attribute (``monsterpp.config.tiny_config``)
+            return import_module(old)
         raise AttributeError(f"module 'monsterpp' has no attribute {name!r}")
     value = getattr(import_module(module, __name__), name)
     globals()[name] = value  # later lookups skip this function

@@ -19,7 +19,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from monsterpp.data.ros_messages import header_stamp as stamp_of  # noqa: F401  (the tests' name for it)
+from monsterpp.io.ros.messages import header_stamp as stamp_of  # noqa: F401  (the tests' name for it)
 from monsterpp.testing.bags import camera_info_message, image_message
 
 _COUNTER = itertools.count()

@@ -1,4 +1,4 @@
-"""Run by tests/test_shards.py under torchrun: several ``monsterpp`` commands in one 2-rank job (one process
+"""Run by tests/jobs/test_shards.py under torchrun: several ``monsterpp`` commands in one 2-rank job (one process
 group for all of them, so one start-up), then each command's exit status into ``STATUS.rank<R>.json``."""
 
 import json

@@ -20,7 +20,7 @@ import numpy as np
 from _support.camera import render_raw_rig, write_opencv_yaml
 from _support.io import FakeLoader, FakeStereoModel
 from monsterpp import cli
-from monsterpp.data.formats import write_image
+from monsterpp.io.formats import write_image
 from monsterpp.testing.layouts import stereo_pair
 
 SNAPSHOT = Path(__file__).resolve().parents[1] / "fixtures" / "snapshot" / "commands.json"
@@ -118,7 +118,7 @@ def _bag_messages(path: Path) -> Dict[str, Any]:
 def describe(path: Path) -> Dict[str, Any]:
     """A file as the snapshot records it: ``sha256`` and, for arrays, ``shape`` and ``stats``
     (finite count, mean, min, max)."""
-    from monsterpp.data.formats import read_pfm
+    from monsterpp.io.formats import read_pfm
 
     entry: Dict[str, Any] = {"sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
     arr: Optional[np.ndarray] = None
@@ -166,7 +166,7 @@ def run_commands(root: Path, capsys: Any, make: Callable[[], Any] = SnapshotFake
         if name == "pairs":  # the resumed run then redoes the pair whose marker is gone
             os.remove(root / "out" / "pairs" / "p1.pfm")
     from monsterpp.app import estimate
-    from monsterpp.data.formats import read_image
+    from monsterpp.io.formats import read_image
 
     pairs = root / "inputs" / "pairs"
     estimate(make(), read_image(pairs / "left" / "p0.png"), read_image(pairs / "right" / "p0.png"), focal_px=50.0,

@@ -21,10 +21,10 @@ from PIL import Image
 
 from _support.io import REPO_ROOT, SAMPLE_DIR, FakeStereoModel, expected_fake_disparity, random_rgb
 from monsterpp.app import ModelCache, estimate, sample_pair
-from monsterpp.data.formats import read_image, read_kitti_disparity, read_pfm
-from monsterpp.errors import InputError
-from monsterpp.data.pointclouds import write_glb
-from monsterpp.viz import colorize_disparity
+from monsterpp.core.errors import InputError
+from monsterpp.io.formats import read_image, read_kitti_disparity, read_pfm
+from monsterpp.io.pointclouds import write_glb
+from monsterpp.io.viz import colorize_disparity
 
 CHROMIUM = "/usr/bin/chromium"
 SCREENSHOT = os.path.join(REPO_ROOT, "docs", "app_screenshot.png")

@@ -15,9 +15,9 @@ import torch
 import monsterpp
 from _support.io import REPO_ROOT, SAMPLE_DIR, FakeStereoModel, expected_fake_disparity
 from monsterpp import cli
-from monsterpp.data.formats import read_image, read_kitti_disparity, read_pfm, write_image, write_pfm
-from monsterpp.demo import disparity_metrics
-from monsterpp.viz import colorize_disparity
+from monsterpp.app.demo import disparity_metrics
+from monsterpp.io.formats import read_image, read_kitti_disparity, read_pfm, write_image, write_pfm
+from monsterpp.io.viz import colorize_disparity
 
 LABEL = 22  # labelled_grid's default strip height
 

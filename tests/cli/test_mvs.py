@@ -18,12 +18,12 @@ import torch
 from PIL import Image
 
 import _support.mvs as H
+from monsterpp import methods as P
 from monsterpp.cli import main
 from monsterpp.data import cameras as C
-from monsterpp.data.formats import read_pfm, write_image
-from monsterpp import methods as P
-from monsterpp.mvs.outputs import read_depth_png
 from monsterpp.data.scenes import Camera
+from monsterpp.io.formats import read_pfm, write_image
+from monsterpp.mvs.outputs import read_depth_png
 from monsterpp.mvs.synthetic import SceneOracle, surface_distance, write_synthetic_colmap
 
 N, HGT, WID, SEED = 4, 70, 100, 2          # 100x70 -> working size 96x64 (multiples of 32)

@@ -14,9 +14,9 @@ from PIL import Image
 from _support.cli import run_cli
 from _support.io import REPO_ROOT, SAMPLE_DIR, FakeLoader, FakeStereoModel, expected_fake_disparity, random_rgb
 from monsterpp import cli
-from monsterpp.data.formats import read_pfm, write_image
-from monsterpp.errors import CheckpointError
-from monsterpp.viz import colorize_disparity
+from monsterpp.core.errors import CheckpointError
+from monsterpp.io.formats import read_pfm, write_image
+from monsterpp.io.viz import colorize_disparity
 
 
 @pytest.fixture

@@ -11,7 +11,7 @@ import pytest
 
 from _support.cli import one_error, run_cli
 from _support.io import FakeLoader, FakeStereoModel, expected_fake_disparity
-from monsterpp.data.formats import read_pfm
+from monsterpp.io.formats import read_pfm
 
 pytest.importorskip("rosbags", reason="ROS bags need rosbags (pip install 'monsterpp[ros]')")
 from monsterpp.testing.bags import (camera_info_message, image_message, stereo_frames,  # noqa: E402
@@ -129,8 +129,8 @@ def test_bag_in_bag_out_disparity_depth_points(capsys, fake, tmp_path, kind, nam
 
 
 def test_files_named_by_stamp_with_depth_from_camera_info_and_one_colour_scale(capsys, fake, tmp_path):
-    from monsterpp.video import fixed_disparity_range
-    from monsterpp.viz import colorize_disparity
+    from monsterpp.io.viz import colorize_disparity
+    from monsterpp.jobs.video import fixed_disparity_range
     from PIL import Image
 
     bag, truth = stereo_sequence_bag(str(tmp_path / "in.bag"), "ros1", n=4, fx=FX, baseline=B, cx=CX, cy=CY,
@@ -205,7 +205,7 @@ def test_explicit_focal_wins_over_camera_info_with_a_warning(capsys, fake, tmp_p
 
 
 def test_camera_info_of_raw_cameras_goes_through_rectification(capsys, fake, tmp_path):
-    from monsterpp.data.bags import StereoBag
+    from monsterpp.io.ros.bags import StereoBag
 
     frames = stereo_frames(1, 48, 64)
     records = []

@@ -11,8 +11,8 @@ from _support.cli import one_error
 from _support.cli import run_cli as run
 from _support.io import FakeLoader, FakeStereoModel, expected_fake_disparity, random_rgb
 from monsterpp import cli
-from monsterpp.data.formats import read_pfm, write_image
 from monsterpp.data.scenes import render_stereo_pair
+from monsterpp.io.formats import read_pfm, write_image
 
 MIDDLEBURY = ("cam0=[100 0 34.5; 0 100 19.5; 0 0 1]\ncam1=[100 0 36.5; 0 100 19.5; 0 0 1]\n"
               "doffs=2\nbaseline=300\nwidth=70\nheight=40\nndisp=64\n")   # f 100 px, B 0.3 m, doffs 2 px
@@ -150,8 +150,8 @@ def test_rectify_writes_both_frames(capsys, fake, tmp_path):
                      "--rectify", yml, "--confidence")
     assert rc == 0, err
     assert "preflight" not in err                                # the rectified pair passes the check
+    from monsterpp.io.calib import read_stereo_calibration
     from monsterpp.rig.rectify import StereoRectifier
-    from monsterpp.data.calib import read_stereo_calibration
 
     rect = StereoRectifier(read_stereo_calibration(yml), 320, 192)
     left_r, _ = rect.rectify(rig["left"], rig["right"])

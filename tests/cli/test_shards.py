@@ -9,7 +9,7 @@ import pytest
 
 from _support.cli import one_error, run_cli
 from _support.io import FakeLoader, FakeStereoModel, random_rgb
-from monsterpp.data.formats import write_image
+from monsterpp.io.formats import write_image
 
 
 @pytest.fixture

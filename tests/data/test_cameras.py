@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from monsterpp.data import cameras as C
-from monsterpp.data.formats import FormatError
+from monsterpp.io.formats import FormatError
 from monsterpp.volume.homography import scale_intrinsics
 
 S = math.sqrt(0.5)

@@ -9,10 +9,10 @@ import os
 import numpy as np
 import pytest
 
-import monsterpp.testing.layouts_fts as G
 from monsterpp.data import datasets as D
 from monsterpp.data.encodings_fts import DynamicReplicaCamera, dynamic_replica_depth_to_disparity_scale
-from monsterpp.data.formats import FormatError
+from monsterpp.io.formats import FormatError
+import monsterpp.testing.layouts_fts as G
 from _support.datasets import _by_name, _check
 
 

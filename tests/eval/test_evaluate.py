@@ -12,8 +12,8 @@ import pytest
 
 from monsterpp.cli import main
 from monsterpp.data import datasets as D
-from monsterpp.data.formats import read_kitti_disparity, read_pfm
 from monsterpp.eval import metrics as M
+from monsterpp.io.formats import read_kitti_disparity, read_pfm
 from monsterpp.methods import SGBMPredictor
 import monsterpp.testing.layouts as F
 from _support.evaluate import Oracle, _run

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from monsterpp.cli import main
-from monsterpp.data.formats import write_image, write_pfm
 from monsterpp.data.scenes import render_stereo_pair
 from monsterpp.eval import evaluate as EV
+from monsterpp.io.formats import write_image, write_pfm
 from monsterpp.methods import SGBMPredictor, load_method
 
 

@@ -1,4 +1,4 @@
-"""monsterpp.eval.sharded in one process: per-image predictions kept in --work-dir, reused by --skip-existing,
+"""monsterpp.jobs.evaluate in one process: per-image predictions kept in --work-dir, reused by --skip-existing,
 and the same metrics as the plain harness."""
 
 from __future__ import annotations

@@ -13,8 +13,8 @@ import torch
 
 import _support.mvs_factory as F
 import _support.mvs as H
-from monsterpp.cli import main
 from monsterpp import methods as P
+from monsterpp.cli import main
 
 LN11, LN15 = math.log(1.1), math.log(1.5)
 

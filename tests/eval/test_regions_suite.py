@@ -8,13 +8,13 @@ import os
 import numpy as np
 import pytest
 
-import monsterpp.testing.layouts as F
-import monsterpp.testing.layouts_fts as G
 from monsterpp.cli import main
 from monsterpp.data import datasets as D
 from monsterpp.eval.metrics import StereoAccumulator
 from monsterpp.eval.regions import RegionAccumulator, canny_edges, parse_regions
 from monsterpp.methods import STEREO_METHODS
+import monsterpp.testing.layouts as F
+import monsterpp.testing.layouts_fts as G
 from _support.evaluate import Oracle, _run
 
 

@@ -7,7 +7,7 @@ import types
 import numpy as np
 import pytest
 
-from monsterpp.errors import CheckpointError, InputError
+from monsterpp.core.errors import CheckpointError, InputError
 from monsterpp.methods import (MVS_METHODS, STEREO_METHODS, MVSModelPredictor, PlaneSweepPredictor, Method,
                                SGBMPredictor, load_method)
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from monsterpp.checkpoints import detect_mono, save_model
-from monsterpp.config import tiny_config
+from monsterpp.core.config import tiny_config
+from monsterpp.models.checkpoints import detect_mono, save_model
 from monsterpp.models.factory import build_model, load_model
 from monsterpp.train.recipes import ABLATION_ROWS, RECIPES, recipe
 

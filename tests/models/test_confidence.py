@@ -7,12 +7,12 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from monsterpp.models.factory import build_model
-from monsterpp.config import rt_config, tiny_config
-from monsterpp.errors import InputError
+from monsterpp.core.config import rt_config, tiny_config
+from monsterpp.core.errors import InputError
 from monsterpp.eval.sparsification import sparsification_auc, sparsification_curve, sparsification_report
-from monsterpp.inference import predict
+from monsterpp.inference.oneshot import predict
 from monsterpp.models.confidence import agreement, left_right_consistency, volume_mass
+from monsterpp.models.factory import build_model
 
 
 # ----------------------------------------------------------------------------- sparsification by hand

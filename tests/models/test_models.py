@@ -4,10 +4,10 @@ import pytest
 import torch
 
 import monsterpp
-from monsterpp.checkpoints import load_state_dict_into
+from monsterpp.core.config import monster_config, rt_config
+from monsterpp.core.errors import InputError
+from monsterpp.models.checkpoints import load_state_dict_into
 from monsterpp.models.factory import build_model
-from monsterpp.config import monster_config, rt_config
-from monsterpp.errors import InputError
 from _support.parity import official_state_dict
 
 

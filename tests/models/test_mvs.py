@@ -5,12 +5,12 @@ import pytest
 import torch
 
 import monsterpp
-from monsterpp.checkpoints import save_model
-from monsterpp.models.factory import build_model, convert_checkpoint, load_model
-from monsterpp.config import mvs_config, mvs_tiny_config, tiny_config
+from monsterpp.core.config import mvs_config, mvs_tiny_config, tiny_config
+from monsterpp.core.errors import CheckpointError, InputError
 from monsterpp.data.multiview import render_mvs_sample
-from monsterpp.errors import CheckpointError, InputError
 from monsterpp.models import MonSter, MonSterMVS, MVSOutput
+from monsterpp.models.checkpoints import save_model
+from monsterpp.models.factory import build_model, convert_checkpoint, load_model
 
 
 def _views(n=3, h=64, w=64, seed=4):

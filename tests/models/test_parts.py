@@ -4,7 +4,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from monsterpp.config import rt_config, tiny_config
+from monsterpp.core.config import rt_config, tiny_config
 from monsterpp.layers import ConvGRU
 from monsterpp.layers.blocks import LeanBlock, lean_inference
 from monsterpp.models import MonSter, MonSterMVS

@@ -2,7 +2,7 @@
 
 import pytest
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 from monsterpp.models.monster import schedule
 from monsterpp.models.rt import rt_schedule
 

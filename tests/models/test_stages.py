@@ -6,9 +6,9 @@ import pytest
 import torch
 
 import monsterpp
-from monsterpp.checkpoints import load_state_dict_into
-from monsterpp.config import monster_config, rt_config, tiny_config
+from monsterpp.core.config import monster_config, rt_config, tiny_config
 from monsterpp.data.multiview import render_mvs_sample
+from monsterpp.models.checkpoints import load_state_dict_into
 from monsterpp.models.factory import build_model
 
 from _support.parity import official_state_dict

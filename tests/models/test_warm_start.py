@@ -7,8 +7,8 @@ import pytest
 import torch
 
 import monsterpp
-from monsterpp.errors import InputError
-from monsterpp.inference import predict
+from monsterpp.core.errors import InputError
+from monsterpp.inference.oneshot import predict
 
 H, W = 64, 128
 ITERS = 2  # MonSter++ iterations (RT-MonSter++ runs its fixed test schedule whatever this is)

@@ -15,9 +15,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from monsterpp.checkpoints import load_mono_weights
-from monsterpp.config import tiny_config
-from monsterpp.errors import CheckpointError
+from monsterpp.core.config import tiny_config
+from monsterpp.core.errors import CheckpointError
+from monsterpp.models.checkpoints import load_mono_weights
 from monsterpp.models.factory import build_model, create_model
 from monsterpp.mono import PRIORS, build_prior
 from monsterpp.mono.dav1 import DepthAnythingV1, dav1_input
@@ -208,7 +208,7 @@ _BASELINE = {"mono": "none", "feature_sharing": False, "fusion": "none", "mono_u
                                                 ("monsterpp_beitl_midas", "midas_beit_large_512", 407e6)])
 def test_registered_compatibility_models_are_recognised_from_their_keys(name, mono, params):
     """The paper's compatibility study, full size: the prior's checkpoint tells which prior it has (shapes only)."""
-    from monsterpp.checkpoints import infer_config
+    from monsterpp.models.checkpoints import infer_config
 
     with torch.device("meta"):
         model = create_model(name)
@@ -221,7 +221,7 @@ def test_registered_compatibility_models_are_recognised_from_their_keys(name, mo
 @pytest.mark.parametrize("name", ["monsterpp_vitl_dav1", "monsterpp_beitl_midas", "monsterpp_vitl"])
 def test_the_converter_round_trips_every_prior(name):
     """Ours -> the official MonSter++ layout -> ours gives the same keys, and they load strictly."""
-    from monsterpp.checkpoints import convert_official_state_dict, to_official_state_dict
+    from monsterpp.models.checkpoints import convert_official_state_dict, to_official_state_dict
 
     with torch.device("meta"):
         model = create_model(name)

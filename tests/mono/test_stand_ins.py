@@ -10,10 +10,10 @@ import pytest
 import torch
 
 from _support.train import TINY, TRAIN_PART
-from monsterpp.checkpoints import load_mono_weights
-from monsterpp.config import tiny_config
-from monsterpp.mono import build_prior
+from monsterpp.core.config import tiny_config
+from monsterpp.models.checkpoints import load_mono_weights
 from monsterpp.models.factory import build_model
+from monsterpp.mono import build_prior
 from monsterpp.train.recipes import build_config
 from monsterpp.train.trainer import Trainer, find_checkpoints, load_checkpoint
 

@@ -20,7 +20,7 @@ import torch
 import _support.mvs_factory as F
 from monsterpp import create_model, save_model
 from monsterpp.cli import main
-from monsterpp.data.formats import read_pfm
+from monsterpp.io.formats import read_pfm
 from monsterpp.mvs.synthetic import write_synthetic_colmap
 from monsterpp.train.recipes import build_config
 from monsterpp.train.trainer import Trainer

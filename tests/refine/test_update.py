@@ -2,7 +2,7 @@
 ConvGRU update blocks, checked against hand-written computations with the modules' own weights: the GRU
 equations (z, r, q), which state each level's GRU reads and in which order the levels update, the heads,
 the checkpoint-compatible parameter shapes, and determinism. Tiny widths and 1/4-resolution maps of 8x12.
-(The fused z/r convolution against the three-convolution cell is tests/test_precision.py's.)"""
+(The fused z/r convolution against the three-convolution cell is tests/core/test_precision.py's.)"""
 
 import pytest
 import torch

@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 from _support.camera import render_in_camera, render_raw_rig
+from monsterpp.core.errors import InputError
+from monsterpp.data.scenes import render_stereo_pair
+from monsterpp.io.calib import StereoCalibration
+from monsterpp.io.formats import FormatError
+from monsterpp.methods import SGBMPredictor
 from monsterpp.rig.preflight import PreflightError, check_pair
 from monsterpp.rig.rectify import StereoRectifier
-from monsterpp.data.calib import StereoCalibration
-from monsterpp.data.formats import FormatError
-from monsterpp.data.scenes import render_stereo_pair
-from monsterpp.errors import InputError
-from monsterpp.methods import SGBMPredictor
 
 
 @pytest.fixture(scope="module")

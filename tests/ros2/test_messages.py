@@ -1,4 +1,4 @@
-"""The node's messages are ``predict --out-bag``'s: one builder (:func:`monsterpp.stream.sinks.result_messages`)
+"""The node's messages are ``predict --out-bag``'s: one builder (:func:`monsterpp.io.ros.messages.result_messages`)
 with rclpy's classes or rosbags' types, equal field by field on the wire (the CDR padding bytes differ:
 rosbags writes zeros, Fast CDR leaves them as they were)."""
 
@@ -9,9 +9,9 @@ import pytest
 
 pytest.importorskip("rosbags", reason="the bag's messages need rosbags (pip install 'monsterpp[ros]')")
 pytest.importorskip("rclpy", reason="the node's messages need rclpy (pip install 'monsterpp[ros2]')")
-from monsterpp.data.calib import calibration_from_focal_baseline  # noqa: E402
+from monsterpp.io.calib import calibration_from_focal_baseline  # noqa: E402
+from monsterpp.io.ros.messages import OUTPUT_TOPICS, result_messages  # noqa: E402
 from monsterpp.stream.frames import FrameResult, StereoFrame  # noqa: E402
-from monsterpp.stream.sinks import OUTPUT_TOPICS, result_messages  # noqa: E402
 
 
 def _result(h=12, w=20):
@@ -42,7 +42,7 @@ def _fields(msg):
 def test_every_output_message_holds_on_the_wire_what_the_bag_holds():
     from rclpy.serialization import serialize_message
 
-    from monsterpp.data.bag_writer import BagMessages
+    from monsterpp.io.ros.bag_writer import BagMessages
     from monsterpp.ros2.publish import rclpy_messages
 
     result = _result()

@@ -8,8 +8,8 @@ import dataclasses
 
 import pytest
 
-from monsterpp.errors import InputError
 from monsterpp.cli.ros2 import add_flags, flag_values
+from monsterpp.core.errors import InputError
 from monsterpp.ros2.params import PARAMS, NodeParams, params_yaml
 
 yaml = pytest.importorskip("yaml", reason="reads the params YAML (pip install pyyaml)")

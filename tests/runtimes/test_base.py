@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import pytest
 import torch
 
-from monsterpp.errors import InputError, MonsterError, UnknownNameError
+from monsterpp.core.errors import InputError, MonsterError, UnknownNameError
 from monsterpp.runtimes import base, check_precision, make_runtime, resolve_runtime, runtime_names
 from monsterpp.runtimes.base import (DEFAULT_CALIBRATION_PAIRS, RUNTIMES, GraphRuntime, OnnxRuntime,
                                      OpenVINORuntime, Runtime, TorchRuntime)

@@ -130,7 +130,7 @@ def test_cli_cache_list_and_clear(tmp_path, capsys, monkeypatch):
 def test_cli_runtime_options_refuse_what_does_not_apply(tmp_path, capsys, monkeypatch):
     import numpy as np
 
-    from monsterpp.data.formats import write_image
+    from monsterpp.io.formats import write_image
 
     from _support.cli import one_error
 

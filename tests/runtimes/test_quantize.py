@@ -10,8 +10,8 @@ from types import GeneratorType, SimpleNamespace
 import numpy as np
 import pytest
 
+from monsterpp.core.errors import MonsterError
 from monsterpp.data.scenes import render_rich_pair
-from monsterpp.errors import MonsterError
 from monsterpp.runtimes import quantize
 from monsterpp.runtimes.cache import CacheEntry, CacheKey
 from monsterpp.runtimes.quantize import (CALIBRATION_SEED, DYNAMIC_CALIBRATION_SIZE, FLOAT_MODULES, QUANTISED_TYPES,

@@ -26,12 +26,12 @@ pytest.importorskip("onnxscript")
 
 import monsterpp
 from monsterpp.cli import main
-from monsterpp.data.formats import read_pfm, write_image
-from monsterpp.errors import InputError
-from monsterpp.inference import predict
+from monsterpp.core.errors import InputError
+from monsterpp.inference.oneshot import predict
+from monsterpp.inference.oneshot import clear_predictors as close_sessions
+from monsterpp.io.formats import read_pfm, write_image
 from monsterpp.runtimes import CacheEntry, OnnxRuntime, OpenVINORuntime, make_runtime
 from monsterpp.runtimes.build import cache_key, weights_id
-from monsterpp.inference import clear_predictors as close_sessions
 from monsterpp.weights.catalogue import WEIGHTS
 from monsterpp.weights.env import show_licence_once
 
@@ -185,7 +185,7 @@ def test_what_a_runtime_does_not_run_is_refused_in_one_line(rt):
 @needs_openvino
 def test_openvino_bf16_after_fp32_in_the_same_entry(rt):
     """bf16 is the hint of another compiled model of the same IR (its own compiled-model cache: OpenVINO's
-    one cache for both gave NaN). OpenVINO runs more in bf16 than eager autocast does (tests/test_precision.py
+    one cache for both gave NaN). OpenVINO runs more in bf16 than eager autocast does (tests/core/test_precision.py
     holds that to 0.08 / 0.5 px): measured 0.11 px mean, 0.59 px max here."""
     predict(rt.model, rt.left, rt.right, iters=rt.iters, runtime=rt.runtime("openvino"))
     close_sessions()

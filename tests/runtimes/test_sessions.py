@@ -12,8 +12,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from monsterpp.errors import MonsterError
-from monsterpp.precision import SlowPrecisionWarning
+from monsterpp.core.errors import MonsterError
+from monsterpp.core.precision import SlowPrecisionWarning
 from monsterpp.runtimes import sessions
 from monsterpp.runtimes.cache import CacheCorruptError, CacheEntry, CacheKey
 from monsterpp.runtimes.sessions import (OPENVINO_CONFIG, PACKAGES, Session, artefact_for, open_graph, open_session,

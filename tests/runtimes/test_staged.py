@@ -119,7 +119,7 @@ def test_changing_iters_exports_and_compiles_nothing(vits, name, caplog):
 
 
 def test_predict_in_a_loop_reuses_one_predictor(vits, caplog):
-    from monsterpp.inference import _PREDICTORS, clear_predictors
+    from monsterpp.inference.oneshot import _PREDICTORS, clear_predictors
 
     runtime = vits.runtime("onnxruntime")
     caplog.set_level(logging.INFO, logger="monsterpp")
@@ -167,7 +167,7 @@ def test_predict_bag_on_openvino_equals_torch(vits, tmp_path, monkeypatch, capsy
     entry with the warm-start input, another export)."""
     pytest.importorskip("rosbags")
     from monsterpp import cli
-    from monsterpp.data.formats import read_pfm
+    from monsterpp.io.formats import read_pfm
     from monsterpp.testing.bags import stereo_sequence_bag
 
     monkeypatch.setenv("MONSTERPP_CACHE", str(vits.root))  # its runtimes/ folder holds the module's export

@@ -79,9 +79,9 @@ def test_cpu_run_is_sized_exported_in_parts_and_rejoins(script, tmp_path, capsys
 
 
 def test_validate_scores_match_predict_on_the_same_scenes(script, capsys):
-    from monsterpp.inference import predict
-    from monsterpp.train.recipes import build_config
+    from monsterpp.inference.oneshot import predict
     from monsterpp.train.data import build_val_datasets
+    from monsterpp.train.recipes import build_config
     vset = {"dataset": "synthetic_rich", "root": ".", "repeat": 1, "sparse": None, "name": "tiny_val",
             "threshold": 3.0, "max_disp": None, "max_samples": 0,
             "args": {"length": 2, "seed": 77, "height": [64, 64], "width": [128, 128], "max_disp": [4, 20]}}

@@ -5,8 +5,8 @@ import logging
 
 import pytest
 
-from monsterpp.data.calib import calibration_from_focal_baseline
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
+from monsterpp.io.calib import calibration_from_focal_baseline
 from monsterpp.stream import FileSink, SourceGeometry
 from monsterpp.stream.options import ExtraOptions, resolve_geometry
 
@@ -66,7 +66,7 @@ def test_a_source_without_geometry_says_what_is_missing(options, needed, message
 
 
 def test_an_unreadable_camera_info_is_raised_only_when_depth_is_asked_for():
-    from monsterpp.data.formats import FormatError
+    from monsterpp.io.formats import FormatError
 
     broken = SourceGeometry(error="/l/camera_info: K is all zeros", missing="NOWHERE")
     assert not resolve_geometry(ExtraOptions(), broken).known

@@ -11,7 +11,7 @@ import pytest
 from _support.cli import one_error, run_cli
 from _support.io import FakeLoader
 from _support.snapshot import SnapshotFake
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 
 pytest.importorskip("cv2")
 pytest.importorskip("av", reason="the test videos are written with PyAV")
@@ -22,7 +22,7 @@ H, W = 32, 48
 
 
 def _video(path, frames, fps):
-    from monsterpp.data.video import VideoWriter
+    from monsterpp.io.video import VideoWriter
 
     with VideoWriter(str(path), fps) as w:
         for f in frames:
@@ -136,7 +136,7 @@ def test_predict_camera_writes_the_video_and_every_frames_files(capsys, tmp_path
     assert rc == 0, err
     assert f"wrote 3 frames to {out / 'sbs_disp.mp4'} and every frame's files to {out / 'sbs_frames'}" in printed
     assert "dropped" in printed
-    from monsterpp.data.video import read_video_frames
+    from monsterpp.io.video import read_video_frames
 
     assert len(list(read_video_frames(out / "sbs_disp.mp4"))) == 3
     names = sorted(p.name for p in (out / "sbs_frames").iterdir())
@@ -145,7 +145,7 @@ def test_predict_camera_writes_the_video_and_every_frames_files(capsys, tmp_path
     assert {n[len(stems[0]):] for n in names if n.startswith(stems[0])} == {
         ".pfm", ".png", "_color.png", "_conf.pfm", "_conf.png", "_depth.pfm", "_depth.png", ".ply"}
     # the second frame started from the first one's disparity (the fake adds a quarter of it)
-    from monsterpp.data.formats import read_pfm
+    from monsterpp.io.formats import read_pfm
 
     d0, d1 = (read_pfm(out / "sbs_frames" / f"{s}.pfm") for s in stems[:2])
     assert float(np.mean(d1)) > float(np.mean(d0)) + 0.2 * float(np.mean(d0)) - 1.0

@@ -12,9 +12,9 @@ import pytest
 import monsterpp
 from _support.io import expected_fake_disparity, random_rgb
 from _support.snapshot import SnapshotFake
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
+from monsterpp.io.formats import read_image, read_pfm, write_image
 from monsterpp.stream import ArrayFrames, FileSink, PairFiles, StereoFrame, Stream
-from monsterpp.data.formats import read_image, read_pfm, write_image
 
 
 def _pairs(tmp_path, n=4, h=24, w=40):
@@ -141,7 +141,7 @@ def test_a_bound_predictor_takes_no_second_set_of_options():
 
 
 def test_a_frame_s_own_geometry_replaces_the_run_s_and_gives_its_depth():
-    from monsterpp.data.calib import calibration_from_focal_baseline
+    from monsterpp.io.calib import calibration_from_focal_baseline
     from monsterpp.stream import Geometry
 
     a, b = random_rgb(24, 40, seed=1), random_rgb(24, 40, seed=2)
@@ -156,7 +156,7 @@ def test_a_frame_s_own_geometry_replaces_the_run_s_and_gives_its_depth():
 
 
 def test_scale_shrinks_the_views_and_scales_the_geometry_with_them():
-    from monsterpp.data.calib import calibration_from_focal_baseline
+    from monsterpp.io.calib import calibration_from_focal_baseline
     from monsterpp.stream import Geometry
 
     a, b = random_rgb(24, 40, seed=1), random_rgb(24, 40, seed=2)

@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from monsterpp.train.recipes import build_config, expand_short_keys
 from monsterpp.train.config import DEFAULTS, ConfigError, apply_overrides, flatten, from_json, merge, to_json
+from monsterpp.train.recipes import build_config, expand_short_keys
 from monsterpp.train.recipes import recipe, recipe_names
 
 OFFICIAL = {

@@ -6,8 +6,8 @@ import math
 import pytest
 import torch
 
-from monsterpp.train.recipes import build_config
 from monsterpp.train.losses import depth_sequence_loss, sequence_weights
+from monsterpp.train.recipes import build_config
 from monsterpp.train.recipes import recipe
 from monsterpp.train.trainer import Trainer, find_checkpoints, load_checkpoint
 

@@ -12,8 +12,8 @@ import torch
 import torch.nn as nn
 
 from _support.train import PY, TINY, subprocess_env
-from monsterpp.train.recipes import build_config
 from monsterpp.train.config import ConfigError
+from monsterpp.train.recipes import build_config
 from monsterpp.train.trainer import (Trainer, build_optimizer, build_scheduler, find_checkpoints, freeze_batchnorm,
                                      latest_checkpoint, load_checkpoint, save_checkpoint)
 
@@ -230,7 +230,7 @@ def test_sigkill_after_periodic_checkpoint_resumes_bit_identically(uninterrupted
 def test_bf16_training_on_a_cpu_without_native_bf16_warns(tmp_path, monkeypatch):
     import warnings
 
-    import monsterpp.precision as prec
+    import monsterpp.core.precision as prec
     monkeypatch.setattr(prec, "bf16_is_native", lambda device: False)
     with pytest.warns(prec.SlowPrecisionWarning, match="train.cpu_precision=fp32"):
         Trainer(_cfg("train.cpu_precision=bf16"), str(tmp_path / "a"))._setup()

@@ -5,8 +5,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from monsterpp.core.errors import InputError
 from monsterpp.data.scenes import Camera, Plane, Scene, Shape, random_texture
-from monsterpp.errors import InputError
 from monsterpp.volume.planesweep import plane_sweep_depth
 
 

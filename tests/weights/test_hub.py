@@ -19,8 +19,8 @@ import torch
 import monsterpp
 from _support.fake_hub import FakeHub
 from monsterpp import cli
-from monsterpp.config import rt_config
-from monsterpp.errors import WeightsError, WeightsIntegrityError, WeightsNotFoundError
+from monsterpp.core.config import rt_config
+from monsterpp.core.errors import WeightsError, WeightsIntegrityError, WeightsNotFoundError
 from monsterpp.weights import catalogue, hub
 
 REPO = "test-org/test-weights"

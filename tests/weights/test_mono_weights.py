@@ -15,8 +15,8 @@ import torch
 import monsterpp
 from _support.fake_hub import FakeHub
 from monsterpp import cli
-from monsterpp.config import tiny_config
-from monsterpp.errors import WeightsError, WeightsIntegrityError
+from monsterpp.core.config import tiny_config
+from monsterpp.core.errors import WeightsError, WeightsIntegrityError
 from monsterpp.mono.priors import DepthAnythingPrior
 from monsterpp.testing import seeded_param
 from monsterpp.weights import catalogue, http, hub

@@ -20,12 +20,13 @@ from typing import Any, Callable, List, Optional, Tuple
 
 import numpy as np
 
-from monsterpp.errors import InputError, MonsterError
+from monsterpp.app.demo import sample_dir
+from monsterpp.core.errors import InputError, MonsterError
 
 __all__ = ["AppResult", "ModelCache", "estimate", "build_app", "sample_pair", "SAMPLE_DIR", "MAX_VIEW_POINTS"]
 
 # assets/sample/ of a source checkout (the package is installed editable from it).
-SAMPLE_DIR = Path(__file__).resolve().parents[3] / "assets" / "sample"
+SAMPLE_DIR = sample_dir()
 # The browser's viewer gets at most this many points (the PLY download keeps them all): more only
 # slows the page down without showing more at screen resolution.
 MAX_VIEW_POINTS = 120_000
@@ -79,7 +80,7 @@ class ModelCache:
 class AppResult:
     """What one run produced: the colour disparity (uint8 ``(H, W, 3)``), the disparity itself (float32
     ``(H, W)``), the confidence shown as an image (or None), the viewer's GLB, every downloadable file,
-    and the monocular branch's disparity (aligned to the stereo one, :mod:`monsterpp.results`) in the
+    and the monocular branch's disparity (aligned to the stereo one, :mod:`monsterpp.inference.results`) in the
     disparity's colours (or None for a model without a monocular branch)."""
 
     color: np.ndarray
@@ -95,7 +96,7 @@ def _as_rgb(image: Any, name: str) -> np.ndarray:
     if image is None:
         raise InputError(f"no {name} image: upload both views of the pair (or use the sample pair)")
     if isinstance(image, (str, os.PathLike)):
-        from monsterpp.data.formats import read_image
+        from monsterpp.io.formats import read_image
 
         return read_image(image)
     arr = np.asarray(image)
@@ -119,13 +120,13 @@ def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, 
     ``runtime``: what runs the network (by name, or a runtime object). The pair runs through
     :func:`monsterpp.stream.process.process_pair`.
     """
-    from monsterpp.data.formats import write_image, write_pfm
-    from monsterpp.data.pointclouds import write_glb, write_ply
-    from monsterpp.inference import disparity_to_pointcloud
+    from monsterpp.io.depth import disparity_to_pointcloud
+    from monsterpp.io.formats import write_image, write_pfm
+    from monsterpp.io.pointclouds import write_glb, write_ply
+    from monsterpp.io.viz import colorize_disparity, turbo
     from monsterpp.stream.options import ExtraOptions
     from monsterpp.stream.process import process_pair
     from monsterpp.stream.writers import write_disparity
-    from monsterpp.viz import colorize_disparity, turbo
 
     lrgb, rrgb = _as_rgb(left, "left"), _as_rgb(right, "right")
     if lrgb.shape != rrgb.shape:
@@ -190,8 +191,8 @@ def build_app(weights: Optional[str] = None, *, device: Any = "cpu", cache: Opti
     ``runtime``: the runtime selected at start (the page offers every one); ``threads``: its CPU threads."""
     import gradio as gr
 
-    from monsterpp.weights.catalogue import weights_names
     from monsterpp.runtimes import make_runtime, runtime_names
+    from monsterpp.weights.catalogue import weights_names
 
     cache = cache or ModelCache(device)
     default_weights = weights or os.environ.get("MONSTERPP_WEIGHTS", "")

@@ -6,7 +6,7 @@ the library, and prints what happened. Each subcommand is a module of this packa
 ``run(args, ctx) -> exit status`` (``ctx`` is a :class:`~monsterpp.cli.common.Context`). A subcommand
 whose optional dependencies are missing becomes a placeholder that says what to install.
 
-Errors a user can fix (the package's own :class:`~monsterpp.errors.MonsterError`, ``OSError``,
+Errors a user can fix (the package's own :class:`~monsterpp.core.errors.MonsterError`, ``OSError``,
 ``ValueError``) print one line, ``monsterpp: error: ...``, with the library's parameter names shown as
 this command line's flags, and exit with status 2; anything else is a bug and keeps its traceback.
 The library's log (``monsterpp`` logger: strips, licences, preflight warnings) is shown as
@@ -28,7 +28,7 @@ import warnings
 from types import ModuleType
 from typing import Any, Callable, Dict, Iterator, Optional, Sequence, Union
 
-from monsterpp.errors import MonsterError
+from monsterpp.core.errors import MonsterError
 
 from .common import WEIGHTS_ENV, Context, flag_message
 
@@ -107,9 +107,9 @@ def log_to_stderr(name: str = "monsterpp", prefix: str = "monsterpp: ", stream: 
 
 @contextlib.contextmanager
 def plain_warnings(*parsers: argparse.ArgumentParser) -> Iterator[None]:
-    """The library's advice warnings (:class:`~monsterpp.precision.SlowPrecisionWarning`) as one
+    """The library's advice warnings (:class:`~monsterpp.core.precision.SlowPrecisionWarning`) as one
     ``monsterpp: warning: ...`` line on stderr, instead of Python's file-and-line format."""
-    from monsterpp.precision import SlowPrecisionWarning
+    from monsterpp.core.precision import SlowPrecisionWarning
 
     shown = warnings.showwarning
 

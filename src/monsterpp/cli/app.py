@@ -6,7 +6,7 @@ import argparse
 import os
 from typing import Any
 
-from monsterpp.errors import MonsterError
+from monsterpp.core.errors import MonsterError
 
 from .common import WEIGHTS_ENV, Context
 from .runtime_options import add_runtime_arguments, runtime_device
@@ -23,7 +23,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     except ImportError:
         raise MonsterError("monsterpp app needs Gradio, which is not installed: pip install 'monsterpp[app]'") from None
     from monsterpp.app import ModelCache, build_app
-    from monsterpp.device import resolve_device
+    from monsterpp.core.device import resolve_device
 
     if args.dynamic_shape:
         raise ValueError("--dynamic-shape is not offered by the app (one graph per padded size)")

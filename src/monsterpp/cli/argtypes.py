@@ -45,9 +45,9 @@ def unit_float(text: str) -> float:
 
 
 def memory_size(text: str) -> int:
-    """A memory budget such as ``8G`` or ``512M`` (:func:`monsterpp.tiling.parse_memory`) in bytes."""
-    from monsterpp.errors import InputError
-    from monsterpp.tiling import parse_memory
+    """A memory budget such as ``8G`` or ``512M`` (:func:`monsterpp.inference.tiling.parse_memory`) in bytes."""
+    from monsterpp.core.errors import InputError
+    from monsterpp.inference.tiling import parse_memory
 
     try:
         return parse_memory(text)

@@ -1,11 +1,11 @@
-"""``monsterpp predict --bag ...``: the ROS bag mode of ``predict`` (:class:`monsterpp.jobs.BagJob`), sharded by
+"""``monsterpp predict --bag ...``: the ROS bag mode of ``predict`` (:class:`monsterpp.jobs.bags.BagJob`), sharded by
 pair range under torchrun, with every runtime."""
 
 from __future__ import annotations
 
 import argparse
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 
 from .argtypes import finite_float
 from .common import Context, extra_options, load_weights, progress_counter
@@ -64,7 +64,7 @@ def takes_bag(args: argparse.Namespace) -> bool:
         flags = ", ".join("--" + n.replace("_", "-") for n in given)
         raise InputError(f"{flags} appl{'ies' if len(given) == 1 else 'y'} to --bag only")
     if getattr(args, "video", None):
-        from monsterpp.shards import ShardEnv
+        from monsterpp.core.distributed import ShardEnv
 
         if getattr(args, "skip_existing", False):
             raise InputError("--skip-existing applies to image pairs and bags, not --video")
@@ -75,8 +75,8 @@ def takes_bag(args: argparse.Namespace) -> bool:
 
 
 def run_bag(args: argparse.Namespace, ctx: Context) -> int:
-    """``predict`` with ``--bag``: a :class:`monsterpp.jobs.BagJob`; returns the exit status."""
-    from monsterpp.jobs import BagJob
+    """``predict`` with ``--bag``: a :class:`monsterpp.jobs.bags.BagJob`; returns the exit status."""
+    from monsterpp.jobs.bags import BagJob
 
     if args.left or args.right or args.video:
         raise InputError("give one input: --bag, --left/--right, or --video")

@@ -10,7 +10,7 @@ import signal
 import sys
 from typing import Any, Iterator
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 
 from .argtypes import positive_float, positive_int
 from .common import Context, extra_options, load_weights
@@ -52,9 +52,9 @@ def _stop_on_sigint(source: Any) -> Iterator[None]:
 
 def run_camera(args: argparse.Namespace, ctx: Context) -> int:
     """``predict`` with ``--camera``; returns the exit status."""
+    from monsterpp.jobs.video import DEFAULT_FPS
     from monsterpp.stream import FileSink, Stream, VideoSink
     from monsterpp.stream.live import CameraFrames, PreviewSink, display_available, parse_devices
-    from monsterpp.video import DEFAULT_FPS
 
 
     if args.left or args.right or args.video or args.bag:
@@ -73,7 +73,7 @@ def run_camera(args: argparse.Namespace, ctx: Context) -> int:
                          "runs headless, writing the video")
     options = extra_options(args)
     devices = parse_devices(args.camera)
-    from monsterpp.device import resolve_device
+    from monsterpp.core.device import resolve_device
 
     device = resolve_device(runtime_device(args))
     runtime = runtime_from_args(args)

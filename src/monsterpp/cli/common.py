@@ -15,7 +15,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, Iterable, Iterator, Optional
 
-from monsterpp.errors import CheckpointError
+from monsterpp.core.errors import CheckpointError
 
 __all__ = ["Context", "WEIGHTS_ENV", "WEIGHTS_HELP", "add_weights_argument", "add_device_argument",
            "add_precision_argument", "load_weights", "weights_label", "flag_names", "flag_message", "progress_bar",
@@ -58,7 +58,7 @@ def add_device_argument(p: argparse.ArgumentParser, default: str = "auto") -> No
 
 def add_precision_argument(p: argparse.ArgumentParser) -> None:
     """``--precision {fp32,bf16,int8}`` (predict, demo, evaluate)."""
-    from monsterpp.precision import ALL_PRECISIONS
+    from monsterpp.core.precision import ALL_PRECISIONS
 
     p.add_argument("--precision", choices=ALL_PRECISIONS, default="fp32",
                    help="fp32 (default) or bf16: bfloat16 autocast with channels-last layouts, several times "

@@ -1,4 +1,4 @@
-"""``monsterpp demo``: the default model (or ``--weights``) on the shipped sample pair (:mod:`monsterpp.demo`)."""
+"""``monsterpp demo``: the default model (or ``--weights``) on the shipped sample pair (:mod:`monsterpp.app.demo`)."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ __all__ = ["add_parser", "run"]
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
     """Execute ``demo``; returns the exit status."""
-    from monsterpp.demo import demo_inputs, load_demo_pair, run_demo
-    from monsterpp.device import resolve_device
+    from monsterpp.app.demo import demo_inputs, load_demo_pair, run_demo
+    from monsterpp.core.device import resolve_device
 
     files = demo_inputs(args.left, args.right, args.gt)
     device = resolve_device(runtime_device(args))

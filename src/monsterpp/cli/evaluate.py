@@ -129,13 +129,13 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
 def _run_stereo(args: argparse.Namespace, ctx: Context) -> int:
     from monsterpp.eval.evaluate import format_table
     from monsterpp.eval.regions import parse_regions
-    from monsterpp.jobs import evaluate_job
+    from monsterpp.jobs.evaluate import evaluate_job
     from monsterpp.methods import load_method
 
     regions = parse_regions(args.regions)
     if not (args.dataset and args.root):
         raise ValueError("give --dataset and --root (one benchmark) or --suite and --roots (a paper table)")
-    job = job_from_args(args)  # torchrun: this rank's block, scored on rank 0 (monsterpp.eval.sharded)
+    job = job_from_args(args)  # torchrun: this rank's block, scored on rank 0 (monsterpp.jobs.evaluate)
     args.device = job.device_name(args.device)
     predictor = load_method(args.method, _method_options(args, ctx), task="stereo")
     sharded = job.reports or bool(args.work_dir)

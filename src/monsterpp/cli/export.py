@@ -40,7 +40,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
 
 
 def _check_staged(args: argparse.Namespace) -> None:
-    from monsterpp.errors import InputError
+    from monsterpp.core.errors import InputError
 
     if args.dynamic_shape or args.out:
         raise InputError("--staged DIR writes stage graphs of one fixed size into DIR; --dynamic-shape and --out "

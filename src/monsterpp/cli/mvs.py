@@ -107,7 +107,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
               if args.fuse else None)
     bar = progress_bar("view", disable=args.no_progress or len(refs) == 1)
     if job.reports:
-        from monsterpp.jobs import reconstruct_job
+        from monsterpp.jobs.reconstruct import reconstruct_job
 
         total, fused = reconstruct_job(scene, refs, predictor, args.out, job=job, options=options, fusion=fusion,
                                        on_view=_say_view, progress=bar)

@@ -1,6 +1,6 @@
 """``monsterpp predict``: disparity for rectified pairs (files, folders, globs) or a stereo video.
 
-Image pairs run as a :class:`monsterpp.jobs.PairsJob`, with the confidence, depth, point-cloud and raw-camera
+Image pairs run as a :class:`monsterpp.jobs.pairs.PairsJob`, with the confidence, depth, point-cloud and raw-camera
 outputs of :class:`monsterpp.stream.ExtraOptions`; ``--video`` runs :mod:`monsterpp.cli.video`, ``--bag``
 :mod:`monsterpp.cli.bags`.
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 
 from .argtypes import finite_float, memory_size, positive_float, positive_int, unit_float
 from .bags import add_bag_arguments
@@ -46,7 +46,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     if args.side_by_side or args.warm_start or args.disp_range or args.save_frames or args.fps:
         raise InputError("--side-by-side, --warm-start, --disp-range, --save-frames and --fps apply to --video "
                          "(--warm-start, --save-frames and --fps also to --camera)")
-    from monsterpp.jobs import PairsJob
+    from monsterpp.jobs.pairs import PairsJob
 
     # torchrun: this rank's block of the pairs; --skip-existing: less the complete ones
     job = PairsJob(args.left, args.right, args.out, options=extra_options(args), color=not args.no_color,

@@ -51,7 +51,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         if args.write_params == "-":
             sys.stdout.write(text)
         else:
-            from monsterpp.data.formats import atomic_write
+            from monsterpp.io.formats import atomic_write
 
             with atomic_write(args.write_params) as f:
                 f.write(text.encode())

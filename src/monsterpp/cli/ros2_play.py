@@ -52,8 +52,8 @@ def add_parser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
     """Execute ``ros2-play``; returns the exit status."""
-    from monsterpp.data.bags import bag_topics
-    from monsterpp.errors import InputError
+    from monsterpp.core.errors import InputError
+    from monsterpp.io.ros.bags import bag_topics
     from monsterpp.ros2.play import playable, run_play, stereo_topics
 
     stereo = args.left_topic or args.right_topic

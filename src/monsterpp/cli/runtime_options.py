@@ -35,7 +35,7 @@ def runtime_device(args: argparse.Namespace) -> Optional[str]:
     runtime = getattr(args, "runtime", "torch")
     if runtime != "torch":
         if device not in (None, "auto", "cpu"):
-            from monsterpp.errors import InputError
+            from monsterpp.core.errors import InputError
 
             raise InputError(f"`runtime` {runtime} runs on the CPU, not on `device` {device}; use `runtime` torch "
                              "for a GPU")
@@ -73,7 +73,7 @@ def runtime_from_args(args: argparse.Namespace, weights_file: Optional[str] = No
 def anytime_options(args: argparse.Namespace, model: Any = None) -> dict:
     """``until`` / ``time_budget`` of ``--until`` / ``--time-budget``, where given; refused in one line for a
     model that runs a fixed schedule (before any pair is read)."""
-    from monsterpp.predictor import check_anytime
+    from monsterpp.inference.predictor import check_anytime
 
     given = {k: v for k, v in (("until", getattr(args, "until", None)),
                                ("time_budget", getattr(args, "time_budget", None))) if v is not None}

@@ -7,7 +7,7 @@ import argparse
 import sys
 from typing import Any, Optional
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 
 __all__ = ["add_skip_existing_argument", "job_from_args", "say", "finish", "add_evaluate_shard_arguments",
            "check_evaluate_sharding"]
@@ -22,14 +22,14 @@ def add_skip_existing_argument(p: argparse.ArgumentParser, what: str = "outputs"
 
 
 def job_options(args: argparse.Namespace) -> Any:
-    from monsterpp.jobs import JobOptions
+    from monsterpp.jobs.base import JobOptions
 
     return JobOptions(skip_existing=bool(getattr(args, "skip_existing", False)))
 
 
 def job_from_args(args: argparse.Namespace) -> Any:
-    """The :class:`monsterpp.jobs.Job` of a command (``--skip-existing``; torchrun's ranks from the environment)."""
-    from monsterpp.jobs import Job
+    """The :class:`monsterpp.jobs.base.Job` of a command (``--skip-existing``; torchrun's ranks from the environment)."""
+    from monsterpp.jobs.base import Job
 
     return Job(job_options(args))
 
@@ -77,7 +77,7 @@ def add_evaluate_shard_arguments(p: argparse.ArgumentParser) -> None:
 
 def check_evaluate_sharding(args: argparse.Namespace, stereo: bool) -> None:
     """Refuse what runs in one process only (a suite, the multi-view benchmarks) under torchrun."""
-    from monsterpp.shards import ShardEnv
+    from monsterpp.core.distributed import ShardEnv
 
     if not stereo and (ShardEnv.from_environ().distributed or args.skip_existing or args.work_dir):
         raise InputError("--suite and the multi-view benchmarks run in one process; torchrun, --skip-existing "

@@ -1,4 +1,4 @@
-"""``monsterpp predict --video ...``: the video mode of ``predict`` (:func:`monsterpp.video.predict_video`)."""
+"""``monsterpp predict --video ...``: the video mode of ``predict`` (:func:`monsterpp.jobs.video.predict_video`)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 import os
 import sys
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 
 from .common import Context, load_weights
 from .runtime_options import anytime_options, runtime_device, runtime_from_args
@@ -18,8 +18,8 @@ def run_video(args: argparse.Namespace, ctx: Context) -> int:
     """``predict`` with ``--video``; returns the exit status."""
     from tqdm import tqdm
 
-    from monsterpp.device import resolve_device
-    from monsterpp.video import open_stereo_source, predict_video
+    from monsterpp.core.device import resolve_device
+    from monsterpp.jobs.video import open_stereo_source, predict_video
 
     if len(args.video) > 2:
         raise InputError(f"--video takes one side-by-side video or two (left, right), got {len(args.video)} paths")

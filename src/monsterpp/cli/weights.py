@@ -12,7 +12,7 @@ __all__ = ["add_parser", "run_list", "run_download", "run_path"]
 
 
 def _entry(name: str) -> Any:
-    from monsterpp.errors import WeightsError
+    from monsterpp.core.errors import WeightsError
     from monsterpp.weights.catalogue import find_weights, weights_names
 
     entry = find_weights(name)

@@ -1,1 +1,1 @@
-"""Data: file formats (``monsterpp.data.formats``); datasets and augmentation live in sibling modules."""
+"""Data: file formats (``monsterpp.io.formats``); datasets and augmentation live in sibling modules."""

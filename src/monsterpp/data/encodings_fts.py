@@ -32,10 +32,10 @@ from typing import Any, Dict, List, Mapping, Sequence, Tuple
 
 import numpy as np
 
-from monsterpp.types import PathLike
-from monsterpp.data.encodings import (SIMSIN_BASELINE, SIMSIN_FOCAL, VA_BASELINE, VA_FOCAL, decode_dynamic_replica_depth,
-                                      read_exr, read_npy_disparity, read_png_uint16)
-from monsterpp.data.formats import FormatError, check_pixels, read_pfm
+from monsterpp.core.types import PathLike
+from monsterpp.io.encodings import (SIMSIN_BASELINE, SIMSIN_FOCAL, VA_BASELINE, VA_FOCAL, decode_dynamic_replica_depth,
+                                    read_exr, read_npy_disparity, read_png_uint16)
+from monsterpp.io.formats import FormatError, check_pixels, read_pfm
 
 DispValid = Tuple[np.ndarray, np.ndarray]
 
@@ -67,7 +67,7 @@ def read_va_disparity(path: PathLike) -> DispValid:
 
 def read_simsin_disparity(path: PathLike) -> DispValid:
     """SimSIN depth ``.npy`` (metres, f = 256 px, B = 0.131202 m) -> disparity."""
-    from monsterpp.data.encodings import _load_npy
+    from monsterpp.io.encodings import _load_npy
     return depth_to_disparity_masked(_load_npy(path, "SimSIN depth .npy").astype(np.float32), SIMSIN_FOCAL,
                                      SIMSIN_BASELINE, 1e-6)
 

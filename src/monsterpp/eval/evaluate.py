@@ -33,10 +33,10 @@ from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from monsterpp.core.registry import Registry
 from monsterpp.data import datasets as dsets
-from monsterpp.data.formats import atomic_write
 from monsterpp.eval import metrics as M
-from monsterpp.registry import Registry
+from monsterpp.io.formats import atomic_write
 
 __all__ = ["StereoFn", "BENCHMARKS", "BENCHMARK_ALIASES", "REGION_PRESETS", "resolve_benchmark", "evaluate",
            "format_table", "write_json", "run_predictor"]
@@ -227,7 +227,7 @@ def evaluate(predictor: StereoFn, benchmark: str, root: str, split: Optional[str
     adds ``"regions": {name: metrics}`` scored with the benchmark's validator thresholds (all GT
     pixels of the region), and ``"regions_missing"`` for kinds the dataset cannot give.
     ``predictions(i, sample) -> (disparity, seconds)`` replaces running ``predictor`` (a sharded run's
-    stored results, :mod:`monsterpp.eval.sharded`).
+    stored results, :mod:`monsterpp.jobs.evaluate`).
     """
     benchmark = resolve_benchmark(benchmark)
     bm = BENCHMARKS[benchmark]

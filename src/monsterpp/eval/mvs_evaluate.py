@@ -24,8 +24,8 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from monsterpp.core.registry import Registry
 from monsterpp.eval.metrics import DepthAccumulator
-from monsterpp.registry import Registry
 
 __all__ = ["MVS_BENCHMARKS", "MVSBenchmark", "MVSDatasetOptions", "open_mvs_benchmark", "evaluate_mvs", "TABLE"]
 

@@ -1,7 +1,7 @@
 """Benchmark submission writers (benchmarks.md B "Writers"; upload-format pages).
 
 * KITTI 2012/2015: ``<out>/disp_0/NNNNNN_10.png``, 16-bit PNG at input size, ``round(d·256)``
-  (valid pixels at least 1, :func:`monsterpp.data.formats.write_kitti_disparity`).
+  (valid pixels at least 1, :func:`monsterpp.io.formats.write_kitti_disparity`).
 * Middlebury v3: ``<out>/<split><RES>/<scene>/disp0<METHOD>.pfm`` (``disp0<METHOD>_s.pfm`` for sparse maps,
   holes = ``inf``) and ``time<METHOD>.txt`` holding the runtime in seconds (MiddEval3 folder structure).
 * ETH3D low-res two-view: ``<out>/low_res_two_view/<scene>.pfm`` and ``<scene>.txt`` = ``runtime <seconds>``.
@@ -14,7 +14,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from monsterpp.data.formats import atomic_write, write_kitti_disparity, write_pfm
+from monsterpp.io.formats import atomic_write, write_kitti_disparity, write_pfm
 
 __all__ = ["write_kitti_submission", "write_middlebury_submission", "write_eth3d_submission", "submission_writer"]
 

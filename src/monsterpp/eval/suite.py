@@ -34,7 +34,7 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 from monsterpp.data.datasets.base import DatasetLayoutError
 
-from monsterpp.registry import Registry
+from monsterpp.core.registry import Registry
 
 from .evaluate import StereoFn, evaluate
 

@@ -1,7 +1,7 @@
 """ONNX export through ``torch.export`` (the dynamo exporter) and an onnxruntime check.
 
 The exported graph takes ``left``, ``right`` float32 ``(B, 3, H, W)`` RGB in [0, 255] (H, W
-multiples of 32; pad as :class:`monsterpp.inference.InputPadder` does) and returns
+multiples of 32; pad as :class:`monsterpp.inference.steps.InputPadder` does) and returns
 ``disparity`` ``(B, 1, H, W)``. Iterations and the disparity range are fixed at export time.
 Two options widen the interface: ``warm_start`` adds an ``init_disp`` ``(B, 1, H, W)`` input (the
 starting disparity, e.g. the previous video frame's), ``confidence`` a ``confidence`` ``(B, 1, H, W)``
@@ -23,7 +23,7 @@ from typing import Dict, Optional, Union
 import torch
 import torch.nn as nn
 
-from ..errors import InputError, MonsterError
+from monsterpp.core.errors import InputError, MonsterError
 
 
 class _Exportable(nn.Module):

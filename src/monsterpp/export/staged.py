@@ -31,7 +31,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 import torch
 import torch.nn as nn
 
-from ..errors import InputError
+from monsterpp.core.errors import InputError
 
 # The torch-free reader (monsterpp.runtimes.staged) defines the same three; a test holds them equal.
 STAGES_MANIFEST = "stages.json"

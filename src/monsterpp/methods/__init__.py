@@ -26,8 +26,8 @@ import importlib
 import warnings
 from typing import Any, Callable, Dict
 
-from monsterpp.errors import InputError
-from monsterpp.registry import Registry
+from monsterpp.core.errors import InputError
+from monsterpp.core.registry import Registry
 
 from .base import Method, construct_plugin
 from .mvs import MVSModelPredictor, PlaneSweepPredictor

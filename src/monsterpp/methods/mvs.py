@@ -7,8 +7,8 @@ from typing import Any, Callable, Dict, Optional, Tuple
 
 import torch
 
-from monsterpp.device import resolve_device
-from monsterpp.errors import CheckpointError, InputError, MonsterError
+from monsterpp.core.device import resolve_device
+from monsterpp.core.errors import CheckpointError, InputError, MonsterError
 
 from .base import Method
 

@@ -7,7 +7,7 @@ from typing import Any, Callable, Dict, Optional
 
 import numpy as np
 
-from monsterpp.errors import InputError, MonsterError
+from monsterpp.core.errors import InputError, MonsterError
 
 from .base import Method
 
@@ -21,7 +21,7 @@ class ModelPredictor(Method):
 
     ``weights``: a file or a registered name (downloaded on first use). ``loader``: the function that
     loads it (default :func:`monsterpp.load_model`; tests pass a fake). ``precision``, ``runtime``: as in
-    :func:`monsterpp.inference.predict` (a runtime name or object; ``torch`` by default)."""
+    :func:`monsterpp.inference.oneshot.predict` (a runtime name or object; ``torch`` by default)."""
 
     def __init__(self, weights: str, device: Any = "cpu", iters: Optional[int] = None,
                  max_disp: Optional[int] = None, *, loader: Optional[Callable[..., Any]] = None,

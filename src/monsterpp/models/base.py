@@ -21,7 +21,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ..config import MonsterConfig
+from monsterpp.core.config import MonsterConfig
 from ..layers import ConvNormAct, FeatureAttention
 from ..layers.blocks import Conv3d
 from ..refine import DualMotionEncoder, MotionEncoder, MultiLevelUpdateBlock, ResidualRefinement

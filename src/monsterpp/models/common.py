@@ -9,7 +9,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ..errors import InputError
+from monsterpp.core.errors import InputError
 from ..layers import ConvNormAct, UpConcat
 
 
@@ -33,7 +33,7 @@ def resolve_call(config, left: torch.Tensor, right: torch.Tensor, iters: Optiona
                  max_disp: Optional[int], min_size: int = 32) -> Tuple[int, int]:
     """Validate a forward call (shapes only, no host sync) and fill in defaults.
 
-    Returns ``(iters, max_disp)``; raises :class:`~monsterpp.errors.InputError` naming the problem.
+    Returns ``(iters, max_disp)``; raises :class:`~monsterpp.core.errors.InputError` naming the problem.
     """
     if left.dim() != 4 or left.shape[1] != 3 or left.shape != right.shape:
         raise InputError(f"expected left and right of equal shape (B, 3, H, W), got "

@@ -16,7 +16,7 @@ forward pass has at hand, both in ``[0, 1]`` with higher meaning more reliable:
 
 The model's confidence is their product :func:`stereo_confidence`. An optional third factor,
 :func:`left_right_consistency`, needs a second forward pass on the mirrored pair and is
-applied by :func:`monsterpp.inference.predict` (``lr_check=True``), not inside ``forward``.
+applied by :func:`monsterpp.inference.oneshot.predict` (``lr_check=True``), not inside ``forward``.
 
 Everything here is tensor arithmetic on the model's device (no host synchronisation).
 """

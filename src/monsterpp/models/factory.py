@@ -1,6 +1,6 @@
 """Building models: variant -> class, name -> model, file -> model.
 
-* :data:`VARIANTS`: the model class of each :attr:`MonsterConfig.variant <monsterpp.config.MonsterConfig.variant>`.
+* :data:`VARIANTS`: the model class of each :attr:`MonsterConfig.variant <monsterpp.core.config.MonsterConfig.variant>`.
 * :func:`build_model`: a model with fresh weights from a config.
 * :func:`create_model`: a model from a registered name (:data:`monsterpp.weights.catalogue.MODELS`) or a config,
   optionally with its monocular branch initialised from official Depth Anything V2 weights.
@@ -17,14 +17,14 @@ from typing import Any, Optional, Tuple, Union
 import torch
 import torch.nn as nn
 
-from ..checkpoints import (infer_config, load_depth_anything, load_mono_weights, load_state_dict_into,
-                           read_state_dict, save_model, to_official_state_dict)
-from ..config import MonsterConfig
-from ..data.formats import atomic_write
-from ..errors import CheckpointError
-from ..registry import Registry
-from ..types import PathLike
+from monsterpp.core.config import MonsterConfig
+from monsterpp.core.errors import CheckpointError
+from monsterpp.core.registry import Registry
+from monsterpp.core.types import PathLike
+from monsterpp.io.formats import atomic_write
 from ..weights.catalogue import model_config
+from .checkpoints import (infer_config, load_depth_anything, load_mono_weights, load_state_dict_into, read_state_dict,
+                          save_model, to_official_state_dict)
 from .monster import MonSter
 from .mvs import MonSterMVS
 from .rt import RTMonSter
@@ -56,7 +56,7 @@ def create_model(name_or_config: Union[str, MonsterConfig] = "monsterpp_vitl", *
     ``mono``: the monocular prior (:data:`monsterpp.mono.PRIORS`: ``dav1_vitl``, ``midas_beit_large_512``,
     ...; default: the config's, Depth Anything V2 of its encoder). ``mono_weights``: optional path of the
     prior's official checkpoint (or a registered name such as ``dav1_vitl``, downloaded on first use)
-    that initialises it (for training from scratch; :func:`monsterpp.checkpoints.load_mono_weights`);
+    that initialises it (for training from scratch; :func:`monsterpp.models.checkpoints.load_mono_weights`);
     otherwise all weights are random. ``depth_anything`` is the same for a Depth Anything file.
     """
     if mono is not None:

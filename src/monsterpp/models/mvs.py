@@ -26,7 +26,7 @@ from typing import List, Optional, Tuple, Union
 import torch
 import torch.nn.functional as F
 
-from ..errors import InputError
+from monsterpp.core.errors import InputError
 from ..mono import align_scale_shift
 from ..volume import (GeometryEncodingVolume, disparity_regression, fill_unseen, hypothesis_mass,
                       log_depth_hypotheses, plane_sweep_variance, relative_pose, scale_intrinsics, warp_residual)
@@ -155,7 +155,7 @@ class MonSterMVS(AccuracyParts):
     the probability mass the aggregated initial volume puts within +-2 hypotheses of the final
     estimate). Train mode returns an :class:`MVSOutput` with every intermediate prediction
     (``return_confidence`` only applies to test mode).
-    Bad inputs raise :class:`~monsterpp.errors.InputError` (see :func:`check_mvs_inputs`).
+    Bad inputs raise :class:`~monsterpp.core.errors.InputError` (see :func:`check_mvs_inputs`).
 
     Constructor: ``MonSterMVS(config, *, release_volumes=True, lean_inference=True, fused_gru=True)``
     (inference options, :class:`~monsterpp.models.base.AccuracyParts`).

@@ -24,7 +24,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ..config import MonsterConfig
+from monsterpp.core.config import MonsterConfig
 from ..layers import freeze_batchnorm
 from ..layers.blocks import configure_inference
 from ..mono import align_scale_shift, build_prior, prior_name
@@ -125,7 +125,7 @@ class StereoParts(nn.Module):
     variant: ClassVar[str] = ""
     #: The call contract (:mod:`monsterpp.methods`): ``"stereo"`` takes a rectified pair, ``"mvs"`` posed views.
     task: ClassVar[str] = "stereo"
-    #: Whether ``forward`` takes ``return_confidence=True`` (checked by :func:`monsterpp.inference.predict`).
+    #: Whether ``forward`` takes ``return_confidence=True`` (checked by :func:`monsterpp.inference.oneshot.predict`).
     supports_confidence: ClassVar[bool] = True
     #: Whether ``begin`` keeps the prior's map of the left view at the input's size, so that the monocular
     #: output needs no second prior pass (RT-MonSter++'s prior sees a square half-width resize instead).

@@ -17,8 +17,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ..config import MonsterConfig
-from ..errors import InputError
+from monsterpp.core.config import MonsterConfig
+from monsterpp.core.errors import InputError
 from ..layers import ConvNormAct, FeatureAttention, UpConcat
 from ..layers.blocks import Conv3d
 from ..refine import CoarseToFineUpdateBlock, DualMotionEncoder, MultiLevelUpdateBlock

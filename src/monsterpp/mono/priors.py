@@ -17,7 +17,7 @@ Registered (:data:`PRIORS`, ``create_model(..., mono=NAME)``):
   same design with a narrow BEiT of this package's, for CPU-sized models.
 
 Each prior says where the tensors of its official checkpoint go (:meth:`MonoPrior.official_parts`,
-:meth:`MonoPrior.feature_head_init`); :func:`monsterpp.checkpoints.load_mono_weights` loads them.
+:meth:`MonoPrior.feature_head_init`); :func:`monsterpp.models.checkpoints.load_mono_weights` loads them.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ..registry import Registry
+from monsterpp.core.registry import Registry
 from .dinov2 import build_vit
 from .dpt import DPT_CONFIGS, INTERMEDIATE_LAYERS, DPTFeatureHead, DPTHead, FusionBlock
 from .midas import MIDAS_HOOKS, MIDAS_OUT_CHANNELS, MidasDPT, Reassemble
@@ -90,7 +90,7 @@ class MonoPrior(nn.Module):
 
     def official_state_dict(self) -> Dict[str, torch.Tensor]:
         """The pretrained network's tensors under the official checkpoint's key names: a file that
-        :func:`monsterpp.checkpoints.load_mono_weights` (and the prior's official code) reads."""
+        :func:`monsterpp.models.checkpoints.load_mono_weights` (and the prior's official code) reads."""
         return {prefix + k: v for _, prefix, module in self.official_parts() for k, v in module.state_dict().items()}
 
 

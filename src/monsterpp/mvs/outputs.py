@@ -18,11 +18,11 @@ from typing import Optional, Tuple
 import numpy as np
 from PIL import Image
 
+from monsterpp.core.errors import InputError
 from monsterpp.data.cameras import backproject, write_cam_txt
-from monsterpp.data.formats import atomic_write, write_image, write_pfm
-from monsterpp.errors import InputError
-from monsterpp.data.pointclouds import write_ply
-from monsterpp.viz import turbo
+from monsterpp.io.formats import atomic_write, write_image, write_pfm
+from monsterpp.io.pointclouds import write_ply
+from monsterpp.io.viz import turbo
 
 __all__ = ["write_depth_png", "read_depth_png", "colorize_depth", "write_view_outputs", "OUTPUT_SUFFIXES"]
 

@@ -26,9 +26,9 @@ import numpy as np
 import torch
 from PIL import Image
 
+from monsterpp.core.errors import InputError
 from monsterpp.data.cameras import View, invert_pose, resize_intrinsics
-from monsterpp.data.formats import read_image
-from monsterpp.errors import InputError
+from monsterpp.io.formats import read_image
 from monsterpp.volume.homography import homography_grid, relative_pose
 
 __all__ = ["working_size", "load_view", "source_visibility", "MVSInput", "prepare_input", "predict_depth"]

@@ -15,7 +15,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 
 from .fusion import DepthView, FusionOptions
 from .scene import MVSScene, check_depth_range
@@ -88,7 +88,7 @@ def reference_views(scene: MVSScene, refs: Optional[Sequence[str]] = None, *, fu
 
 def output_stems(scene: MVSScene) -> List[str]:
     """Each view's output name (its file name without the extension); two views of one name are refused."""
-    from monsterpp.data.inputs import check_distinct_outputs
+    from monsterpp.io.inputs import check_distinct_outputs
 
     names = [v.name for v in scene.views]
     stems = [os.path.splitext(n)[0] for n in names]
@@ -145,7 +145,7 @@ def _predict_view(scene: MVSScene, predictor: Any, i: int, stem: str, out: str, 
 def _fuse(scene: MVSScene, done: Dict[int, DepthView], out: str, fusion: FusionOptions,
           depth_range: Optional[Tuple[float, float]]) -> FusedCloud:
     from monsterpp.data.cameras import select_source_views
-    from monsterpp.data.pointclouds import write_ply
+    from monsterpp.io.pointclouds import write_ply
 
     from .fusion import fuse_depth_maps
 
@@ -207,7 +207,7 @@ def fuse_written_views(scene: MVSScene, refs: Sequence[int], out: str, fusion: F
     """``fused.ply`` from the depth maps and confidences that (sharded) runs wrote into ``out`` for ``refs``,
     with each view's camera and image at the working size (``multiple``: the predictor's), as
     :func:`reconstruct` fuses them in one process."""
-    from monsterpp.data.formats import read_pfm
+    from monsterpp.io.formats import read_pfm
 
     from .pipeline import load_view, working_size
 

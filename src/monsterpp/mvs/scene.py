@@ -14,11 +14,11 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from PIL import Image, UnidentifiedImageError
 
+from monsterpp.core.errors import InputError
 from monsterpp.data.cameras import (ColmapModel, View, colmap_views, depth_range_from_points, read_cams_folder,
                                     read_colmap_model, read_pair_txt, select_source_views)
-from monsterpp.data.formats import FormatError
-from monsterpp.data.inputs import IMAGE_EXTENSIONS
-from monsterpp.errors import InputError
+from monsterpp.io.formats import FormatError
+from monsterpp.io.inputs import IMAGE_EXTENSIONS
 
 __all__ = ["MVSScene", "load_colmap_scene", "load_mvsnet_scene", "image_size", "check_depth_range"]
 

@@ -18,8 +18,8 @@ import numpy as np
 import torch
 
 from monsterpp.data.cameras import View, backproject, colmap_model_from_views, invert_pose, write_colmap_model
-from monsterpp.data.formats import write_image
 from monsterpp.data.scenes import Camera, Cylinder, Plane, Scene, make_multiview_scene, render_multiview_scene
+from monsterpp.io.formats import write_image
 
 __all__ = ["write_synthetic_colmap", "SceneOracle", "surface_distance"]
 

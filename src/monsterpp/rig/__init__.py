@@ -4,6 +4,6 @@
   the mapping of results back onto the raw left image.
 * :mod:`monsterpp.rig.preflight`: :func:`~monsterpp.rig.preflight.check_pair`.
 
-Calibration files are read by :mod:`monsterpp.data.calib`; what a run writes from the results (depth,
+Calibration files are read by :mod:`monsterpp.io.calib`; what a run writes from the results (depth,
 point clouds) is :mod:`monsterpp.stream`. Submodules import OpenCV only when used.
 """

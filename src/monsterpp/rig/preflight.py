@@ -23,7 +23,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 
 __all__ = ["PreflightIssue", "PreflightReport", "PreflightError", "check_pair", "match_features"]
 

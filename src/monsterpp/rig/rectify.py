@@ -21,9 +21,9 @@ from typing import Optional, Tuple
 
 import numpy as np
 
-from monsterpp.data.calib import StereoCalibration
-from monsterpp.data.formats import FormatError
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
+from monsterpp.io.calib import StereoCalibration
+from monsterpp.io.formats import FormatError
 
 __all__ = ["StereoRectifier"]
 
@@ -52,7 +52,7 @@ class StereoRectifier:
     """Rectification of one raw camera pair at one image size.
 
     Args:
-        calib: a calibration with the raw part (``K1 D1 K2 D2 R T``, :func:`monsterpp.data.calib.read_stereo_calibration`).
+        calib: a calibration with the raw part (``K1 D1 K2 D2 R T``, :func:`monsterpp.io.calib.read_stereo_calibration`).
         width, height: size of the raw images (must match the calibration's size when it gives one).
         alpha: ``cv2.stereoRectify``'s free scaling: 0 (default) keeps only valid pixels (zoomed in),
             1 keeps every source pixel (black borders).

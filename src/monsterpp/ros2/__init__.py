@@ -5,7 +5,7 @@
 * :mod:`monsterpp.ros2.topics`: :class:`TopicFrames`, the live source of the stream pipeline
   (:mod:`monsterpp.stream`): left/right images paired by stamp, their ``camera_info``, the latest pair wins.
 * :mod:`monsterpp.ros2.publish`: :class:`TopicSink`, the outputs as messages
-  (:func:`monsterpp.stream.sinks.result_messages`, the same builder as ``predict --out-bag``).
+  (:func:`monsterpp.io.ros.messages.result_messages`, the same builder as ``predict --out-bag``).
 * :mod:`monsterpp.ros2.status`: rates, latency, skipped pairs, on ``/diagnostics`` and the log.
 * :mod:`monsterpp.ros2.node`: :func:`run_node`, the node itself (rclpy, an executor thread, signals).
 * :mod:`monsterpp.ros2.play`: :func:`play_bag`, a bag's image and ``camera_info`` topics published at the
@@ -22,7 +22,7 @@ from __future__ import annotations
 import os
 from typing import Any
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 
 __all__ = ["rclpy_module", "use_dds_profile", "DDS_PROFILE", "LAUNCH_FILE", "PARAMS_FILE"]
 

@@ -8,7 +8,7 @@ import signal
 import threading
 from typing import Any, Callable, Iterator, List, Sequence, Tuple
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 from monsterpp.ros2 import rclpy_module, use_dds_profile
 
 __all__ = ["ros_node", "stop_on_signals"]

@@ -17,7 +17,7 @@ from __future__ import annotations
 import threading
 from typing import Any, Callable, Dict, Optional, Sequence
 
-from monsterpp.errors import InputError, MonsterError
+from monsterpp.core.errors import InputError, MonsterError
 from monsterpp.ros2.context import ros_node, stop_on_signals
 from monsterpp.ros2.params import PARAMS, QOS_CHOICES, NodeParams
 from monsterpp.ros2.status import NodeStatus, RateLimited
@@ -65,8 +65,8 @@ def _qos(params: NodeParams) -> Any:
 
 def _predictor(params: NodeParams, load_model: Optional[Callable[..., Any]]) -> Dict[str, Any]:
     """The model, runtime and options the stream is built with (errors before any subscription)."""
-    from monsterpp.device import resolve_device
-    from monsterpp.predictor import check_anytime
+    from monsterpp.core.device import resolve_device
+    from monsterpp.inference.predictor import check_anytime
     from monsterpp.runtimes import RUNTIMES, check_precision, make_runtime
     from monsterpp.weights import resolve_weights
 

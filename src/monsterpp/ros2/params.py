@@ -14,7 +14,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Dict, Optional, Tuple
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 
 __all__ = ["Param", "PARAMS", "NodeParams", "params_yaml", "yaml_value", "QOS_CHOICES"]
 
@@ -39,7 +39,7 @@ class Param:
 
 
 def _precisions() -> Tuple[str, ...]:
-    from monsterpp.precision import ALL_PRECISIONS
+    from monsterpp.core.precision import ALL_PRECISIONS
 
     return tuple(ALL_PRECISIONS)
 

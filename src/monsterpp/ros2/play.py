@@ -1,7 +1,7 @@
 """A bag's image and ``camera_info`` topics published at the recorded rate (``monsterpp ros2-play``), so a
 recording drives the node with pip alone (no ``ros2 bag play``).
 
-:func:`play_bag` reads any bag :mod:`monsterpp.data.bags` reads (ROS 1, ROS 2 sqlite3 or MCAP; ROS 1
+:func:`play_bag` reads any bag :mod:`monsterpp.io.ros.bags` reads (ROS 1, ROS 2 sqlite3 or MCAP; ROS 1
 messages are converted to their ROS 2 types) and publishes each message when its log time is due (``rate``
 times the recorded speed). :func:`stereo_topics` names the outputs as the node expects them:
 ``NS/left/image_rect`` (``/compressed`` for a ``CompressedImage`` topic), ``NS/left/camera_info``, and the
@@ -16,10 +16,10 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, Optional, Sequence
 
-from monsterpp.data.bags import CAMERA_INFO, COMPRESSED, IMAGE
-from monsterpp.data.ros_messages import header_stamp
-from monsterpp.errors import InputError
-from monsterpp.types import PathLike
+from monsterpp.core.errors import InputError
+from monsterpp.core.types import PathLike
+from monsterpp.io.ros.bags import CAMERA_INFO, COMPRESSED, IMAGE
+from monsterpp.io.ros.messages import header_stamp
 
 __all__ = ["play_bag", "run_play", "stereo_topics", "playable", "PlayReport", "PLAYABLE"]
 
@@ -45,7 +45,7 @@ def stereo_topics(topics: Dict[str, str], left: str, right: str, *, left_info: O
                   ) -> Dict[str, str]:
     """``{bag topic: published topic}`` for a stereo pair of a bag whose topics (name -> message type) are
     ``topics`` (module docstring); the camera_info topics default to ``NS/camera_info`` beside each image."""
-    from monsterpp.data.ros_messages import default_info_topic
+    from monsterpp.io.ros.messages import default_info_topic
 
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
     out: Dict[str, str] = {}
@@ -91,7 +91,7 @@ def play_bag(path: PathLike, node: Any, topics: Dict[str, str], *, rate: float =
     """Publish the messages of ``topics`` (``{bag topic: published topic}``) of the bag at ``path`` on the rclpy
     ``node`` (module docstring). ``wait``: first wait until each image topic has a subscriber (at most
     ``wait_timeout`` s); ``stop``: an event that ends the replay (a signal handler sets it)."""
-    from monsterpp.data.bags import bag_topics, ros2_messages, typestore
+    from monsterpp.io.ros.bags import bag_topics, ros2_messages, typestore
     from monsterpp.ros2.publish import message_class
 
     if not (rate > 0):
@@ -134,7 +134,7 @@ def play_bag(path: PathLike, node: Any, topics: Dict[str, str], *, rate: float =
 
 def playable(path: PathLike, topics: Sequence[str] = ()) -> Dict[str, str]:
     """``{topic: topic}`` for ``topics`` of the bag (default: every Image, CompressedImage and CameraInfo topic)."""
-    from monsterpp.data.bags import bag_topics
+    from monsterpp.io.ros.bags import bag_topics
 
     known = bag_topics(path)
     chosen = list(topics) or [t for t, m in known.items() if m in PLAYABLE]

@@ -1,6 +1,6 @@
 """The node's sink: each result published as ``disparity``, ``depth`` with ``depth/camera_info``,
 ``confidence`` and ``points2`` (:class:`TopicSink`), built by the same code as ``predict --out-bag``'s
-messages (:func:`monsterpp.stream.sinks.result_messages`) with rclpy's message classes
+messages (:func:`monsterpp.io.ros.messages.result_messages`) with rclpy's message classes
 (:func:`rclpy_messages`)."""
 
 from __future__ import annotations
@@ -10,8 +10,9 @@ import importlib
 import time
 from typing import Any, Callable, Dict, Optional
 
+from monsterpp.io.ros.messages import result_messages
 from monsterpp.stream.frames import FrameResult
-from monsterpp.stream.sinks import Sink, result_messages
+from monsterpp.stream.sinks import Sink
 
 __all__ = ["TopicSink", "rclpy_messages", "message_class"]
 
@@ -27,15 +28,15 @@ def _make(typename: str, **fields: Any) -> Any:
 
 
 def rclpy_messages() -> Any:
-    """An :class:`~monsterpp.data.ros_messages.OutputMessages` that builds rclpy messages (byte arrays as
+    """An :class:`~monsterpp.io.ros.messages.OutputMessages` that builds rclpy messages (byte arrays as
     ``array.array('B')``, which rclpy takes without a copy per element)."""
-    from monsterpp.data.ros_messages import OutputMessages
+    from monsterpp.io.ros.messages import OutputMessages
 
     return OutputMessages(_make, buffer=lambda data: array.array("B", data))
 
 
 class TopicSink(Sink):
-    """Publishes each result on ``publishers`` (topic of :data:`~monsterpp.stream.sinks.OUTPUT_TOPICS` ->
+    """Publishes each result on ``publishers`` (topic of :data:`~monsterpp.io.ros.messages.OUTPUT_TOPICS` ->
     an rclpy publisher): ``disparity`` always, ``depth`` and ``depth/camera_info`` with ``depth``,
     ``confidence`` and ``points2`` as asked; ``max_disp``: the range searched (``DisparityImage.max_disparity``).
     ``on_publish(result, times)`` hears after each frame, ``times`` in seconds: ``latency`` from the left

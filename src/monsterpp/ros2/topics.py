@@ -28,10 +28,10 @@ from typing import Any, Callable, Deque, Iterator, List, Optional, Tuple
 
 import numpy as np
 
-from monsterpp.data.bags import stamp_text
-from monsterpp.data.formats import FormatError
-from monsterpp.data.ros_messages import CameraInfo, calibration_from_camera_info, decode_image, header_stamp
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
+from monsterpp.io.formats import FormatError
+from monsterpp.io.ros.bags import stamp_text
+from monsterpp.io.ros.messages import CameraInfo, calibration_from_camera_info, decode_image, header_stamp
 from monsterpp.stream.frames import StereoFrame
 from monsterpp.stream.options import ExtraOptions, Geometry, SourceGeometry, resolve_geometry
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 from importlib import import_module
 from typing import Any
 
-from monsterpp.precision import ALL_PRECISIONS, check_precision as _check_precision
+from monsterpp.core.precision import ALL_PRECISIONS, check_precision as _check_precision
 
 from .base import (DEFAULT_CALIBRATION_PAIRS, RUNTIMES, GraphRuntime, OnnxRuntime, OpenVINORuntime, Runtime,
                    TorchRuntime)

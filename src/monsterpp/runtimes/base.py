@@ -14,8 +14,8 @@ from __future__ import annotations
 import os
 from typing import Any, ClassVar, Optional, Tuple, Union
 
-from monsterpp.errors import InputError
-from monsterpp.registry import Registry
+from monsterpp.core.errors import InputError
+from monsterpp.core.registry import Registry
 
 __all__ = ["RUNTIMES", "Runtime", "TorchRuntime", "GraphRuntime", "OnnxRuntime", "OpenVINORuntime",
            "DEFAULT_CALIBRATION_PAIRS"]

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Dict, Iterator, List, Optional, Tuple, Union
 
-from monsterpp.errors import MonsterError
+from monsterpp.core.errors import MonsterError
 
 __all__ = ["CacheKey", "CacheEntry", "CacheCorruptError", "EXPORT_FORMAT", "cache_root", "list_entries",
            "clear_entries", "file_sha256_cached", "MANIFEST"]

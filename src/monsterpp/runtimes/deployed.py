@@ -9,7 +9,7 @@
 :class:`DeployedModel` opens a cache entry (:mod:`monsterpp.runtimes.cache`; ``monsterpp cache list``
 shows them; its files are checked against their manifest) or a folder of stage graphs written by
 ``monsterpp export --staged DIR``, and does what :class:`monsterpp.Predictor` does around the network:
-the same padding (to multiples of 32, centred, replicated edges, as :class:`monsterpp.pipeline.InputPadder`),
+the same padding (to multiples of 32, centred, replicated edges, as :class:`monsterpp.inference.steps.InputPadder`),
 the same crop, float32 ``(H, W)`` out (and the confidence, for graphs exported with one). Stage graphs
 run the refinement loop here (:mod:`monsterpp.runtimes.staged`), so ``iters`` is chosen per call; an
 unrolled graph has its count built in. A fixed-shape export takes only images that pad to its size,
@@ -24,7 +24,7 @@ from typing import Optional, Tuple, Union
 
 import numpy as np
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 
 from .base import RUNTIMES
 from .cache import CacheEntry
@@ -35,7 +35,7 @@ __all__ = ["DeployedModel", "pad_amounts"]
 
 
 def pad_amounts(height: int, width: int, divis_by: int = 32) -> Tuple[int, int, int, int]:
-    """``(left, right, top, bottom)`` padding of :class:`monsterpp.pipeline.InputPadder`."""
+    """``(left, right, top, bottom)`` padding of :class:`monsterpp.inference.steps.InputPadder`."""
     pad_h, pad_w = (-height) % divis_by, (-width) % divis_by
     return pad_w // 2, pad_w - pad_w // 2, pad_h // 2, pad_h - pad_h // 2
 

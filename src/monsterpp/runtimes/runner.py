@@ -45,7 +45,7 @@ def openvino_extra_bytes(iters: int, height: int, width: int) -> int:
 
 
 def _warn_openvino_memory(model: torch.nn.Module, iters: int, shape: Tuple[int, int]) -> None:
-    from monsterpp.tiling import estimate_bytes
+    from monsterpp.models.memory import estimate_bytes
 
     h, w = shape
     eager = estimate_bytes(model, h, w)

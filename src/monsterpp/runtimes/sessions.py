@@ -8,7 +8,7 @@ use it.
 OpenVINO is configured for one latency-bound request on ``threads`` CPU threads with an explicit
 inference precision: its CPU plugin otherwise picks bf16 by itself on CPUs with AMX, which would make
 ``fp32`` silently another numeric. bf16 is asked for only with ``precision="bf16"``, and where the
-CPU has no native bf16 the same :class:`~monsterpp.precision.SlowPrecisionWarning` as eager PyTorch
+CPU has no native bf16 the same :class:`~monsterpp.core.precision.SlowPrecisionWarning` as eager PyTorch
 gives is raised. Compiled models are kept in the entry's ``openvino-blobs`` folder (OpenVINO's model
 cache), one per precision and thread count, so a second process starts without compiling again.
 """
@@ -23,7 +23,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from monsterpp.errors import MonsterError
+from monsterpp.core.errors import MonsterError
 
 from .cache import CacheEntry
 
@@ -70,7 +70,7 @@ def openvino_bf16_is_native(core: Any = None) -> bool:
 
 
 def _warn_bf16(core: Any) -> None:
-    from monsterpp.precision import SlowPrecisionWarning
+    from monsterpp.core.precision import SlowPrecisionWarning
 
     if not openvino_bf16_is_native(core):
         warnings.warn("bf16 on cpu: this CPU has no native bfloat16 kernels (no AVX-512 BF16 / AMX), so bf16 runs "

@@ -19,7 +19,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
-from monsterpp.errors import InputError, MonsterError
+from monsterpp.core.errors import InputError, MonsterError
 
 from .sessions import Session
 

@@ -10,7 +10,7 @@ delivery rules::
 
     import monsterpp
     from monsterpp.stream import FileSink, PairFiles
-    from monsterpp.data.inputs import pair_inputs
+    from monsterpp.io.inputs import pair_inputs
 
     report = monsterpp.Stream(PairFiles(pair_inputs("left/", "right/")), "default", [FileSink("out")]).run()
 

@@ -7,7 +7,7 @@ from typing import Any, Callable, Dict, Optional, Tuple
 
 import numpy as np
 
-from monsterpp.results import StereoResult
+from monsterpp.inference.results import StereoResult
 
 __all__ = ["StereoFrame", "FrameResult", "frame_error_message"]
 
@@ -60,7 +60,7 @@ class FrameResult:
     """What the processor made of a frame (:class:`~monsterpp.stream.process.FrameProcessor`).
 
     ``disparity`` ``(H, W)`` float32 px, ``confidence`` ``(H, W)`` in [0, 1] or ``None``, ``prediction`` the
-    predictor's :class:`~monsterpp.results.StereoResult` (``mono`` maps, ``iterations``), ``left``/``right``
+    predictor's :class:`~monsterpp.inference.results.StereoResult` (``mono`` maps, ``iterations``), ``left``/``right``
     the views the network saw (rectified when the rig is raw), ``rectifier`` (raw rigs) or ``None``,
     ``calib`` the rectified calibration at the disparity's size (or ``None``: no depth), ``depth`` ``(H, W)``
     metres and ``keep`` the pixels kept for depth and points (finite, in range, confident, inside the
@@ -85,7 +85,7 @@ class FrameResult:
             raise ValueError("points need a calibration (the frame has no depth)")
         original_frame = bool(original_frame and self.rectifier is not None)
         if original_frame not in self._points:
-            from monsterpp.inference import disparity_to_pointcloud
+            from monsterpp.io.depth import disparity_to_pointcloud
 
             c = self.calib
             pts, colors = disparity_to_pointcloud(self.disparity, c.K, float(c.baseline), self.left, doffs=c.doffs,

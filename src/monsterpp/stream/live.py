@@ -21,7 +21,7 @@ from typing import Any, Callable, Deque, Iterator, List, Optional, Sequence, Tup
 
 import numpy as np
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 from monsterpp.stream.frames import StereoFrame
 from monsterpp.stream.sinks import Sink
 
@@ -280,7 +280,7 @@ class PreviewSink(Sink):
     def write(self, result: Any) -> None:
         import cv2
 
-        from monsterpp.viz import colorize_disparity
+        from monsterpp.io.viz import colorize_disparity
 
         lo_hi = self.scale.for_frame(result.disparity)
         self.scale.keep(lo_hi)

@@ -8,9 +8,9 @@ import logging
 from dataclasses import dataclass, fields
 from typing import Optional, Tuple
 
-from monsterpp.data.calib import StereoCalibration
-from monsterpp.data.formats import FormatError
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
+from monsterpp.io.calib import StereoCalibration
+from monsterpp.io.formats import FormatError
 
 __all__ = ["ExtraOptions", "Geometry", "SourceGeometry", "resolve_geometry", "MONO_SUFFIXES"]
 
@@ -106,7 +106,7 @@ class SourceGeometry:
 
 
 def _from_options(o: ExtraOptions) -> Geometry:
-    from monsterpp.data.calib import calibration_from_focal_baseline, read_stereo_calibration
+    from monsterpp.io.calib import calibration_from_focal_baseline, read_stereo_calibration
 
     manual = o.focal is not None or o.baseline is not None or o.doffs is not None
     if manual and (o.focal is None or o.baseline is None):

@@ -9,7 +9,7 @@ from typing import Any, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
 from monsterpp.stream.frames import FrameResult, StereoFrame
 from monsterpp.stream.options import ExtraOptions, Geometry
 from monsterpp.stream.writers import depth_valid_mask
@@ -24,7 +24,7 @@ def bind_predictor(model: Any, *, runtime: Any = "torch", device: Any = None, pr
                    threads: Optional[int] = None) -> Any:
     """``model`` as a bound :class:`monsterpp.Predictor` (a predictor is returned as it is, and then takes no
     other option)."""
-    from monsterpp.predictor import Predictor
+    from monsterpp.inference.predictor import Predictor
 
     if isinstance(model, Predictor):
         given = [n for n, v in (("runtime", None if runtime == "torch" else runtime), ("device", device),
@@ -49,7 +49,7 @@ class FrameProcessor:
 
     ``scale``: resize the (rectified) views by this factor, in (0, 1], before the network, for speed; every
     output is then at the resized size, with the geometry to match (:meth:`StereoCalibration.scaled
-    <monsterpp.data.calib.StereoCalibration.scaled>`), and nothing is mapped back onto the original image."""
+    <monsterpp.io.calib.StereoCalibration.scaled>`), and nothing is mapped back onto the original image."""
 
     def __init__(self, predictor: Any, geometry: Geometry = Geometry(), options: ExtraOptions = ExtraOptions(), *,
                  confidence: bool = False, iters: Optional[int] = None, max_memory: Optional[Union[int, str]] = None,
@@ -86,7 +86,7 @@ class FrameProcessor:
         if left is None or right is None:
             raise InputError("the frame has no images")
         if left.shape != right.shape:  # before rectifying or checking them, as the predictor would
-            from monsterpp.pipeline import views_differ
+            from monsterpp.inference.steps import views_differ
 
             raise views_differ(*(f"{v.shape[0]}x{v.shape[1]} (HxW)" for v in (left, right)))
         geometry = self.geometry if frame.geometry is None else frame.geometry
@@ -143,9 +143,9 @@ def process_pair(model: Any, left: np.ndarray, right: np.ndarray, *, runtime: An
                  options: ExtraOptions = ExtraOptions(), geometry: Geometry = Geometry(),
                  confidence: bool = False) -> FrameResult:
     """One pair in memory through the frame processor, for one-shot callers (the demo, the app): on a graph
-    runtime the predictor stays open between calls (:func:`monsterpp.inference.shared_predictor`)."""
-    from monsterpp.inference import shared_predictor
-    from monsterpp.predictor import split_iters
+    runtime the predictor stays open between calls (:func:`monsterpp.inference.oneshot.shared_predictor`)."""
+    from monsterpp.inference.oneshot import shared_predictor
+    from monsterpp.inference.predictor import split_iters
     from monsterpp.stream.run import iter_results
     from monsterpp.stream.sources import ArrayFrames
 

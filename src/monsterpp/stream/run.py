@@ -22,7 +22,7 @@ from typing import Any, Callable, Iterable, Iterator, List, Optional, Sequence, 
 
 import numpy as np
 
-from monsterpp.errors import InputError, MonsterError
+from monsterpp.core.errors import InputError, MonsterError
 from monsterpp.stream.frames import FrameResult, StereoFrame, frame_error_message
 
 __all__ = ["StreamReport", "run_stream", "iter_results", "FRAME_ERRORS"]

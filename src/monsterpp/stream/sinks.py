@@ -4,25 +4,24 @@ messages of an output bag (:class:`BagSink`).
 A sink has ``write(result)``, ``suffixes`` (the files a frame may write, ``NAME`` + suffix, for the check that
 no input is overwritten), ``close()`` after the last frame and ``abort()`` when the run stops on an error or
 Ctrl-C. Every file is written atomically, so a file under its final name is complete, and a frame's marker file
-is written last (``NAME.pfm``, a bag frame's spool file): what :func:`monsterpp.pairs.pair_complete` and
-:func:`monsterpp.bags.pair_complete` look for when a run resumes.
+is written last (``NAME.pfm``, a bag frame's spool file): what :func:`monsterpp.jobs.pairs.pair_complete` and
+:func:`monsterpp.jobs.bags.pair_complete` look for when a run resumes.
 """
 
 from __future__ import annotations
 
 import os
-from typing import Any, List, Optional, Tuple, Union
+from typing import Optional, Tuple, Union
 
 import numpy as np
 
-from monsterpp.errors import InputError
+from monsterpp.core.errors import InputError
+from monsterpp.core.types import PathLike
 from monsterpp.stream.frames import FrameResult
 from monsterpp.stream.options import MONO_SUFFIXES, ExtraOptions, Geometry
 from monsterpp.stream.writers import DISPARITY_SUFFIXES, write_confidence, write_depth, write_disparity, write_mono
-from monsterpp.types import PathLike
 
-__all__ = ["Sink", "FileSink", "VideoSink", "BagSink", "ColorScale", "fixed_disparity_range", "check_range",
-           "result_messages", "OUTPUT_TOPICS"]
+__all__ = ["Sink", "FileSink", "VideoSink", "BagSink", "ColorScale", "fixed_disparity_range", "check_range"]
 
 
 class Sink:
@@ -120,7 +119,7 @@ class FileSink(Sink):
         return tuple(out)
 
     def write(self, result: FrameResult) -> None:
-        from monsterpp.data.formats import write_image
+        from monsterpp.io.formats import write_image
 
         o, rect, disp = self.options, result.rectifier, result.disparity
         stem = os.path.join(self.out, result.frame.name)
@@ -135,7 +134,7 @@ class FileSink(Sink):
         if result.calib is not None:
             write_depth(stem + "_depth", np.where(result.keep, result.depth, 0.0))
             if not o.no_ply:
-                from monsterpp.data.pointclouds import write_ply
+                from monsterpp.io.pointclouds import write_ply
 
                 write_ply(stem + ".ply", *result.points(original_frame=self.original_frame))
         if rect is not None and self.original_frame:
@@ -145,7 +144,7 @@ class FileSink(Sink):
         self.scale.keep(used)
 
     def _write_original(self, stem: str, result: FrameResult) -> None:
-        from monsterpp.data.formats import write_kitti_disparity, write_pfm
+        from monsterpp.io.formats import write_kitti_disparity, write_pfm
 
         rect, disp, conf = result.rectifier, result.disparity, result.confidence
         disp_o = rect.to_original(np.where(rect.valid_left, disp, np.inf))
@@ -166,7 +165,7 @@ class VideoSink(Sink):
     def __init__(self, path: PathLike, fps: float, *, codec: str = "h264",
                  disp_range: Optional[Tuple[float, float]] = None, frames_dir: Optional[PathLike] = None,
                  mono_path: Optional[PathLike] = None) -> None:
-        from monsterpp.data.video import VideoWriter
+        from monsterpp.io.video import VideoWriter
 
         self.path = os.fspath(path)
         self.scale = ColorScale(check_range(disp_range, "the disparity range") or "first")
@@ -185,8 +184,8 @@ class VideoSink(Sink):
         return self.scale.range
 
     def write(self, result: FrameResult) -> None:
-        from monsterpp.data.formats import write_pfm
-        from monsterpp.viz import colorize_disparity
+        from monsterpp.io.formats import write_pfm
+        from monsterpp.io.viz import colorize_disparity
 
         disp = result.disparity
         lo, hi = self.scale.for_frame(disp)
@@ -211,48 +210,16 @@ class VideoSink(Sink):
             w.abort()
 
 
-#: The output topics of a frame, relative to a bag's prefix or a node's namespace (:func:`result_messages`).
-OUTPUT_TOPICS = ("disparity", "depth", "depth/camera_info", "confidence", "points2")
-
-
-def result_messages(result: FrameResult, out: Any, *, depth: bool = True, camera_info: bool = False,
-                    confidence: bool = False, points: bool = False, max_disp: Optional[float] = None
-                    ) -> List[Tuple[str, str, Any]]:
-    """The output messages of ``result`` built by ``out`` (a :class:`~monsterpp.data.ros_messages.OutputMessages`),
-    as ``[(topic, typename, message)]`` with topics of :data:`OUTPUT_TOPICS`, every header the frame's stamp and
-    frame id: ``disparity`` (maximum disparity ``max_disp``, else the map's largest), ``depth`` (32FC1 m, NaN
-    where none), and as asked ``depth/camera_info``, ``confidence`` and ``points2`` (xyz + rgb)."""
-    from monsterpp.data.ros_messages import CAMERA_INFO, DISPARITY, IMAGE, POINTS
-
-    frame, disp, calib = result.frame, result.disparity, result.calib
-    if calib is None or frame.stamp is None:
-        raise InputError(f"{frame.where or 'the frame'}: ROS messages need a stamp and the focal length and "
-                         "baseline (a camera_info, `calib`, or `focal` and `baseline`)")
-    header = out.header(frame.stamp, frame.frame_id)
-    hi = float(max_disp) if max_disp else float(np.nanmax(np.where(np.isfinite(disp), disp, 0.0)))
-    msgs = [("disparity", DISPARITY, out.disparity(header, disp, focal=calib.focal, baseline=float(calib.baseline),
-                                                   min_disparity=0.0, max_disparity=hi))]
-    if depth:
-        msgs.append(("depth", IMAGE, out.image32(header, np.where(result.keep, result.depth, np.nan))))
-    if camera_info:
-        msgs.append(("depth/camera_info", CAMERA_INFO, out.camera_info(header, calib, disp.shape[1], disp.shape[0])))
-    if confidence:
-        msgs.append(("confidence", IMAGE, out.image32(header, result.confidence)))
-    if points:
-        msgs.append(("points2", POINTS, out.points(header, *result.points())))
-    return msgs
-
-
 class BagSink(Sink):
     """The messages of an output bag, spooled per frame into ``OUT_BAG.parts/`` (a frame's spool file is its
-    marker) and merged into the bag by :func:`monsterpp.bags.finish_out_bag`: ``PREFIX/disparity``
+    marker) and merged into the bag by :func:`monsterpp.jobs.bags.finish_out_bag`: ``PREFIX/disparity``
     (``stereo_msgs/DisparityImage``, maximum disparity ``max_disp`` or the map's largest), ``PREFIX/depth``
     (32FC1 m, NaN where none), ``PREFIX/confidence`` (``confidence``) and ``PREFIX/points2`` (``points``:
     ``PointCloud2`` xyz + rgb), stamped with the frame's stamp and frame id (:func:`result_messages`)."""
 
     def __init__(self, out_bag: PathLike, kind: str, *, prefix: str = "/monsterpp", points: bool = False,
                  confidence: bool = False, max_disp: Optional[float] = None) -> None:
-        from monsterpp.data.bag_writer import BagMessages
+        from monsterpp.io.ros.bag_writer import BagMessages
 
         self.out_bag = os.fspath(out_bag)
         self.prefix = "/" + prefix.strip("/") if prefix.strip("/") else ""
@@ -275,7 +242,8 @@ class BagSink(Sink):
         return self.spool_folder_of(self.out_bag)
 
     def write(self, result: FrameResult) -> None:
-        from monsterpp.data.bag_writer import write_spool
+        from monsterpp.io.ros.bag_writer import write_spool
+        from monsterpp.io.ros.messages import result_messages
 
         m, stamp = self.messages, result.frame.stamp
         msgs = result_messages(result, m.out, confidence=self.confidence, points=self.points, max_disp=self.max_disp)

@@ -34,13 +34,13 @@ class Source:
 
 class PairFiles(Source):
     """Image pairs on disk, ``[(name, left path, right path)]``
-    (:func:`monsterpp.data.inputs.pair_inputs`); the views are read when the frame is processed."""
+    (:func:`monsterpp.io.inputs.pair_inputs`); the views are read when the frame is processed."""
 
     def __init__(self, pairs: Sequence[Tuple[str, str, str]]) -> None:
         self.frames = list(pairs)
 
     def __iter__(self) -> Iterator[StereoFrame]:
-        from monsterpp.data.formats import read_image
+        from monsterpp.io.formats import read_image
 
         for k, (name, left, right) in enumerate(self.frames):
             yield StereoFrame(k, name, where=f"{left} and {right}", mentions=(left, right), label=name,
@@ -49,7 +49,7 @@ class PairFiles(Source):
 
 
 class VideoFrames(Source):
-    """The frame pairs of a stereo recording (:class:`monsterpp.data.video.StereoSource`: two videos, one
+    """The frame pairs of a stereo recording (:class:`monsterpp.io.video.StereoSource`: two videos, one
     side-by-side video, two image sequences); frame ``i`` is named ``000000``, ... and reported as ``frame i``."""
 
     def __init__(self, source: Any) -> None:
@@ -64,7 +64,7 @@ class VideoFrames(Source):
 
 
 class BagFrames(Source):
-    """The matched pairs ``pairs`` of a :class:`monsterpp.data.bags.StereoBag`, decoded in one pass; a frame
+    """The matched pairs ``pairs`` of a :class:`monsterpp.io.ros.bags.StereoBag`, decoded in one pass; a frame
     is named by its stamp (ns) and reported by its topic, number and stamp. A message that does not decode
     becomes a frame with its ``error``."""
 

@@ -17,7 +17,7 @@ class Stream:
 
         import monsterpp
         from monsterpp.stream import ExtraOptions, FileSink, PairFiles
-        from monsterpp.data.inputs import pair_inputs
+        from monsterpp.io.inputs import pair_inputs
 
         stream = monsterpp.Stream(PairFiles(pair_inputs("left/", "right/")), "default", [FileSink("out")],
                                   options=ExtraOptions(focal=720.0, baseline=0.12), runtime="openvino")
@@ -50,7 +50,7 @@ class Stream:
                  time_budget: Optional[float] = None, warm_start: bool = False, keep_going: bool = False,
                  on_failure: Optional[Callable[[StereoFrame, str], None]] = None, scale: float = 1.0,
                  overlap: Union[bool, str] = "auto", queue: int = 2, **predictor_kw: Any) -> None:
-        from monsterpp.predictor import Predictor, split_iters
+        from monsterpp.inference.predictor import Predictor, split_iters
 
         self.source, self.sinks, self.options = source, list(sinks), options
         self.geometry = geometry if geometry is not None else resolve_geometry(options, getattr(source, "geometry",

@@ -53,7 +53,7 @@ def seeded_state_dict(layout: Iterable[Tuple[str, Sequence[int]]], seed: int) ->
 
 
 def _layout_config(name: str) -> Any:
-    from monsterpp.config import monster_config, rt_config
+    from monsterpp.core.config import monster_config, rt_config
 
     variant, _, encoder = name.partition("_")
     if variant not in ("monster", "rt") or not encoder:
@@ -65,7 +65,7 @@ def _layout_config(name: str) -> Any:
 def official_layout(name: str) -> List[Tuple[str, Tuple[int, ...]]]:
     """``[(official key, shape), ...]`` of layout ``name`` (``monster_vitl``, ``rt_vits``, ...), derived
     from our model and the converter's names (``tests/`` checks it against the official layout files)."""
-    from monsterpp.checkpoints import ours_to_official
+    from monsterpp.models.checkpoints import ours_to_official
     from monsterpp.models.factory import build_model
 
     cfg = _layout_config(name)
@@ -85,7 +85,7 @@ def parity_model(name: str, seed: int = 0, *, options: Optional[Mapping[str, boo
     """The model :func:`monsterpp.load_model` builds from a file holding the rule's weights for layout
     ``name`` and ``seed`` (``overrides`` such as ``max_disp`` as for ``load_model``), in eval mode.
     ``options``: the model's inference options (:func:`monsterpp.models.factory.build_model`)."""
-    from monsterpp.checkpoints import infer_config, load_state_dict_into
+    from monsterpp.models.checkpoints import infer_config, load_state_dict_into
     from monsterpp.models.factory import build_model
 
     sd = seeded_state_dict(official_layout(name), seed)

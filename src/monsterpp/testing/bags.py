@@ -22,8 +22,8 @@ Record = Tuple[str, str, int, Any]
 
 
 def typestore(kind: str) -> Any:
-    """:func:`monsterpp.data.bags.typestore` (``"ros2"`` is any ROS 2 kind)."""
-    from monsterpp.data.bags import typestore as of_kind
+    """:func:`monsterpp.io.ros.bags.typestore` (``"ros2"`` is any ROS 2 kind)."""
+    from monsterpp.io.ros.bags import typestore as of_kind
 
     return of_kind("ros1" if kind == "ros1" else "ros2-sqlite3")
 

@@ -4,7 +4,7 @@ the dataset readers are tested against (the test suite, the readers' fuzzing in 
 Each ``make_*`` writes under a folder and returns ``(root, truth)`` where ``truth`` maps the
 sample name the dataset class should produce to the arrays it should decode (``disp``,
 ``valid``, masks). Raw encodings are computed here with plain numpy (not with
-``monsterpp.data.encodings``) so the loader tests are not circular.
+``monsterpp.io.encodings``) so the loader tests are not circular.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Dict, Tuple
 import numpy as np
 from PIL import Image
 
-from monsterpp.data.formats import write_image, write_kitti_disparity, write_pfm
+from monsterpp.io.formats import write_image, write_kitti_disparity, write_pfm
 
 Truth = Dict[str, Dict[str, np.ndarray]]
 

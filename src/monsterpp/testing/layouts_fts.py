@@ -10,8 +10,8 @@ from typing import Tuple
 
 import numpy as np
 
+from monsterpp.io.formats import write_image, write_pfm
 from monsterpp.testing.layouts import Truth, _calib, _mk, _pair, _png, stereo_pair
-from monsterpp.data.formats import write_image, write_pfm
 
 
 def _depth(h: int, w: int, lo: float, hi: float) -> np.ndarray:

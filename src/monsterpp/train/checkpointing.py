@@ -19,7 +19,7 @@ from typing import Any, Dict, List, Mapping, Optional
 import numpy as np
 import torch
 
-from monsterpp.data.formats import atomic_write
+from monsterpp.io.formats import atomic_write
 
 from .config import ConfigError
 

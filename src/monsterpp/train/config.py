@@ -23,7 +23,7 @@ import difflib
 import json
 from typing import Any, Dict, Iterable, List, Mapping, Sequence
 
-from monsterpp.errors import MonsterError
+from monsterpp.core.errors import MonsterError
 
 __all__ = ["DEFAULTS", "ConfigError", "merge", "parse_overrides", "apply_overrides", "get", "set_value",
            "flatten", "to_json", "from_json"]

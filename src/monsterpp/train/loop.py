@@ -141,7 +141,7 @@ class RunLoop:
             if self.val_sets and cfg["val"]["at_end"] and (not val_every or self.step % val_every):
                 self._record(self.validate())
             if self.is_main and cfg["ckpt"]["save_final_model"]:
-                from monsterpp.checkpoints import save_model
+                from monsterpp.models.checkpoints import save_model
                 save_model(self.model, os.path.join(self.run_dir, "model.safetensors"))
         if run.stopped:
             self.log(f"stopped by {run.stopped} at step {self.step}; checkpoint {run.checkpoint}; "

@@ -110,7 +110,7 @@ def validate(trainer: Any) -> Dict[str, float]:
 def image_summaries(batch: Mapping[str, torch.Tensor], out: Any) -> Dict[str, np.ndarray]:
     """TensorBoard images of the first sample: reference view, predicted and GT depth (as inverse
     depth in the Turbo colormap, near = red), the monocular map."""
-    from monsterpp.viz import colorize_disparity
+    from monsterpp.io.viz import colorize_disparity
     gt = batch["depth"][0, 0].numpy()
     valid = (batch["valid"][0].numpy() >= 0.5) & (gt > 0)
     pred = out.depth_preds[-1][0, 0].detach().float().cpu().numpy()

@@ -23,8 +23,8 @@ from typing import Any, Dict, Mapping
 
 import torch
 
-from monsterpp.data.formats import atomic_write
-from monsterpp.types import PathLike
+from monsterpp.core.types import PathLike
+from monsterpp.io.formats import atomic_write
 
 from .config import ConfigError
 
@@ -71,8 +71,8 @@ def train_prior(cfg: Mapping[str, Any], out: PathLike) -> Dict[str, float]:
     """Train the prior ``cfg["model"]["name"]`` alone for ``cfg["train"]["max_steps"]`` steps on CPU and write it to
     ``out`` (official layout, written atomically at the end). Returns ``steps``, ``seconds`` and the mean
     loss of the last 10% of steps (``loss``)."""
+    from monsterpp.core.precision import autocast, channels_last_
     from monsterpp.mono import PRIORS, build_prior
-    from monsterpp.precision import autocast, channels_last_
 
     from .losses import mono_ssi_loss
     from .setup import build_scheduler

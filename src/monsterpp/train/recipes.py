@@ -31,7 +31,7 @@ import json
 import os
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-from monsterpp.registry import Registry
+from monsterpp.core.registry import Registry
 
 from .config import DEFAULTS, ConfigError, apply_overrides, flatten, merge
 
@@ -210,7 +210,7 @@ _PAPER_RECIPES: Dict[str, Dict[str, Any]] = {
 
 # ------------------------------------------------------------------ the paper's module ablation
 # Table "Ablation study of the effectiveness of proposed modules on the Scene Flow test set": each row
-# is the Scene Flow recipe with the model's ablation fields (monsterpp.config.MonsterConfig), evaluated
+# is the Scene Flow recipe with the model's ablation fields (monsterpp.core.config.MonsterConfig), evaluated
 # at 32 iterations. The IGEV-like baseline has no monocular branch; rows 2-5 take the stereo features
 # from the model's own CNN (no feature sharing); the full model is MonSter++ itself.
 ABLATION_ROWS: Dict[str, Tuple[str, Dict[str, Any]]] = {

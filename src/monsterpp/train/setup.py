@@ -16,8 +16,8 @@ import torch
 import torch.distributed as dist
 import torch.nn as nn
 
+from monsterpp.core.precision import channels_last_  # noqa: F401  (re-exported for the trainer)
 from monsterpp.layers import freeze_batchnorm as _freeze_batchnorm
-from monsterpp.precision import channels_last_  # noqa: F401  (re-exported for the trainer)
 
 from .config import ConfigError
 
@@ -60,8 +60,8 @@ def build_scheduler(optimizer: torch.optim.Optimizer, optim_cfg: Mapping[str, An
 
 def init_distributed(device_pref: str = "auto") -> Tuple[int, int, int, torch.device]:
     """``(rank, world_size, local_rank, device)``; initialises the process group under torchrun (torchrun's
-    environment as :class:`monsterpp.shards.ShardEnv` reads it for every sharded command)."""
-    from monsterpp.shards import ShardEnv, init_process_group
+    environment as :class:`monsterpp.core.distributed.ShardEnv` reads it for every sharded command)."""
+    from monsterpp.core.distributed import ShardEnv, init_process_group
 
     env = ShardEnv.from_environ()
     rank, world, local = env.rank, env.world_size, env.local_rank
@@ -103,7 +103,7 @@ class SignalStop:
 
 def log_images(writer: Any, step: int, batch: Mapping[str, torch.Tensor], out: Any) -> None:
     """TensorBoard images of the first sample of a batch: left view, predicted / GT disparity, mono depth."""
-    from monsterpp.viz import colorize_disparity
+    from monsterpp.io.viz import colorize_disparity
     gt = batch["disp"][0, 0].numpy()
     valid = batch["valid"][0].numpy() >= 0.5
     pred = out.disp_preds[-1][0, 0].detach().float().cpu().numpy()

@@ -60,7 +60,7 @@ def score(model: torch.nn.Module, sets: Sequence[Any], iters: int, *, device: to
     all-reduced when ``world`` > 1. Pixels count where ``valid`` holds, where the GT is below the set's
     ``max_disp`` (if it has one) and, unless ``include_occluded``, where ``nocc`` holds (when the set
     has it). Images with no such pixel are skipped. Keys ``val/<set>/{epe,bad<threshold>,images}``."""
-    from monsterpp.inference import InputPadder
+    from monsterpp.inference.steps import InputPadder
     out: Dict[str, float] = {}
     for vs in sets:
         acc = torch.zeros(3, dtype=torch.float64, device=device)  # sum of EPE, sum of bad fraction, images

@@ -42,13 +42,13 @@ import torch
 import torch.distributed as dist
 import torch.nn as nn
 
-from monsterpp.data.formats import atomic_write
-from monsterpp.precision import warn_if_emulated
+from monsterpp.core.precision import warn_if_emulated
+from monsterpp.io.formats import atomic_write
 
+from . import mvs, stereo
 from .checkpointing import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, find_checkpoints, latest_checkpoint,
                             load_checkpoint, remove_stale_temporaries, rng_state, save_checkpoint, set_rng_state)
 from .config import ConfigError, merge, DEFAULTS, to_json
-from . import mvs, stereo
 from .loop import RunLoop
 from .setup import (SignalStop as _SignalStop, build_optimizer, build_scheduler, channels_last_, freeze_batchnorm,
                     init_distributed, log_images, param_groups)
@@ -214,7 +214,7 @@ class Trainer(RunLoop):
         return path
 
     def _build_model(self) -> nn.Module:
-        from monsterpp.checkpoints import load_state_dict_into, read_state_dict
+        from monsterpp.models.checkpoints import load_state_dict_into, read_state_dict
         from monsterpp.models.factory import create_model
         mcfg = self.cfg["model"]
         overrides = dict(mcfg.get("config") or {})
@@ -223,7 +223,7 @@ class Trainer(RunLoop):
             overrides["mono"] = str(mcfg["mono"])
         model = create_model(mcfg["name"], **overrides)
         if mcfg.get("mono_weights"):
-            from monsterpp.checkpoints import load_mono_weights
+            from monsterpp.models.checkpoints import load_mono_weights
             from monsterpp.weights import resolve_weights
 
             load_mono_weights(model, resolve_weights(mcfg["mono_weights"], kind="mono"))

@@ -18,7 +18,7 @@ from typing import Sequence, Tuple
 import torch
 import torch.nn.functional as F
 
-from ..errors import InputError
+from monsterpp.core.errors import InputError
 
 __all__ = ["log_depth_hypotheses", "depth_to_index", "index_to_depth", "relative_pose", "scale_intrinsics",
            "homography_grid", "homography_warp", "variance_volume", "plane_sweep_variance", "fill_unseen",
@@ -246,7 +246,7 @@ def _values_checkable(t: torch.Tensor) -> bool:
 
 def check_mvs_inputs(images: torch.Tensor, intrinsics: torch.Tensor, poses: torch.Tensor,
                      depth_range: torch.Tensor, multiple: int = 32, min_size: int = 64) -> None:
-    """Raise :class:`~monsterpp.errors.InputError` naming what is wrong with an MVS call
+    """Raise :class:`~monsterpp.core.errors.InputError` naming what is wrong with an MVS call
     (``images (B, N, 3, H, W)``, ``intrinsics (B, N, 3, 3)``, ``poses (B, N, 4, 4)``,
     ``depth_range (B, 2)``; N >= 2; H and W multiples of ``multiple`` and at least ``min_size``).
 

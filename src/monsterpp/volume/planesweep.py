@@ -18,7 +18,7 @@ from typing import Tuple
 import torch
 import torch.nn.functional as F
 
-from ..errors import InputError
+from monsterpp.core.errors import InputError
 from .cost import hypothesis_mass
 from .homography import check_mvs_inputs, homography_warp, index_to_depth, log_depth_hypotheses, relative_pose
 

@@ -1,17 +1,17 @@
 """The catalogue of named models and weights files: :data:`MODELS` and :data:`WEIGHTS`.
 
 :data:`MODELS` maps a model name (``monsterpp_vitl``, ``rt_monsterpp``, ``monsterpp_tiny``, ...) to the
-builder of its :class:`~monsterpp.config.MonsterConfig`; :func:`model_config` and
+builder of its :class:`~monsterpp.core.config.MonsterConfig`; :func:`model_config` and
 :func:`monsterpp.create_model` take these names.
 
 :data:`WEIGHTS` holds every weights file known by name. Each :class:`Release` records what the file holds
-(its :class:`~monsterpp.config.MonsterConfig` and the settings it was trained with), where it lives (a
+(its :class:`~monsterpp.core.config.MonsterConfig` and the settings it was trained with), where it lives (a
 Hugging Face repository, file and revision, a plain URL, or this package), its :class:`Licence`, and its
 size and sha256 where they are known. Where they are not, the record says so (``None`` and
 :attr:`Release.integrity`), and :mod:`monsterpp.weights` verifies a download against the sha256 and
 size the hub reports for the file instead, and records what it observed.
 
-Both are :class:`~monsterpp.registry.Registry` tables. This module holds records only: fetching, caching
+Both are :class:`~monsterpp.core.registry.Registry` tables. This module holds records only: fetching, caching
 and verifying the files is the rest of :mod:`monsterpp.weights`.
 """
 
@@ -21,9 +21,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
-from monsterpp.config import MonsterConfig, monster_config, mvs_config, mvs_tiny_config, rt_config, tiny_config
-from monsterpp.errors import WeightsError
-from monsterpp.registry import Registry
+from monsterpp.core.config import MonsterConfig, monster_config, mvs_config, mvs_tiny_config, rt_config, tiny_config
+from monsterpp.core.errors import WeightsError
+from monsterpp.core.registry import Registry
 
 
 HF_REPO = "cjd24/MonSter-plusplus"

@@ -16,7 +16,7 @@ import logging
 import os
 from pathlib import Path
 
-from monsterpp.types import PathLike
+from monsterpp.core.types import PathLike
 
 from .catalogue import Release
 

@@ -20,8 +20,8 @@ from http.client import HTTPException
 from pathlib import Path
 from typing import Optional
 
-from monsterpp.data.formats import atomic_write
-from monsterpp.errors import WeightsError, WeightsIntegrityError
+from monsterpp.core.errors import WeightsError, WeightsIntegrityError
+from monsterpp.io.formats import atomic_write
 
 from .catalogue import Release
 from .env import file_sha256, is_offline, show_licence_once, size_text, state_dir

@@ -17,7 +17,7 @@ cache so that ``hf cache`` tools see only their own layout).
 Every file is verified before use: against the sha256 and size the registry records, or, where the
 registry does not know them, against the sha256 the hub reports (the file's Git LFS object id, which the
 cache uses as the blob name) and the size ``huggingface_hub`` checked while downloading. A file that fails
-is removed from the cache and a :class:`~monsterpp.errors.WeightsIntegrityError` says so. Hashing a 1.5 GB
+is removed from the cache and a :class:`~monsterpp.core.errors.WeightsIntegrityError` says so. Hashing a 1.5 GB
 file takes seconds, so a verified file gets a small record (size, modification time, sha256) and is only
 hashed again if those change. The licence is printed to stderr the first time each file is used on this
 machine (a marker per file), as a warning of the ``monsterpp`` logger.
@@ -34,9 +34,9 @@ import time
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple, Type
 
-from monsterpp.data.formats import atomic_write
-from monsterpp.errors import WeightsError, WeightsIntegrityError, WeightsNotFoundError
-from monsterpp.types import PathLike
+from monsterpp.core.errors import WeightsError, WeightsIntegrityError, WeightsNotFoundError
+from monsterpp.core.types import PathLike
+from monsterpp.io.formats import atomic_write
 
 from .catalogue import Release, find_weights, weights_names
 from .env import (DEFAULT_WEIGHTS_ENV, STATE_ENV, embedded_path, file_sha256, hub_cache_dir, hub_endpoint, is_offline,
@@ -75,9 +75,9 @@ def resolve_weights(name_or_path: PathLike, *, allow_download: bool = True, kind
     ``kind`` (``"stereo"`` or ``"mono"``) refuses a registered name of the other kind with a line that
     says where it belongs (a monocular prior's file is ``mono_weights``, not a model).
 
-    Raises :class:`~monsterpp.errors.WeightsNotFoundError` (a ``FileNotFoundError``) for a path that does
-    not exist and is no registered name, :class:`~monsterpp.errors.WeightsError` when the file cannot be
-    had (offline and not cached, network failure) and :class:`~monsterpp.errors.WeightsIntegrityError`
+    Raises :class:`~monsterpp.core.errors.WeightsNotFoundError` (a ``FileNotFoundError``) for a path that does
+    not exist and is no registered name, :class:`~monsterpp.core.errors.WeightsError` when the file cannot be
+    had (offline and not cached, network failure) and :class:`~monsterpp.core.errors.WeightsIntegrityError`
     when it fails verification; every message says what to do.
     """
     spec = os.fspath(name_or_path)

@@ -33,8 +33,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from monsterpp.types import PathLike
-from monsterpp.data.formats import atomic_write
+from monsterpp.core.types import PathLike
+from monsterpp.io.formats import atomic_write
 
 from .common import CameraFormatError, qvec_to_rotmat
 

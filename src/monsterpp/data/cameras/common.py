@@ -15,7 +15,7 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
-from monsterpp.data.formats import FormatError
+from monsterpp.io.formats import FormatError
 
 __all__ = ["CameraFormatError", "UnsupportedCameraError", "View", "qvec_to_rotmat", "rotmat_to_qvec",
            "camera_center", "invert_pose", "resize_intrinsics", "backproject", "project", "check_pose",

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 from typing import Any, Dict, Type
 
-from monsterpp.registry import Registry
+from monsterpp.core.registry import Registry
 
 from .base import DatasetLayoutError, MixtureDataset, PairRecord, StereoDataset, dense_valid
 from .ddad import DDAD, ddad_train_crop
-from .eth3d import ETH3D
 from .drivingstereo import DRIVINGSTEREO_WEATHERS, DrivingStereo
+from .eth3d import ETH3D
 from .extra import IRS, Booster, CARLAHighRes, KenBurns3D, VirtualKITTI2
 from .fts import VA, DynamicReplica, SimSIN, Spring, StereoBlur, UnrealStereo4K
 from .kitti import KITTI2012, KITTI2015

@@ -9,7 +9,7 @@ and decodes a record on ``__getitem__`` into a sample dict::
     nocc, occ   : bool (H, W), non-occluded / occluded GT pixels, where the benchmark has them
     obj_map     : uint8 (H, W), KITTI 2015 object map (0 = background)
     meta        : {"dataset", "name", "index", "left", "right", "disp", "files": {role: path}},
-                  plus decoded extras such as ``calib`` (:class:`~monsterpp.data.calib.MiddleburyCalib`) and ``scale``
+                  plus decoded extras such as ``calib`` (:class:`~monsterpp.io.calib.MiddleburyCalib`) and ``scale``
 
 Valid rules follow the MonSter++ loaders (benchmarks.md A): a dense dataset
 whose reader has no mask uses ``valid = finite & |d| < 512``; sparse datasets
@@ -26,8 +26,8 @@ from typing import Any, ClassVar, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from monsterpp.types import PathLike
-from monsterpp.data.formats import FormatError, read_image
+from monsterpp.core.types import PathLike
+from monsterpp.io.formats import FormatError, read_image
 
 Sample = Dict[str, Any]
 

@@ -43,7 +43,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from monsterpp.data.cameras import invert_pose, qvec_to_rotmat
-from monsterpp.data.formats import atomic_write, read_image
+from monsterpp.io.formats import atomic_write, read_image
 
 from .base import DatasetLayoutError
 from .ddad import DDAD_CAMERAS

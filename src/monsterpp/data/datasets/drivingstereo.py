@@ -13,7 +13,7 @@ sequence sets come at half resolution (881x400). Full-resolution sequence folder
 that naming is not documented by the dataset and is accepted as found in public download scripts.
 
 GT: uint16 PNG, ``d = v / 256`` at half size and ``v / 128`` at full size, 0 = no LiDAR point
-(:func:`~monsterpp.data.encodings.read_drivingstereo_disparity`, the official loader's two readers).
+(:func:`~monsterpp.io.encodings.read_drivingstereo_disparity`, the official loader's two readers).
 Sparse. The paper's weather table (zero-shot, ">3px All") uses the half-size weather sets, as the
 official ``DrivingStereo`` class does.
 """
@@ -25,7 +25,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from monsterpp.data.encodings import read_drivingstereo_disparity
+from monsterpp.io.encodings import read_drivingstereo_disparity
 
 from .base import PairRecord, PathLike, StereoDataset, sorted_glob
 

@@ -13,9 +13,9 @@ from typing import Dict, List
 
 import numpy as np
 
-from monsterpp.data.calib import read_middlebury_calib
-from monsterpp.data.encodings import read_png_gray8
-from monsterpp.data.formats import read_pfm
+from monsterpp.io.calib import read_middlebury_calib
+from monsterpp.io.encodings import read_png_gray8
+from monsterpp.io.formats import read_pfm
 
 from .base import PairRecord, PathLike, StereoDataset, same_shape, sorted_glob
 

@@ -13,8 +13,8 @@ from typing import Dict, List, Sequence
 
 import numpy as np
 
-from monsterpp.data import encodings as enc
-from monsterpp.data.formats import read_pfm
+from monsterpp.io import encodings as enc
+from monsterpp.io.formats import read_pfm
 
 from .base import PairRecord, PathLike, StereoDataset, dense_valid, sorted_glob
 

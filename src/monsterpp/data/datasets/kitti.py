@@ -15,8 +15,8 @@ from typing import Dict, List
 
 import numpy as np
 
-from monsterpp.data.encodings import read_png_gray8
-from monsterpp.data.formats import read_kitti_disparity
+from monsterpp.io.encodings import read_png_gray8
+from monsterpp.io.formats import read_kitti_disparity
 
 from .base import PairRecord, PathLike, StereoDataset, same_shape, sorted_glob
 

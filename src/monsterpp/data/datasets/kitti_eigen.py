@@ -34,7 +34,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from monsterpp.data.formats import read_image
+from monsterpp.io.formats import read_image
 
 from .base import DatasetLayoutError, PathLike, Sample
 from .mvs_base import MVSDataset, MVSRecord, crop_views

@@ -4,7 +4,7 @@ Decodings (benchmarks.md A, D): PFM disparity with ``+inf`` = unknown (stored
 as 0 with ``valid = False`` in samples); MiddEval3 ``mask0nocc.png``: 255 =
 non-occluded, 128 = occluded, 0 = unknown (SDK ``computemask.cpp``); 2005/2006
 ``disp1.png`` raw 8-bit values with 0 = unknown. ``calib.txt`` is parsed into
-``meta["calib"]`` (:class:`~monsterpp.data.calib.MiddleburyCalib`).
+``meta["calib"]`` (:class:`~monsterpp.io.calib.MiddleburyCalib`).
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ from typing import Dict, List, Sequence
 
 import numpy as np
 
-from monsterpp.data.calib import read_middlebury_calib
-from monsterpp.data.encodings import read_middlebury_legacy_disparity, read_png_gray8
-from monsterpp.data.formats import read_pfm
+from monsterpp.io.calib import read_middlebury_calib
+from monsterpp.io.encodings import read_middlebury_legacy_disparity, read_png_gray8
+from monsterpp.io.formats import read_pfm
 
 from .base import PairRecord, PathLike, StereoDataset, same_shape, sorted_glob
 

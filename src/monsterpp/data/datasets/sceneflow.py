@@ -19,7 +19,7 @@ from typing import Dict, Iterable, List, Optional, Sequence, Union
 
 import numpy as np
 
-from monsterpp.data.formats import read_pfm
+from monsterpp.io.formats import read_pfm
 
 from .base import PairRecord, PathLike, StereoDataset, dense_valid, sorted_glob
 

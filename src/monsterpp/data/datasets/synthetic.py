@@ -12,7 +12,7 @@ from typing import Dict, List, Sequence
 
 import numpy as np
 
-from monsterpp.data import encodings as enc
+from monsterpp.io import encodings as enc
 
 from .base import PairRecord, PathLike, StereoDataset, dense_valid, same_shape, sorted_glob
 
@@ -20,7 +20,7 @@ __all__ = ["FSD", "CREStereo", "TartanAir", "SintelStereo", "FallingThings", "In
 
 
 class FSD(StereoDataset):
-    """FoundationStereo dataset: RGB-encoded disparity, base 255 (:func:`~monsterpp.data.encodings.decode_fsd_disparity`)."""
+    """FoundationStereo dataset: RGB-encoded disparity, base 255 (:func:`~monsterpp.io.encodings.decode_fsd_disparity`)."""
 
     name = "fsd"
     layout = ("<root>/<part>/<scene>/dataset/data/left/rgb/NAME.jpg, right/rgb/NAME.jpg,\n"

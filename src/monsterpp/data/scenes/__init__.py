@@ -26,9 +26,9 @@ the right view at ``x - d`` on the same row.
 
 from .geometry import Camera, Cylinder, Plane, Scene, Shape, Sphere, Surface
 from .multiview import look_at, make_multiview_scene, render_multiview_scene
-from .stereo import StereoScene, SyntheticStereo, SyntheticStereoDataset, make_stereo_scene, render_stereo_pair
 from .rich import (RichStereoScene, RichSyntheticStereo, RichSyntheticStereoDataset, make_rich_stereo_scene,
                    render_rich_pair)
+from .stereo import StereoScene, SyntheticStereo, SyntheticStereoDataset, make_stereo_scene, render_stereo_pair
 from .textures import RasterTexture, Texture, photo_library, random_raster_texture, random_texture
 
 __all__ = [
