@@ -91,22 +91,16 @@ nav:
       - Command-line reference: reference/cli.md
       - Benchmarks, formats and metrics: reference/benchmarks.md
       - API:
-          - monsterpp.models.factory: reference/api/factory.md
-          - monsterpp.models.checkpoints: reference/api/checkpoints.md
-          - monsterpp.mono.priors: reference/api/priors.md
+          - monsterpp.core: reference/api/core.md
+          - monsterpp.io: reference/api/io.md
+          - monsterpp.mono: reference/api/mono.md
+          - monsterpp.weights: reference/api/weights.md
+          - monsterpp.models: reference/api/models.md
+          - monsterpp.runtimes, export: reference/api/runtimes.md
           - monsterpp.inference: reference/api/inference.md
-          - monsterpp.inference.predictor, pipeline: reference/api/predictor.md
-          - monsterpp.core.registry: reference/api/registry.md
-          - monsterpp.weights.catalogue: reference/api/catalogue.md
+          - monsterpp.stream: reference/api/stream.md
+          - monsterpp.eval: reference/api/eval.md
           - monsterpp.methods: reference/api/methods.md
-          - monsterpp.io.inputs, pairs: reference/api/inputs.md
-          - monsterpp.core.config: reference/api/config.md
-          - monsterpp.core.errors: reference/api/errors.md
-          - monsterpp.jobs.video: reference/api/video.md
-          - monsterpp.eval.evaluate: reference/api/evaluate.md
-          - monsterpp.train.trainer: reference/api/trainer.md
-          - monsterpp.export.onnx: reference/api/onnx.md
-          - monsterpp.runtimes: reference/api/runtimes.md
-          - monsterpp.jobs.bags, shards: reference/api/bags.md
-          - monsterpp.stream, jobs: reference/api/stream.md
+          - monsterpp.train: reference/api/train.md
+          - monsterpp.jobs: reference/api/jobs.md
           - monsterpp.ros2: reference/api/ros2.md

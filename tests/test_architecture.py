@@ -173,6 +173,29 @@ def test_only_the_public_api_the_entry_point_and_the_version_stand_at_the_top():
     assert loose == [] and len(packages) <= 25
 
 
+def test_each_package_says_what_it_holds_in_one_line_and_what_it_imports():
+    """The first line of every package's docstring says what it holds; its ``Imports:`` line names exactly the
+    parts it imports (``every layer below`` for the command line, ``nothing of the package``)."""
+    graph = _graph(_edges())
+    wrong = []
+    for pkg in sorted(p for p in SRC.iterdir() if (p / "__init__.py").is_file()):
+        doc = ast.get_docstring(ast.parse((pkg / "__init__.py").read_text())) or ""
+        first = doc.split("\n")[0]
+        said = [line for line in doc.split("\n\n")[1:2] if line.startswith("Imports: ")]
+        if not first.endswith(".") or not said:
+            wrong.append(f"{pkg.name}: no one-line summary and Imports: line")
+            continue
+        names = said[0][len("Imports: "):].rstrip(".").replace("\n", " ")
+        actual = graph.get(pkg.name, set())
+        if names == "every layer below":
+            expected_ok = LAYER_OF[pkg.name] == 0
+        else:
+            expected_ok = (set() if names == "nothing of the package" else set(names.split(", "))) == actual
+        if not expected_ok:
+            wrong.append(f"{pkg.name}: says {names!r}, imports {', '.join(sorted(actual)) or 'nothing'}")
+    assert wrong == []
+
+
 def test_checker_sees_a_violation(tmp_path):
     """A small ``monsterpp`` tree with one upward import (relative, inside a function) and one circle
     between two parts of a layer (a relative and an absolute import): the checker reports exactly those,
@@ -223,3 +246,19 @@ def test_argparse_lives_in_the_command_line_only_and_nothing_probes_signatures(n
                     and isinstance(node.value, ast.Name) and node.value.id == "inspect":
                 found.append(str(path.relative_to(SRC)))
     assert found == []
+
+
+def test_the_development_page_draws_these_layers_and_every_package():
+    """docs/development.md's table of layers is this file's, row by row, and its tree (the docs hook) names
+    every package in that order."""
+    import importlib.util
+
+    root = SRC.parents[1]
+    spec = importlib.util.spec_from_file_location("package_layout", root / "docs" / "hooks" / "package_layout.py")
+    hook = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hook)
+    page = (root / "docs" / "development.md").read_text()
+    packages = [p for layer in LAYERS for p in layer if (SRC / p / "__init__.py").is_file()]
+    assert hook.layer_order(page) == packages
+    tree = hook.render(page)
+    assert [line.split()[0] for line in tree.splitlines()[5:-1]] == [p + "/" for p in packages]

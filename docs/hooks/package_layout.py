@@ -1,8 +1,9 @@
-"""MkDocs hook: the package layout, listed at build time from ``src/monsterpp/``.
+"""MkDocs hook: where things live, drawn at build time from ``src/monsterpp/``.
 
-``docs/development.md`` holds the marker ``<!-- package-layout -->``; this hook replaces it with a table
-of every subpackage and top-level module of ``monsterpp`` and the first sentence of its docstring,
-read from the source files (nothing is imported), so the list cannot omit a package.
+``docs/development.md`` holds the marker ``<!-- package-layout -->`` and, below it, the table of layers; this
+hook replaces the marker with the package's tree, top layer first in the order of that table, one line per
+package: the first line of its ``__init__`` docstring, read from the source (nothing is imported), so the
+tree can neither omit a package nor drift from what the package says of itself.
 """
 
 from __future__ import annotations
@@ -15,43 +16,43 @@ from typing import List, Tuple
 MARKER = "<!-- package-layout -->"
 PAGE = "development.md"
 PACKAGE = Path(__file__).resolve().parents[2] / "src" / "monsterpp"
+TOP = [("__init__.py", "The public API, its names loaded on first use."),
+       ("__main__.py", "`python -m monsterpp`."), ("version.py", "The version.")]
 
 
-def _summary(path: Path) -> str:
+def summary(path: Path) -> str:
+    """The first line of the docstring of ``path``, Sphinx roles and double backticks made plain code."""
     try:
         doc = ast.get_docstring(ast.parse(path.read_text(encoding="utf-8"))) or ""
     except (SyntaxError, UnicodeDecodeError, OSError):
         return ""
-    paragraph = doc.strip().split("\n\n")[0]
-    text = " ".join(paragraph.split()).replace("``", "`")
-    # The first sentence: up to the first ". " outside inline code.
-    for m in re.finditer(r"\. ", text):
-        if text.count("`", 0, m.start()) % 2 == 0:
-            text = text[: m.start() + 1]
-            break
-    if text.endswith("::"):
-        text = text[:-2] + "."
-    text = re.sub(r":(?:py:)?\w+:`~?([^`]+)`", r"`\1`", text)  # Sphinx roles -> code
-    return text.replace("|", "&#124;")
+    line = doc.strip().split("\n")[0].strip().replace("``", "`")
+    return re.sub(r":(?:py:)?\w+:`~?([^`]+)`", r"`\1`", line)
 
 
-def entries(root: Path = PACKAGE) -> List[Tuple[str, str]]:
-    """``(name, summary)`` for each subpackage (``name/``) and module (``name.py``) of ``root``."""
-    out = []
-    for path in sorted(root.iterdir(), key=lambda p: p.name):
-        if path.name.startswith((".", "_")) or path.name == "__pycache__":
+def layer_order(markdown: str) -> List[str]:
+    """The packages of the page's table of layers (``| layer | parts | ... |``), top to bottom."""
+    order: List[str] = []
+    section = markdown.split("## Layers", 1)[-1]
+    for row in section.splitlines():
+        cells = [c.strip() for c in row.strip().strip("|").split("|")]
+        if len(cells) < 3 or not row.lstrip().startswith("|"):
             continue
-        if path.is_dir() and (path / "__init__.py").is_file():
-            out.append((path.name + "/", _summary(path / "__init__.py")))
-        elif path.suffix == ".py":
-            out.append((path.name, _summary(path)))
-    return out
+        order += [name.rstrip("/") for name in re.findall(r"`([a-z0-9_]+)/`", cells[1])]
+    return order
 
 
-def render() -> str:
-    lines = ["| `src/monsterpp/...` | what it holds |", "|---|---|"]
-    for name, summary in entries():
-        lines.append(f"| `{name}` | {summary} |")
+def entries(order: List[str], root: Path = PACKAGE) -> List[Tuple[str, str]]:
+    """``(name/, summary)`` for each package of ``root``: those of ``order`` first, in its order, then any other."""
+    packages = sorted(p.name for p in root.iterdir() if (p / "__init__.py").is_file())
+    ranked = [p for p in order if p in packages] + [p for p in packages if p not in order]
+    return [(f"{p}/", summary(root / p / "__init__.py")) for p in ranked]
+
+
+def render(markdown: str) -> str:
+    rows = TOP + entries(layer_order(markdown))
+    width = max(len(name) for name, _ in rows) + 2
+    lines = ["```text", "src/monsterpp/"] + [f"  {name.ljust(width)}{text}" for name, text in rows] + ["```"]
     return "\n".join(lines) + "\n"
 
 
@@ -60,4 +61,4 @@ def on_page_markdown(markdown: str, page, config, files) -> str:  # noqa: ARG001
         return markdown
     if MARKER not in markdown:
         raise ValueError(f"{PAGE} lost its marker {MARKER}; the package layout has nowhere to go")
-    return markdown.replace(MARKER, render())
+    return markdown.replace(MARKER, render(markdown))

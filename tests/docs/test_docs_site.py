@@ -49,12 +49,13 @@ def test_site_builds_strict(tmp_path):
         assert command in cli, f"the command-line reference lacks {command!r}"
     assert "cli-reference" not in cli
     dev = (site / "development.html").read_text(encoding="utf-8")
-    assert "inference.py" in dev and "package-layout" not in dev
+    assert "inference/" in dev and "Jobs: streams over many items" in dev and "package-layout" not in dev
+    api = (site / "reference" / "api" / "io.html").read_text(encoding="utf-8")
+    assert "disparity_to_pointcloud" in api and "StereoBag" in api
     api = (site / "reference" / "api" / "inference.html").read_text(encoding="utf-8")
-    assert "disparity_to_pointcloud" in api and "clear_predictors" in api
-    api = (site / "reference" / "api" / "predictor.html").read_text(encoding="utf-8")
-    for name in ("Predictor", "padded_runner", "time_budget", "InputPadder", "prepare_pair"):
-        assert name in api, f"the predictor reference lacks {name!r}"
+    for name in ("Predictor", "padded_runner", "time_budget", "open_predictor", "prepare_pair", "clear_predictors"):
+        assert name in api, f"the inference reference lacks {name!r}"
+    assert "TorchRunner" not in api
 
 
 def test_readme_is_short():

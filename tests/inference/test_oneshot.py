@@ -40,6 +40,17 @@ def test_padder_splits_evenly_and_replicates_edges():
     assert torch.equal(p[0, 0, -1, -1], x[0, 0, -1, -1])
 
 
+@pytest.mark.parametrize("h, w", [(33, 65), (5, 6)])
+def test_padder_pads_numpy_arrays_as_it_pads_tensors(h, w):
+    """One padder for both kinds of array: a graph runtime's call stays numpy, with the same values."""
+    x = torch.randn(1, 3, h, w)
+    padder = InputPadder(x.shape)
+    (want,), (got,) = padder.pad_tensors(x), padder.pad_tensors(x.numpy())
+    assert isinstance(got, np.ndarray)
+    np.testing.assert_array_equal(got, want.numpy())
+    np.testing.assert_array_equal(padder.unpad(got), x.numpy())
+
+
 def test_padder_rejects_other_sizes():
     padder = InputPadder((1, 3, 40, 40))
     with pytest.raises(InputError, match="built for 40x40"):

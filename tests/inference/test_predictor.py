@@ -175,3 +175,64 @@ def test_the_plugin_base_keeps_its_old_name():
         from monsterpp.methods import Predictor as old
     assert old is Method
     assert issubclass(monsterpp.methods.SGBMPredictor, Method)
+
+
+class _NumpyStages:
+    """A graph runtime's stage runner that runs the model's eager stages but only ever sees numpy arrays (as
+    onnxruntime and OpenVINO do), and records every kind of array it was handed."""
+
+    exported, fused = True, False
+
+    def __init__(self, model):
+        from monsterpp.runtimes.eager import TorchStages
+
+        self.eager, self.seen = TorchStages(model), set()
+
+    def _in(self, *arrays):
+        self.seen.update(type(a).__name__ for a in arrays if a is not None)
+        return [None if a is None else torch.from_numpy(np.ascontiguousarray(a)) for a in arrays]
+
+    def kinds(self, iters):
+        return self.eager.kinds(iters)
+
+    def begin(self, left, right, init, confidence):
+        with torch.inference_mode():
+            return self.eager.begin(*self._in(left, right, init), confidence)
+
+    def step(self, state, kind):
+        with torch.inference_mode():
+            self.eager.step(state, kind)
+
+    def finish(self, state):
+        with torch.inference_mode():
+            disp, conf = self.eager.finish(state)
+        return disp.numpy(), None if conf is None else conf.numpy()
+
+    def prior(self, state):
+        prior = self.eager.prior(state)
+        return None if prior is None else prior.numpy()
+
+    update_size = staticmethod(lambda state: float("nan"))
+    prepare = close = lambda self, *a: None
+
+
+def test_a_graph_runtime_s_call_is_numpy_from_end_to_end(model, pair):
+    """Views, warm start, strips, the left-right check and the monocular maps reach a graph runtime's stages as
+    numpy and its results need no tensor; the results equal eager PyTorch's."""
+    from monsterpp.runtimes.base import Runtime
+
+    class Graphs(Runtime):
+        name, exported, devices = "numpy-graphs", True, ("cpu",)
+
+        def stages(self, m, **kw):
+            self.runner = _NumpyStages(m)
+            return self.runner
+
+    graphs = Graphs()
+    p, eager = monsterpp.Predictor(model, runtime=graphs), monsterpp.Predictor(model)
+    init = np.full(pair[0].shape[:2], 4.0, np.float32)
+    kw = dict(confidence=True, lr_check=True, mono=True, strip_rows=96, strip_overlap=64, init_disp=init, iters=5)
+    got, want = p(*pair, **kw), eager(*pair, **kw)
+    assert graphs.runner.seen == {"ndarray"}
+    for name in ("disparity", "confidence", "mono", "mono_disparity"):
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-4, atol=1e-4)

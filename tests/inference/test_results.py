@@ -126,7 +126,7 @@ def test_save_mono_writes_the_maps(capsys, model, tmp_path):
 def test_save_mono_is_refused_for_bags(capsys, tmp_path):
     rc, _, err = run_cli(capsys, None, "predict", "--bag", tmp_path / "x.bag", "--left-topic", "/l", "--right-topic",
                          "/r", "--save-mono")
-    assert rc == 2 and "--save-mono applies to image pairs and --video" in one_error(err)
+    assert rc == 2 and "--save-mono applies to image pairs and videos" in one_error(err)
 
 
 def test_the_app_shows_the_monocular_branch(model, tmp_path):

@@ -9,7 +9,8 @@ import torch.nn as nn
 import monsterpp
 from monsterpp.core.errors import InputError
 from monsterpp.inference.oneshot import predict
-from monsterpp.inference.tiling import MIN_STRIP_ROWS, blend_weights, parse_memory, plan_strips, strip_rows_for_budget
+from monsterpp.inference.tiling import (MIN_STRIP_ROWS, blend_weights, parse_memory, plan_strips, predict_in_strips,
+                                       strip_rows_for_budget)
 from monsterpp.models.memory import estimate_bytes
 
 
@@ -38,14 +39,14 @@ def test_one_strip_when_it_is_tall_enough_and_bad_plans_are_named():
 def test_blend_weights_sum_to_one_on_every_row_and_ramp_across_seams(height, rows, overlap):
     strips = plan_strips(height, rows, overlap)
     weights = blend_weights(strips, height)
-    total = torch.zeros(height)
+    total = np.zeros(height)
     for (s, e), w in zip(strips, weights):
-        assert w.shape == (e - s,) and bool((w > 0).all())
+        assert w.shape == (e - s,) and w.dtype == np.float32 and bool((w > 0).all())
         total[s:e] += w
-    assert torch.allclose(total, torch.ones(height), atol=1e-6)
+    np.testing.assert_allclose(total, np.ones(height), atol=1e-6)
     # the first strip alone owns its top rows, and hands over gradually
     s1 = strips[1][0]
-    assert float(weights[0][0]) == 1.0 and bool((weights[0][s1:].diff() <= 1e-7).all())
+    assert float(weights[0][0]) == 1.0 and bool((np.diff(weights[0][s1:]) <= 1e-7).all())
 
 
 class RowLocal(nn.Module):
@@ -187,3 +188,20 @@ def test_heap_retention_setting_is_applied_once_where_glibc_has_it():
         import platform
 
         assert first is (platform.libc_ver()[0] == "glibc")
+
+
+def test_strips_of_numpy_arrays_blend_as_tensors_do():
+    """A graph runtime's strips are numpy: the same strips, weights and sums as on tensors."""
+    g = torch.Generator().manual_seed(6)
+    left, right = torch.rand(1, 3, 320, 64, generator=g), torch.rand(1, 3, 320, 64, generator=g)
+
+    def run(l, r, init):
+        if isinstance(l, np.ndarray):
+            return (l[:, :1] * 3.0 - r[:, 1:2]).copy(), (l[:, 2:] * 0.5).copy()
+        return l[:, :1] * 3.0 - r[:, 1:2], l[:, 2:] * 0.5
+
+    want = predict_in_strips(run, left, right, 128, 64)
+    got = predict_in_strips(run, left.numpy(), right.numpy(), 128, 64)
+    for w, o in zip(want, got):
+        assert isinstance(o, np.ndarray) and o.dtype == np.float32
+        np.testing.assert_array_equal(o, w.numpy())

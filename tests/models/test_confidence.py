@@ -68,6 +68,19 @@ def test_agreement_and_left_right_check_by_hand():
     torch.testing.assert_close(c[..., 2:], torch.full((1, 1, 3, 6), np.exp(-1.0)))
 
 
+def test_the_left_right_check_of_numpy_arrays_equals_the_tensors_one():
+    """The graph runtimes' check: the same linear read along each row and the same border. grid_sample's
+    round trip through normalised coordinates moves the read by ~1e-5 px in float32; the numpy read is exact."""
+    g = torch.Generator().manual_seed(5)
+    left = torch.rand(2, 1, 12, 40, generator=g) * 14.0
+    right = torch.rand(2, 1, 12, 40, generator=g) * 14.0
+    want = left_right_consistency(left, right).numpy()
+    got = left_right_consistency(left.numpy(), right.numpy())
+    assert isinstance(got, np.ndarray) and got.dtype == np.float32
+    np.testing.assert_allclose(got, want, atol=5e-5)
+    assert (got == 0).sum() == (want == 0).sum() > 0  # the same pixels fall outside the right image
+
+
 # ----------------------------------------------------------------------------- the models' contract
 @pytest.mark.parametrize("variant", ["rt", "monster"])
 def test_models_return_confidence_without_changing_the_disparity(variant):

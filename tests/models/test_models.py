@@ -126,3 +126,12 @@ def test_custom_widths_are_refused_for_the_real_time_model():
         rt_config("vits", head_dim=64)
     with pytest.raises(ValueError, match="divisible by 8"):
         monster_config("vits", stem_dims=(32, 44, 96, 192))
+
+
+def test_the_variant_registry_has_a_class_for_every_name_a_config_may_give():
+    from monsterpp.core.config import VARIANT_NAMES
+    from monsterpp.models.factory import VARIANTS
+
+    assert sorted(VARIANTS.names()) == sorted(VARIANT_NAMES)
+    with pytest.raises(ValueError, match=r"variant must be one of \('monster', 'rt', 'mvs'\), got 'foo'"):
+        monsterpp.MonsterConfig(variant="foo")

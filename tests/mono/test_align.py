@@ -49,3 +49,19 @@ def test_alignment_empty_mask_gives_zero_like_official():
     mono = torch.full((1, 1, 4, 4), 0.001)  # all below the 1e-2 floor
     for solver in ("stable", "official"):
         assert torch.equal(align_scale_shift(mono, torch.ones_like(mono), solver=solver), torch.zeros_like(mono))
+
+
+def test_numpy_arrays_are_aligned_as_tensors_are():
+    """The graph runtimes' monocular maps are numpy: the same mask and solver, float32, to rounding."""
+    import numpy as np
+
+    torch.manual_seed(4)
+    mono = torch.rand(2, 1, 24, 40) * 2 + 0.1
+    stereo = torch.stack([7.0 * mono[0] - 1.0, 0.5 * mono[1] + 3.0]) + 0.1 * torch.randn(2, 1, 24, 40)
+    stereo[1, 0, :3] = 0.0  # excluded
+    want = align_scale_shift(mono, stereo).numpy()
+    got = align_scale_shift(mono.numpy(), stereo.numpy())
+    assert isinstance(got, np.ndarray) and got.dtype == np.float32 and got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="'stable' solver"):
+        align_scale_shift(mono.numpy(), stereo.numpy(), solver="official")

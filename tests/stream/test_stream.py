@@ -190,3 +190,33 @@ def test_a_warm_start_from_a_frame_of_another_size_starts_cold():
     frames = [StereoFrame(0, "a", small, small), StereoFrame(1, "b", big, big)]
     r = list(Stream(frames, SnapshotFake(), warm_start=True))
     np.testing.assert_allclose(r[1].disparity, expected_fake_disparity(big), rtol=1e-6)
+
+
+class _Buggy(SnapshotFake):
+    """A model whose forward hits a bug (not an input error) on frames of one width."""
+
+    def forward(self, left, right, *args, **kw):
+        if left.shape[-1] == 128:  # padded width
+            raise ZeroDivisionError("a bug at this width")
+        return super().forward(left, right, *args, **kw)
+
+
+def test_any_error_makes_a_frame_s_bug_its_failure_and_the_stream_goes_on():
+    a, wide = random_rgb(24, 40, seed=1), random_rgb(24, 100, seed=2)
+    frames = [StereoFrame(0, "a", a, a, where="frame a"), StereoFrame(1, "b", wide, wide, where="frame b"),
+              StereoFrame(2, "c", a, a, where="frame c")]
+    heard = []
+    stream = Stream(frames, _Buggy(), keep_going=True, any_error=True, on_failure=lambda f, m: heard.append(m))
+    assert [r.frame.name for r in stream] == ["a", "c"]
+    assert heard == ["frame b: ZeroDivisionError: a bug at this width"]
+    with pytest.raises(ZeroDivisionError):  # without it a bug stays a bug, with its traceback
+        list(Stream(frames, _Buggy(), keep_going=True))
+
+
+def test_a_stream_is_complete_when_built(tmp_path):
+    """The sinks and the failure policy are constructor options: a run needs nothing set afterwards."""
+    sink = FileSink(tmp_path / "out")
+    stream = Stream(ArrayFrames([(random_rgb(24, 40, seed=3), random_rgb(24, 40, seed=4))]), SnapshotFake(), [sink],
+                    keep_going=True, any_error=True)
+    assert stream.sinks == [sink] and stream.any_error and stream.processor.max_disp == stream.predictor.max_disparity
+    assert stream.run().done == 1 and (tmp_path / "out" / "000000.pfm").is_file()

@@ -10,7 +10,7 @@ import monsterpp.testing.layouts as F
 import monsterpp.testing.layouts_fts as G
 from monsterpp.train.config import apply_overrides
 from monsterpp.train.data import build_train_dataset
-from monsterpp.train.recipes import UNAVAILABLE_DATASETS, recipe
+from monsterpp.train.recipes import recipe
 
 pytest.importorskip("OpenEXR")  # 3D Ken Burns, IRS and StereoBlur GT are EXR
 pytest.importorskip("h5py")     # Spring GT is HDF5
@@ -42,7 +42,6 @@ def data_root(tmp_path_factory):
 
 @pytest.mark.parametrize("name", ["mix_all", "rt_zero_shot", "middlebury_stage1", "middlebury"])
 def test_official_mixture_builds_with_every_member(data_root, name):
-    assert UNAVAILABLE_DATASETS == ()
     cfg = apply_overrides(recipe(name), ["data.root=" + data_root, "augment.crop_size=8,16"])
     assert cfg["data"]["skip_unavailable"] is False
     specs = cfg["data"]["train"]

@@ -1,4 +1,6 @@
-"""A browser app for trying the models: ``monsterpp app`` (Gradio).
+"""Applications that show a model to a person: the browser app (``monsterpp app``, Gradio) and the demo.
+
+Imports: stream, eval, inference, runtimes, models, weights, io, core.
 
 Upload a rectified pair (or take the shipped sample), pick the weights and iterations, and see the
 disparity, the per-pixel confidence (for models that declare ``supports_confidence``) and a 3-D point
@@ -15,7 +17,6 @@ import shutil
 import tempfile
 import threading
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable, List, Optional, Tuple
 
 import numpy as np

@@ -109,19 +109,21 @@ def run_demo(model: Any, files: Dict[str, Optional[str]], out: PathLike, *, weig
              iters: Optional[int] = None, max_disp: Optional[int] = None, device: Any = None,
              precision: str = "fp32", pair: Optional[Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]] = None,
              runtime: Any = "torch") -> DemoResult:
-    """Run ``model`` on ``files`` (:func:`demo_inputs`; ``pair``: their images if already read with
-    :func:`load_demo_pair`) and write the demo's files into ``out``.
+    """Run ``model`` (a model, or a bound :class:`monsterpp.Predictor`) on ``files`` (:func:`demo_inputs`;
+    ``pair``: their images if already read with :func:`load_demo_pair`) and write the demo's files into ``out``.
 
-    ``weights`` labels the prediction (its file name) and is recorded in ``metrics.json``; ``runtime``: what
-    runs the network (:func:`monsterpp.stream.process.process_pair`)."""
+    ``weights`` labels the prediction (its file name) and is recorded in ``metrics.json``; ``iters``,
+    ``max_disp``, ``device``, ``precision``, ``runtime``: what binds a model
+    (:func:`monsterpp.stream.process.process_pair`)."""
     from monsterpp.io.formats import atomic_write, write_image
     from monsterpp.io.viz import labelled_grid
     from monsterpp.stream.process import process_pair
     from monsterpp.stream.writers import write_disparity
 
     left, right, gt = pair if pair is not None else load_demo_pair(files)
-    disp = process_pair(model, left, right, iters=iters, max_disp=max_disp, device=device, precision=precision,
-                        runtime=runtime).disparity
+    result = process_pair(model, left, right, iters=iters, max_disp=max_disp, device=device, precision=precision,
+                          runtime=runtime)
+    disp = result.disparity
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_disparity(str(out / "disparity"), disp, color=False)  # disparity.pfm and .png; the colours follow
@@ -131,6 +133,10 @@ def run_demo(model: Any, files: Dict[str, Optional[str]], out: PathLike, *, weig
     write_image(out / "side_by_side.png", labelled_grid(panels, columns=2))
     written = ["disparity.pfm", "disparity.png", "disparity_color.png", "side_by_side.png"]
     if metrics is not None:
+        from monsterpp.inference.predictor import Predictor
+
+        if isinstance(model, Predictor):
+            iters, model = iters or model.iters, model.model
         cfg = getattr(model, "config", None)
         record: Dict[str, Any] = {"weights": weights, "left": files["left"], "right": files["right"], "gt": files["gt"],
                                   "iters": iters or (cfg.iters if cfg is not None else None),

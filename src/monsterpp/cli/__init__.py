@@ -1,5 +1,7 @@
 """The ``monsterpp`` command line: every parser, every line printed for a person, every exit status.
 
+Imports: every layer below.
+
 The library below never parses arguments or prints; this package maps flags to typed arguments, calls
 the library, and prints what happened. Each subcommand is a module of this package listed in
 :data:`SUBCOMMANDS` with ``add_parser(subparsers)``, which adds its parser and sets ``func=`` to

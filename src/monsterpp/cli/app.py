@@ -9,7 +9,7 @@ from typing import Any
 from monsterpp.core.errors import MonsterError
 
 from .common import WEIGHTS_ENV, Context
-from .runtime_options import add_runtime_arguments, runtime_device
+from .runtime_options import add_runtime_arguments, runtime_options
 
 __all__ = ["add_parser", "run"]
 
@@ -23,11 +23,11 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     except ImportError:
         raise MonsterError("monsterpp app needs Gradio, which is not installed: pip install 'monsterpp[app]'") from None
     from monsterpp.app import ModelCache, build_app
-    from monsterpp.core.device import resolve_device
+    from monsterpp.inference.build import open_runtime
 
     if args.dynamic_shape:
         raise ValueError("--dynamic-shape is not offered by the app (one graph per padded size)")
-    device = resolve_device(runtime_device(args))
+    _, device = open_runtime(runtime_options(args))
     cache = ModelCache(device)
     if args.weights:
         # A file or a registered name; one that does not fit is reported now, not on the first click.

@@ -8,8 +8,8 @@ import argparse
 from monsterpp.core.errors import InputError
 
 from .argtypes import finite_float
-from .common import Context, extra_options, load_weights, progress_counter
-from .runtime_options import anytime_options, runtime_device, runtime_from_args
+from .common import Context, extra_options, progress_counter
+from .runtime_options import anytime_options, predictor_from_args
 from .shards import finish, job_options, say
 
 __all__ = ["add_bag_arguments", "takes_bag", "run_bag"]
@@ -84,10 +84,6 @@ def run_bag(args: argparse.Namespace, ctx: Context) -> int:
         raise InputError("--bag needs --left-topic and --right-topic (its image topics)")
     if args.side_by_side or args.save_frames or args.fps:
         raise InputError("--side-by-side, --save-frames and --fps apply to --video only")
-    if args.save_mono:
-        raise InputError("--save-mono applies to image pairs and --video; a bag run writes the stereo outputs")
-    if args.out_bag and (args.save_npy or args.no_color):
-        raise InputError("--save-npy and --no-color apply to the files; --out-bag writes messages")
     job = BagJob(args.bag, args.left_topic, args.right_topic, out=args.out, out_bag=args.out_bag,
                  out_prefix=args.out_prefix, out_points=args.out_points, options=extra_options(args),
                  left_info_topic=args.left_info_topic, right_info_topic=args.right_info_topic,
@@ -99,14 +95,10 @@ def run_bag(args: argparse.Namespace, ctx: Context) -> int:
         job.job.close()
         say(job.job, f"monsterpp: {args.out_bag} is complete; nothing to do (--skip-existing)")
         return 0
-    device = job.job.device(runtime_device(args))
-    runtime = runtime_from_args(args)
-    model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
-    anytime = anytime_options(args, model)
+    predictor = predictor_from_args(args, ctx, job.job.env)
+    anytime = anytime_options(args, predictor.model)
     with progress_counter("pair", len(job.mine)) as tick:
-        result = job.run(model, progress=tick, runtime=runtime, device=device, precision=args.precision,
-                         iters=args.iters, max_disp=args.max_disp, max_memory=args.max_memory,
-                         strip_rows=args.strip_rows, **anytime)
+        result = job.run(predictor, progress=tick, max_memory=args.max_memory, **anytime)
     total, env = result.summary, job.job.env
     if args.out_bag and not total.failed:
         plain = (f"monsterpp: wrote {result.messages} messages of {len(job.selected)} pairs to {args.out_bag}"

@@ -13,8 +13,8 @@ from typing import Any, Iterator
 from monsterpp.core.errors import InputError
 
 from .argtypes import positive_float, positive_int
-from .common import Context, extra_options, load_weights
-from .runtime_options import anytime_options, runtime_device, runtime_from_args
+from .common import Context, extra_options
+from .runtime_options import anytime_options, predictor_from_args
 
 __all__ = ["add_camera_arguments", "run_camera"]
 
@@ -53,9 +53,8 @@ def _stop_on_sigint(source: Any) -> Iterator[None]:
 def run_camera(args: argparse.Namespace, ctx: Context) -> int:
     """``predict`` with ``--camera``; returns the exit status."""
     from monsterpp.jobs.video import DEFAULT_FPS
-    from monsterpp.stream import FileSink, Stream, VideoSink
+    from monsterpp.stream import FileSink, Stream, VideoSink, resolve_geometry
     from monsterpp.stream.live import CameraFrames, PreviewSink, display_available, parse_devices
-
 
     if args.left or args.right or args.video or args.bag:
         raise InputError("give one input: --camera, --left/--right, --video or --bag")
@@ -72,26 +71,21 @@ def run_camera(args: argparse.Namespace, ctx: Context) -> int:
         raise InputError("--preview needs a display (DISPLAY or WAYLAND_DISPLAY is unset); without it the camera "
                          "runs headless, writing the video")
     options = extra_options(args)
+    geometry = resolve_geometry(options)  # a camera carries none of its own
     devices = parse_devices(args.camera)
-    from monsterpp.core.device import resolve_device
-
-    device = resolve_device(runtime_device(args))
-    runtime = runtime_from_args(args)
-    model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
-    anytime = anytime_options(args, model)
+    predictor = predictor_from_args(args, ctx)
+    anytime = anytime_options(args, predictor.model)
     source = CameraFrames(devices, tolerance=args.sync_tolerance or 0.02, frames=args.frames, seconds=args.seconds)
     video = os.path.join(args.out, source.name + "_disp.mp4")
-    stream = Stream(source, model, options=options, runtime=runtime, device=device, precision=args.precision,
-                    iters=args.iters, max_disp=args.max_disp, max_memory=args.max_memory, strip_rows=args.strip_rows,
-                    warm_start=args.warm_start, **anytime)
-    sinks = [VideoSink(video, args.fps or DEFAULT_FPS)]
     frames_dir = os.path.join(args.out, source.name + "_frames") if args.save_frames else None
+    sinks = [VideoSink(video, args.fps or DEFAULT_FPS)]
     if frames_dir is not None:
-        sinks.append(FileSink(frames_dir, options, stream.geometry, color=not args.no_color, save_npy=args.save_npy,
+        sinks.append(FileSink(frames_dir, options, geometry, color=not args.no_color, save_npy=args.save_npy,
                               color_scale="first"))
     if args.preview:
         sinks.append(PreviewSink(on_quit=source.stop))
-    stream.sinks = sinks
+    stream = Stream(source, predictor, sinks, options=options, geometry=geometry, max_memory=args.max_memory,
+                    warm_start=args.warm_start, **anytime)
     print(f"monsterpp: {source.name}: streaming; Ctrl-C stops", file=sys.stderr)
     with source, _stop_on_sigint(source):
         report = stream.run()

@@ -15,10 +15,8 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, Iterable, Iterator, Optional
 
-from monsterpp.core.errors import CheckpointError
-
 __all__ = ["Context", "WEIGHTS_ENV", "WEIGHTS_HELP", "add_weights_argument", "add_device_argument",
-           "add_precision_argument", "load_weights", "weights_label", "flag_names", "flag_message", "progress_bar",
+           "add_precision_argument", "weights_label", "flag_names", "flag_message", "progress_bar",
            "progress_counter", "extra_options"]
 
 WEIGHTS_ENV = "MONSTERPP_WEIGHTS"
@@ -44,7 +42,7 @@ class Context:
 
 
 def add_weights_argument(p: argparse.ArgumentParser, help: Optional[str] = None) -> None:
-    """``--weights W`` with the default rule of :func:`load_weights`."""
+    """``--weights W`` with the default rule of :func:`weights_label`."""
     p.add_argument("--weights", metavar="W",
                    help=help or f"{WEIGHTS_HELP}; default: ${WEIGHTS_ENV}, else the embedded default model")
 
@@ -69,20 +67,6 @@ def add_precision_argument(p: argparse.ArgumentParser) -> None:
 def weights_label(weights: Optional[str]) -> str:
     """What ``--weights`` names: the option, else ``$MONSTERPP_WEIGHTS``, else ``default``."""
     return weights or os.environ.get(WEIGHTS_ENV) or "default"
-
-
-def load_weights(ctx: Context, weights: Optional[str], *, device: Any, max_disp: Optional[int]) -> Any:
-    """The model of a command's ``--weights`` (a file or a registered name; see :func:`weights_label`).
-    Errors name the file."""
-    from monsterpp.weights import resolve_weights
-
-    path = str(resolve_weights(weights_label(weights), kind="stereo"))
-    try:
-        return ctx.load_model(path, device=device, max_disp=max_disp)
-    except CheckpointError as e:
-        if path in str(e):
-            raise
-        raise CheckpointError(f"checkpoint {path} does not fit: {e}") from e
 
 
 def progress_bar(unit: str, *, total: Optional[int] = None, disable: Optional[bool] = None

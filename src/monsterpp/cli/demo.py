@@ -7,9 +7,8 @@ import os
 from typing import Any
 
 from .argtypes import positive_int
-from .common import Context, add_device_argument, add_precision_argument, add_weights_argument, load_weights
-from .common import weights_label
-from .runtime_options import add_runtime_arguments, runtime_device, runtime_from_args
+from .common import Context, add_device_argument, add_precision_argument, add_weights_argument, weights_label
+from .runtime_options import add_runtime_arguments, predictor_from_args
 
 __all__ = ["add_parser", "run"]
 
@@ -17,16 +16,12 @@ __all__ = ["add_parser", "run"]
 def run(args: argparse.Namespace, ctx: Context) -> int:
     """Execute ``demo``; returns the exit status."""
     from monsterpp.app.demo import demo_inputs, load_demo_pair, run_demo
-    from monsterpp.core.device import resolve_device
 
     files = demo_inputs(args.left, args.right, args.gt)
-    device = resolve_device(runtime_device(args))
     pair = load_demo_pair(files)
-    runtime = runtime_from_args(args)
-    model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
+    predictor = predictor_from_args(args, ctx)
     what = weights_label(args.weights)
-    result = run_demo(model, files, args.out, weights=what, iters=args.iters, max_disp=args.max_disp,
-                      device=device, precision=args.precision, pair=pair, runtime=runtime)
+    result = run_demo(predictor, files, args.out, weights=what, pair=pair)
     m = result.metrics
     if m is not None:
         h, w = result.size

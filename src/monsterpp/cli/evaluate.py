@@ -9,7 +9,7 @@ import sys
 from typing import Any, Dict
 
 from .common import Context, add_precision_argument
-from .runtime_options import add_runtime_arguments, runtime_device, runtime_from_args
+from .runtime_options import add_runtime_arguments, runtime_from_args
 from .shards import add_evaluate_shard_arguments, check_evaluate_sharding, job_from_args
 
 __all__ = ["add_parser", "run"]
@@ -28,7 +28,10 @@ def _benchmark(name: str) -> str:
 
 
 def _method_options(args: argparse.Namespace, ctx: Context) -> Dict[str, Any]:
-    options = {"weights": args.weights, "device": runtime_device(args), "iters": args.iters, "max_disp": args.max_disp,
+    from monsterpp.runtimes import RUNTIMES
+
+    device = RUNTIMES.get(args.runtime).device_for(args.device)  # the CPU for a graph runtime
+    options = {"weights": args.weights, "device": device, "iters": args.iters, "max_disp": args.max_disp,
                "num_depths": args.num_depths, "loader": ctx.load_model}
     if args.runtime != "torch" or args.precision != "fp32" or args.threads:  # --method model only
         from monsterpp.eval.mvs_evaluate import MVS_BENCHMARKS

@@ -16,8 +16,8 @@ from .argtypes import finite_float, memory_size, positive_float, positive_int, u
 from .bags import add_bag_arguments
 from .camera import add_camera_arguments
 from .common import (Context, add_device_argument, add_precision_argument, add_weights_argument, extra_options,
-                     load_weights, progress_counter)
-from .runtime_options import add_runtime_arguments, anytime_options, runtime_device, runtime_from_args
+                     progress_counter)
+from .runtime_options import add_runtime_arguments, anytime_options, predictor_from_args
 from .shards import finish, job_options
 
 __all__ = ["add_parser", "run"]
@@ -51,14 +51,10 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     # torchrun: this rank's block of the pairs; --skip-existing: less the complete ones
     job = PairsJob(args.left, args.right, args.out, options=extra_options(args), color=not args.no_color,
                    save_npy=args.save_npy, job=job_options(args))
-    device = job.job.device(runtime_device(args))
-    runtime = runtime_from_args(args)
-    model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
-    anytime = anytime_options(args, model)
+    predictor = predictor_from_args(args, ctx, job.job.env)
+    anytime = anytime_options(args, predictor.model)
     with progress_counter("pair", len(job.todo)) as tick:
-        result = job.run(model, progress=tick, runtime=runtime, device=device, precision=args.precision,
-                         iters=args.iters, max_disp=args.max_disp, max_memory=args.max_memory,
-                         strip_rows=args.strip_rows, **anytime)
+        result = job.run(predictor, progress=tick, max_memory=args.max_memory, **anytime)
     n = result.report.done
     return finish(job.job, "pair", f"monsterpp: wrote {n} disparity map{'s' if n != 1 else ''} to {args.out}",
                   result.summary)

@@ -1,5 +1,7 @@
 """The runtime options every inference command shares: ``--runtime``, ``--threads``, ``--dynamic-shape``
-(:func:`add_runtime_arguments`), and the runtime object they make (:func:`runtime_from_args`)."""
+(:func:`add_runtime_arguments`), and their mapping onto the library's
+:class:`~monsterpp.inference.build.RuntimeOptions` and :func:`~monsterpp.inference.build.open_predictor`,
+where every check of them lives."""
 
 from __future__ import annotations
 
@@ -7,8 +9,11 @@ import argparse
 from typing import Any, Optional
 
 from .argtypes import positive_int
+from .common import Context, weights_label
 
-__all__ = ["add_runtime_arguments", "runtime_from_args", "runtime_device", "runtime_choices", "anytime_options"]
+__all__ = ["add_runtime_arguments", "runtime_options", "predictor_from_args", "runtime_from_args",
+           "runtime_choices", "anytime_options"]
+
 
 def runtime_choices() -> list:
     """The registered runtime names (:data:`monsterpp.runtimes.RUNTIMES`)."""
@@ -29,45 +34,30 @@ def add_runtime_arguments(p: argparse.ArgumentParser) -> None:
                         "(slower to export and to run)")
 
 
-def runtime_device(args: argparse.Namespace) -> Optional[str]:
-    """The ``--device`` a command runs on: the CPU for a graph runtime when ``--device`` is ``auto``."""
-    device = getattr(args, "device", None)
-    runtime = getattr(args, "runtime", "torch")
-    if runtime != "torch":
-        if device not in (None, "auto", "cpu"):
-            from monsterpp.core.errors import InputError
+def runtime_options(args: argparse.Namespace) -> Any:
+    """The :class:`~monsterpp.inference.build.RuntimeOptions` of the parsed flags."""
+    from monsterpp.inference.build import RuntimeOptions
 
-            raise InputError(f"`runtime` {runtime} runs on the CPU, not on `device` {device}; use `runtime` torch "
-                             "for a GPU")
-        return "cpu"
-    return device
+    return RuntimeOptions(runtime=getattr(args, "runtime", "torch"), device=getattr(args, "device", "auto"),
+                          precision=getattr(args, "precision", None) or "fp32", threads=getattr(args, "threads", None),
+                          dynamic_shape=bool(getattr(args, "dynamic_shape", False)))
+
+
+def predictor_from_args(args: argparse.Namespace, ctx: Context, env: Any = None) -> Any:
+    """The bound :class:`monsterpp.Predictor` of a command's ``--weights`` and runtime flags (``env``: this
+    rank of a sharded run), loaded with the context's checkpoint loader."""
+    from monsterpp.inference.build import open_predictor
+
+    return open_predictor(weights_label(getattr(args, "weights", None)), runtime_options(args),
+                          iters=getattr(args, "iters", None), max_disp=getattr(args, "max_disp", None),
+                          strip_rows=getattr(args, "strip_rows", None), load_model=ctx.load_model, env=env)
 
 
 def runtime_from_args(args: argparse.Namespace, weights_file: Optional[str] = None) -> Any:
-    """The runtime object of the parsed options. ``weights_file`` (default: the file ``--weights`` names)
-    keys a graph runtime's cache by its sha256."""
-    from monsterpp.runtimes import make_runtime
+    """The runtime object of the parsed flags (``weights_file`` keys a graph runtime's cache)."""
+    from monsterpp.inference.build import open_runtime
 
-    from monsterpp.runtimes import check_precision
-
-    name = getattr(args, "runtime", "torch")
-    if getattr(args, "precision", None) is not None:  # said before any weights are resolved or loaded
-        check_precision(args.precision, name)
-    options: dict = {"threads": getattr(args, "threads", None)}
-    if name != "torch":
-        if weights_file is None:
-            from monsterpp.weights import resolve_weights
-
-            from .common import weights_label
-
-            weights_file = str(resolve_weights(weights_label(getattr(args, "weights", None))))
-        options.update(weights_file=weights_file, dynamic_shape=bool(getattr(args, "dynamic_shape", False)))
-    elif getattr(args, "dynamic_shape", False):
-        raise ValueError("--dynamic-shape applies to --runtime onnxruntime or openvino")
-    runtime = make_runtime(name, **options)
-    if name != "torch":
-        runtime.check_available()  # a missing package is said before any model is loaded
-    return runtime
+    return open_runtime(runtime_options(args), weights_file)[0]
 
 
 def anytime_options(args: argparse.Namespace, model: Any = None) -> dict:

@@ -8,8 +8,8 @@ import sys
 
 from monsterpp.core.errors import InputError
 
-from .common import Context, load_weights
-from .runtime_options import anytime_options, runtime_device, runtime_from_args
+from .common import Context
+from .runtime_options import anytime_options, predictor_from_args
 
 __all__ = ["run_video"]
 
@@ -18,8 +18,8 @@ def run_video(args: argparse.Namespace, ctx: Context) -> int:
     """``predict`` with ``--video``; returns the exit status."""
     from tqdm import tqdm
 
-    from monsterpp.core.device import resolve_device
-    from monsterpp.jobs.video import open_stereo_source, predict_video
+    from monsterpp.io.video import open_stereo_source
+    from monsterpp.jobs.video import predict_video
 
     if len(args.video) > 2:
         raise InputError(f"--video takes one side-by-side video or two (left, right), got {len(args.video)} paths")
@@ -28,7 +28,6 @@ def run_video(args: argparse.Namespace, ctx: Context) -> int:
     if args.save_npy or args.no_color:
         raise InputError("--save-npy and --no-color apply to image pairs; a video run writes a colour video "
                          "(and PFM frames with --save-frames)")
-    device = resolve_device(runtime_device(args))
     source = open_stereo_source(args.video[0], args.video[1] if len(args.video) > 1 else None,
                                 side_by_side=args.side_by_side)
     out_video = os.path.join(args.out, source.name + "_disp.mp4")
@@ -36,15 +35,12 @@ def run_video(args: argparse.Namespace, ctx: Context) -> int:
         raise InputError(f"writing {out_video} would overwrite an input video; choose another --out")
     frames_dir = os.path.join(args.out, source.name + "_frames") if args.save_frames else None
     mono_video = os.path.join(args.out, source.name + "_mono.mp4") if args.save_mono else None
-    runtime = runtime_from_args(args)
-    model = load_weights(ctx, args.weights, device=device, max_disp=args.max_disp)
-    anytime = anytime_options(args, model)
+    predictor = predictor_from_args(args, ctx)
+    anytime = anytime_options(args, predictor.model)
     with tqdm(total=len(source), unit="frame", file=sys.stderr, disable=None) as bar:
-        result = predict_video(model, source, out_video, iters=args.iters, max_disp=args.max_disp, device=device,
-                               warm_start=args.warm_start, disp_range=args.disp_range, frames_dir=frames_dir,
-                               fps=args.fps, progress=lambda n: bar.update(1), precision=args.precision,
-                               max_memory=args.max_memory, runtime=runtime, mono_path=mono_video,
-                               **anytime)
+        result = predict_video(predictor, source, out_video, warm_start=args.warm_start, disp_range=args.disp_range,
+                               frames_dir=frames_dir, fps=args.fps, progress=lambda n: bar.update(1),
+                               max_memory=args.max_memory, mono_path=mono_video, **anytime)
     lo, hi = result.disp_range
     extra = f" and {result.frames} PFM frames to {frames_dir}" if frames_dir else ""
     extra += f", the monocular branch's to {mono_video}" if mono_video else ""

@@ -1,5 +1,6 @@
-"""The ground floor every layer shares: errors, types, the one registry type, precisions, devices, the model
-configuration and this process's place in a ``torchrun`` job (imports nothing of the package above it).
+"""The ground floor: errors, types, the registry type, precisions, devices, the model config, the ranks.
+
+Imports: nothing of the package.
 
 * :mod:`~monsterpp.core.errors`: the exceptions the package raises on purpose;
 * :mod:`~monsterpp.core.types`: type aliases;

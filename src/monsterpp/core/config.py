@@ -8,7 +8,10 @@ from dataclasses import dataclass
 from typing import Any, Dict, Optional, Tuple
 
 ENCODERS = ("vitt", "vits", "vitb", "vitl", "vitg")
-VARIANTS = ("monster", "rt", "mvs")
+#: What ``MonsterConfig.variant`` may name; :data:`monsterpp.models.factory.VARIANTS` holds a model class for
+#: each (a test holds the two equal). The names live here, not there, because this module sits below the
+#: weights catalogue, which builds the releases' configs when it is imported.
+VARIANT_NAMES = ("monster", "rt", "mvs")
 FUSIONS = ("mgr", "conv", "none")
 MONO_UPDATES = ("sga", "conv", "none")
 _OPTIONAL_DEFAULTS: Dict[str, Any] = {"mono": None, "feature_sharing": True, "fusion": "mgr", "mono_update": "sga"}
@@ -87,8 +90,8 @@ class MonsterConfig:
     mono_update: str = "sga"
 
     def __post_init__(self) -> None:
-        if self.variant not in VARIANTS:
-            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        if self.variant not in VARIANT_NAMES:
+            raise ValueError(f"variant must be one of {VARIANT_NAMES}, got {self.variant!r}")
         if self.encoder not in ENCODERS:
             raise ValueError(f"encoder must be one of {ENCODERS}, got {self.encoder!r}")
         object.__setattr__(self, "hidden_dims", tuple(int(h) for h in self.hidden_dims))

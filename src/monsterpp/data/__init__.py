@@ -1,1 +1,4 @@
-"""Data: file formats (``monsterpp.io.formats``); datasets and augmentation live in sibling modules."""
+"""Training data: datasets, augmentation, generated scenes, the cameras of multi-view scenes.
+
+Imports: io, core.
+"""

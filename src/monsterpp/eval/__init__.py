@@ -1,1 +1,4 @@
-"""Evaluation: benchmark metrics (``metrics``), the harness (``evaluate``), submission writers."""
+"""Evaluation: benchmark metrics, the harness (``evaluate``), regions, suites and submission writers.
+
+Imports: mvs, data, io, core.
+"""

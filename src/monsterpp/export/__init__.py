@@ -1,4 +1,7 @@
-"""Deployment export (ONNX) of the stereo models."""
+"""Export of the stereo models to graphs: one ONNX graph, or the stage graphs (begin, steps, finish).
+
+Imports: core.
+"""
 
 from .onnx import export_onnx, verify_onnx
 

@@ -1,8 +1,15 @@
-"""Running a stereo model on pairs: :class:`Predictor` (a model bound to a runtime, called per pair), the steps
-around the network (:mod:`~monsterpp.inference.steps`: prepare, run, finish), row strips under a memory budget
-(:mod:`~monsterpp.inference.tiling`), the named result (:mod:`~monsterpp.inference.results`), host memory
-(:mod:`~monsterpp.inference.hostmem`) and the one-shot :func:`predict` (:mod:`~monsterpp.inference.oneshot`)
-(imports: runtimes, export, models, weights, parts, io, core).
+"""Running a stereo model on pairs: the bound predictor, the steps around the network, strips, results.
+
+Imports: runtimes, models, weights, mono, io, core.
+
+* :mod:`~monsterpp.inference.predictor`: :class:`Predictor`, a model bound to a runtime and called per pair;
+* :mod:`~monsterpp.inference.build`: :func:`~monsterpp.inference.build.open_predictor`, a predictor from names
+  (the command line's and the ROS 2 node's one path);
+* :mod:`~monsterpp.inference.steps`: prepare (read, check, pad), run (one pass or strips), finish (crop);
+* :mod:`~monsterpp.inference.tiling`: row strips under a memory budget;
+* :mod:`~monsterpp.inference.results`: :class:`StereoResult` and the monocular maps;
+* :mod:`~monsterpp.inference.hostmem`: the host allocator's retention under a memory budget;
+* :mod:`~monsterpp.inference.oneshot`: the one-shot :func:`predict`.
 """
 
 from monsterpp.inference.oneshot import clear_predictors, predict, shared_predictor

@@ -43,9 +43,11 @@ import torch.nn.functional as F
 
 from monsterpp.core.errors import InputError, MonsterError
 from monsterpp.core.precision import autocast
+from monsterpp.core.types import is_tensor
 from monsterpp.inference import tiling
 from monsterpp.inference.results import StereoResult, check_mono_model
-from monsterpp.inference.steps import ImageInput, _eval_mode, _model_device, finish_outputs, prepare_pair, run_network
+from monsterpp.inference.steps import (ImageInput, eval_mode, finish_outputs, model_device, prepare_pair,
+                                       run_network)
 
 __all__ = ["Predictor", "PassStats", "split_iters", "check_anytime"]
 
@@ -115,9 +117,7 @@ class Predictor:
             if value is not None and (isinstance(value, bool) or int(value) < 1):
                 raise InputError(f"{name} must be at least 1, got {value}")
         self.runtime = _runtime(runtime, threads, weights_file)
-        from monsterpp.runtimes import check_precision
-
-        self.precision = check_precision("fp32" if precision is None else precision, self.runtime)
+        self.precision = self.runtime.check_precision("fp32" if precision is None else precision)
         self.runtime.check_device(device)
         if device is not None:
             try:
@@ -162,6 +162,17 @@ class Predictor:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+    @property
+    def device(self) -> torch.device:
+        """Where the model's eager parts run (the CPU for a model bound to a graph runtime)."""
+        return model_device(self.model)
+
+    @property
+    def max_disparity(self) -> Optional[int]:
+        """The largest disparity the model searches, in pixels: ``max_disp`` if given, else its config's
+        (``None`` for a model without one)."""
+        return self.max_disp or getattr(getattr(self.model, "config", None), "max_disp", None)
 
     def __repr__(self) -> str:
         return (f"Predictor({type(self.model).__name__}, runtime={self.runtime.name!r}, precision={self.precision!r}, "
@@ -233,9 +244,11 @@ class Predictor:
     def _run(self, left: ImageInput, right: ImageInput, plan: _Plan, *, confidence: bool, mono: bool,
              init_disp: Any, lr_check: bool, max_memory: Any, strip_rows: Optional[int],
              strip_overlap: Optional[int]) -> StereoResult:
+        # A graph runtime's call is numpy from end to end (and applies its precision itself); eager PyTorch's
+        # is tensors on the model's device.
         exported = self.stages.exported
-        eager_precision = "fp32" if exported else self.precision  # a graph runtime applies its precision itself
-        pair = prepare_pair(self.model, left, right, init_disp=init_disp, precision=eager_precision)
+        pair = prepare_pair(None if exported else self.model, left, right, init_disp=init_disp,
+                            precision=self.precision)
         rows, overlap = tiling.resolve_strips(self.model, pair.left.shape, max_memory, strip_rows, strip_overlap)
         if max_memory is not None:
             from monsterpp.inference.hostmem import limit_heap_retention
@@ -243,16 +256,17 @@ class Predictor:
             limit_heap_retention()  # a memory budget asked for: freed maps go back to the OS at once
         passes: List[PassStats] = []
         runner = self._runner(plan, confidence, lr_check, mono, passes)
-        with _eval_mode(self.model), torch.inference_mode(), autocast(pair.device, eager_precision):
+        if exported:
             out, conf = run_network(runner, pair, rows, overlap)
+        else:
+            with eval_mode(self.model), torch.inference_mode(), autocast(pair.device, self.precision):
+                out, conf = run_network(runner, pair, rows, overlap)
         mono_maps = None
         if mono:
             strips = rows is not None and len(tiling.plan_strips(pair.left.shape[-2], rows, overlap)) > 1
             out, aligned, depth = out[:, :1], out[:, 1:2], out[:, 2:]
             mono_maps = (aligned if strips else depth, aligned)
         res = finish_outputs(pair, out, conf, mono=mono_maps)
-        if not isinstance(res, StereoResult):
-            res = StereoResult(res)
         res.iterations = min(len(p.kinds) for p in passes)
         res.step_times = tuple(passes[0].step_times)
         return res
@@ -261,8 +275,10 @@ class Predictor:
     def padded_runner(self, *, confidence: bool = False, lr_check: bool = False, iters: Optional[int] = None
                       ) -> Callable[..., Tuple[torch.Tensor, Optional[torch.Tensor]]]:
         """The network step alone, for :func:`monsterpp.inference.steps.run_network`: ``runner(left, right, init) ->
-        (disparity, confidence or None)`` on padded ``(B, 3, H, W)`` tensors on the model's device (no
-        padding, no lock, no eval mode or no-grad of its own: the caller's)."""
+        (disparity, confidence or None)`` on padded ``(B, 3, H, W)`` arrays as
+        :func:`~monsterpp.inference.steps.prepare_pair` makes them for this predictor's runtime (tensors on the
+        model's device for eager PyTorch, numpy for a graph runtime; no padding, no lock, no eval mode or
+        no-grad of its own: the caller's)."""
         self._check_open()
         return self._runner(self._plan(iters, None, None), confidence or lr_check, lr_check, False, [])
 
@@ -289,7 +305,7 @@ class Predictor:
             out, conf = stages.run(left, right, init, confidence, plan.iters)
             stats.begin, stats.kinds = self._timed("fused", t0), plan.kinds
             return out, conf, None, stats
-        sync = _synchroniser(left.device) if plan.budget is not None else (lambda: None)
+        sync = _synchroniser(left) if plan.budget is not None else (lambda: None)
         state = stages.begin(left, right, init, confidence)
         sync()
         stats.begin = self._timed("begin", t0)
@@ -337,14 +353,14 @@ class Predictor:
             return 0.0
         return unit * _PRIOR_COST.get(kind, 1.0)
 
-    def _lr_factor(self, left: torch.Tensor, right: torch.Tensor, disp: torch.Tensor, plan: _Plan) -> torch.Tensor:
+    def _lr_factor(self, left: Any, right: Any, disp: Any, plan: _Plan) -> Any:
         """Left-right consistency of ``disp`` against the right-view disparity, which the model gives for the
         mirrored pair with the views swapped (the mirrored right view is then a left view), with the steps
         the first pass ran (``plan``)."""
         from monsterpp.models.confidence import left_right_consistency
 
-        flipped, _, _, _ = self._pass(right.flip(-1), left.flip(-1), None, False, plan)
-        return left_right_consistency(disp, flipped.flip(-1))
+        flipped, _, _, _ = self._pass(_mirror(right), _mirror(left), None, False, plan)
+        return left_right_consistency(disp, _mirror(flipped))
 
 
 def check_anytime(model: Any, *, until: Optional[float] = None, time_budget: Optional[float] = None) -> None:
@@ -364,24 +380,36 @@ def split_iters(model: Any, iters: Optional[int]) -> Tuple[Optional[int], Option
     return (None, iters) if getattr(model, "iterations_at_run_time", False) else (iters, None)
 
 
-def _mono_maps(model: torch.nn.Module, left: torch.Tensor, disp: torch.Tensor, prior: Optional[torch.Tensor]
-               ) -> torch.Tensor:
-    """``(B, 3, H, W)``: the disparity, the prior's map aligned to it and the prior's map (one tensor, so
-    that row strips blend the three alike); the prior runs once more where ``begin`` kept no map."""
+def _mono_maps(model: torch.nn.Module, left: Any, disp: Any, prior: Optional[Any]) -> Any:
+    """``(B, 3, H, W)``: the disparity, the prior's map aligned to it and the prior's map (one array, so that
+    row strips blend the three alike); tensors or numpy arrays as ``disp`` is. The prior runs once more,
+    in eager PyTorch, where ``begin`` kept no map (the unrolled graph returns none)."""
     from monsterpp.models.common import normalize_image
     from monsterpp.mono import align_scale_shift
 
     if prior is None:
-        prior = model.mono.depth(normalize_image(left))
-        # The models resize the prior's map to the input the same way before aligning it.
-        prior = F.interpolate(prior, size=left.shape[-2:], mode="bilinear", align_corners=False)
-    prior = prior.to(disp.device, torch.float32)
-    aligned = align_scale_shift(prior, disp.float())
-    return torch.cat((disp.float(), aligned, prior), 1)
+        view = left if is_tensor(left) else torch.from_numpy(np.ascontiguousarray(left))
+        with eval_mode(model), torch.inference_mode():
+            prior = model.mono.depth(normalize_image(view.to(model_device(model))))
+            # The models resize the prior's map to the input the same way before aligning it.
+            prior = F.interpolate(prior, size=view.shape[-2:], mode="bilinear", align_corners=False)
+        if not is_tensor(disp):
+            prior = prior.float().cpu().numpy()
+    if is_tensor(disp):
+        prior = prior.to(disp.device, torch.float32)
+        return torch.cat((disp.float(), align_scale_shift(prior, disp.float()), prior), 1)
+    prior = np.asarray(prior, dtype=np.float32)
+    return np.concatenate((disp.astype(np.float32), align_scale_shift(prior, disp), prior), 1)
 
 
-def _synchroniser(device: torch.device):
-    if device.type == "cuda":
+def _mirror(a: Any) -> Any:
+    """``a`` mirrored left to right (its last axis), a tensor or a numpy array."""
+    return a.flip(-1) if is_tensor(a) else np.ascontiguousarray(a[..., ::-1])
+
+
+def _synchroniser(array: Any):
+    """What waits for the device's queued work before a step is timed (a CUDA tensor's only)."""
+    if is_tensor(array) and array.device.type == "cuda":
         return torch.cuda.synchronize
     return lambda: None
 

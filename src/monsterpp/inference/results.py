@@ -1,8 +1,7 @@
 """What :func:`monsterpp.predict` returns when more than a disparity is asked for, and the monocular maps.
 
 :class:`StereoResult` names its fields (``disparity``, ``confidence``, ``mono``, ``mono_disparity``) and is
-still the pair ``(disparity, confidence)`` that ``predict(..., confidence=True)`` has always returned:
-``disp, conf = predict(...)`` and ``result[0]`` keep working.
+also the pair ``(disparity, confidence)``: ``disp, conf = predict(..., confidence=True)`` and ``result[0]`` work.
 
 The monocular maps (``predict(..., mono=True)``) come from the model's own prior on the left view
 (:meth:`monsterpp.mono.MonoPrior.depth`, the map its forward computes, resized to the input as the model

@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import Callable, List, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch
 
 from monsterpp.core.errors import InputError
+from monsterpp.core.types import is_tensor
 from monsterpp.models.memory import footprint
 
 __all__ = ["plan_strips", "blend_weights", "predict_in_strips", "strip_rows_for_budget",
@@ -127,35 +128,33 @@ def plan_strips(height: int, rows: int, overlap: int = DEFAULT_OVERLAP) -> List[
     return [(s, s + rows) for s in starts]
 
 
-def blend_weights(strips: Sequence[Tuple[int, int]], height: int) -> List[torch.Tensor]:
-    """Per-strip row weights ``(rows,)`` that sum to one over every image row: inside the rows a strip
+def blend_weights(strips: Sequence[Tuple[int, int]], height: int) -> List[np.ndarray]:
+    """Per-strip row weights ``(rows,)`` float32 that sum to one over every image row: inside the rows a strip
     shares with a neighbour the weight ramps linearly from one strip to the other; elsewhere 1."""
     ws = []
     for i, (s, e) in enumerate(strips):
-        w = torch.ones(e - s, dtype=torch.float64)
+        w = np.ones(e - s, dtype=np.float64)
         if i > 0:  # ramp up across the rows shared with the previous strip
             n = strips[i - 1][1] - s
             if n > 0:
-                w[:n] = torch.arange(1, n + 1, dtype=torch.float64) / (n + 1)
+                w[:n] = np.arange(1, n + 1, dtype=np.float64) / (n + 1)
         if i + 1 < len(strips):  # and down across those shared with the next
             n = e - strips[i + 1][0]
             if n > 0:
-                w[e - s - n:] = torch.minimum(w[e - s - n:], torch.arange(n, 0, -1, dtype=torch.float64) / (n + 1))
+                w[e - s - n:] = np.minimum(w[e - s - n:], np.arange(n, 0, -1, dtype=np.float64) / (n + 1))
         ws.append(w)
     # Normalise exactly (ramps of unequal overlaps would not sum to one by construction).
-    total = torch.zeros(height, dtype=torch.float64)
+    total = np.zeros(height, dtype=np.float64)
     for (s, e), w in zip(strips, ws):
         total[s:e] += w
-    return [(w / total[s:e]).float() for (s, e), w in zip(strips, ws)]
+    return [(w / total[s:e]).astype(np.float32) for (s, e), w in zip(strips, ws)]
 
 
-def predict_in_strips(run: Callable[..., Tuple[torch.Tensor, Optional[torch.Tensor]]], left: torch.Tensor,
-                      right: torch.Tensor, rows: int, overlap: int = DEFAULT_OVERLAP,
-                      init_disp: Optional[torch.Tensor] = None
-                      ) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
+def predict_in_strips(run: Callable[..., Tuple[Any, Optional[Any]]], left: Any, right: Any, rows: int,
+                      overlap: int = DEFAULT_OVERLAP, init_disp: Optional[Any] = None) -> Tuple[Any, Optional[Any]]:
     """Run ``run(left_strip, right_strip, init_strip) -> (disp, conf or None)`` on row strips of the
-    padded ``(B, 3, H, W)`` views and blend the ``(B, C, rows, W)`` results (the confidence ``(B, 1, rows, W)``)
-    into ``(B, C, H, W)``.
+    padded ``(B, 3, H, W)`` views (torch tensors or numpy arrays) and blend the ``(B, C, rows, W)`` results
+    (the confidence ``(B, 1, rows, W)``) into float32 ``(B, C, H, W)`` of the same kind.
 
     ``rows`` must be a multiple of 32 (the models' input granularity); so must ``H``.
     """
@@ -171,12 +170,15 @@ def predict_in_strips(run: Callable[..., Tuple[torch.Tensor, Optional[torch.Tens
     disp = conf = None
     for (s, e), w in zip(strips, weights):
         d, c = run(left[..., s:e, :], right[..., s:e, :], None if init_disp is None else init_disp[..., s:e, :])
-        w = w.to(d.device).view(1, 1, -1, 1)
+        tensors = is_tensor(d)
+        w = (torch.from_numpy(w).to(d.device) if tensors else w).reshape(1, 1, -1, 1)
         if disp is None:
-            disp = d.new_zeros(d.shape[:2] + (h, d.shape[-1]), dtype=torch.float32)
             # The maps may carry more channels than the confidence (the monocular maps ride along).
-            conf = None if c is None else d.new_zeros(c.shape[:2] + (h, c.shape[-1]), dtype=torch.float32)
-        disp[..., s:e, :] += d.float() * w
+            zeros = (lambda shape: d.new_zeros(shape, dtype=torch.float32)) if tensors else \
+                (lambda shape: np.zeros(shape, np.float32))
+            disp = zeros(d.shape[:2] + (h, d.shape[-1]))
+            conf = None if c is None else zeros(c.shape[:2] + (h, c.shape[-1]))
+        disp[..., s:e, :] += (d.float() if tensors else d.astype(np.float32)) * w
         if c is not None:
-            conf[..., s:e, :] += c.float() * w
+            conf[..., s:e, :] += (c.float() if tensors else c.astype(np.float32)) * w
     return disp, conf

@@ -7,20 +7,14 @@ forward: the OpenCV camera frame).
 
 from __future__ import annotations
 
-import sys
 from typing import Any, Optional, Tuple
 
 import numpy as np
 
 from monsterpp.core.errors import InputError
+from monsterpp.core.types import is_tensor
 
 __all__ = ["disparity_to_depth", "disparity_to_pointcloud"]
-
-
-def _is_tensor(x: Any) -> bool:
-    """Whether ``x`` is a torch tensor, without importing torch for numpy callers."""
-    torch = sys.modules.get("torch")
-    return torch is not None and isinstance(x, torch.Tensor)
 
 
 def disparity_to_depth(disparity: Any, focal_px: float, baseline_m: float) -> Any:
@@ -32,7 +26,7 @@ def disparity_to_depth(disparity: Any, focal_px: float, baseline_m: float) -> An
     """
     if not (focal_px > 0 and baseline_m > 0):
         raise InputError(f"focal_px and baseline_m must be positive, got {focal_px} and {baseline_m}")
-    if _is_tensor(disparity):
+    if is_tensor(disparity):
         import torch
 
         d = disparity if disparity.is_floating_point() else disparity.float()

@@ -1,5 +1,6 @@
-"""Jobs: streams over many items, sharded by rank under ``torchrun``, resumable, with a summary (layers: jobs and
-below: stream, eval, inference, io, core).
+"""Jobs: streams over many items, sharded by rank under ``torchrun``, resumable, with a summary.
+
+Imports: stream, eval, mvs, io, core.
 
 * :mod:`~monsterpp.jobs.base`: :class:`JobOptions`, :class:`Job`, :class:`JobResult`;
 * :mod:`~monsterpp.jobs.pairs`: :class:`PairsJob`, image pairs into files;

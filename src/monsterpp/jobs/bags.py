@@ -1,14 +1,15 @@
-"""Disparity for the stereo pairs of a ROS bag, written as files or into a new bag: what ``monsterpp predict
---bag ...`` runs, as a :mod:`monsterpp.stream` of :class:`~monsterpp.stream.BagFrames`. Reading bags is
+"""Disparity for the stereo pairs of a ROS bag, written as files or into a new bag: :class:`BagJob`, what
+``monsterpp predict --bag ...`` runs, a :class:`~monsterpp.stream.Stream` of
+:class:`~monsterpp.stream.BagFrames`, sharded by pair range under torchrun and resumable. Reading bags is
 :mod:`monsterpp.io.ros.bags`, writing them :mod:`monsterpp.io.ros.bag_writer`::
 
     import monsterpp
-    from monsterpp.jobs.bags import BagOutputOptions, finish_out_bag, predict_bag
-    from monsterpp.io.ros.bags import StereoBag
-    bag = StereoBag.open("drive.bag", "/cam/left/image_raw", "/cam/right/image_raw", sync_tolerance=0.005)
-    opts = BagOutputOptions(out_bag="drive_disp.bag")
-    run = predict_bag(monsterpp.Predictor("default", runtime="openvino"), bag, bag.pairs, outputs=opts)
-    finish_out_bag(bag, bag.pairs, opts)
+    from monsterpp.jobs import BagJob
+
+    job = BagJob("drive.bag", "/cam/left/image_raw", "/cam/right/image_raw", out_bag="drive_disp.bag",
+                 sync_tolerance=0.005)
+    print(job.describe())                                       # what the bag holds, what runs
+    job.run(monsterpp.Predictor("default", runtime="openvino"))   # writes drive_disp.bag
 
 The geometry comes from the bag's ``camera_info`` unless ``calib`` / ``focal`` / ``rectify`` of
 :class:`~monsterpp.stream.ExtraOptions` give it (they win; a warning says so); raw cameras are
@@ -25,7 +26,7 @@ rectified left camera. Per pair:
   and merged in stamp order into the bag by :func:`finish_out_bag` (temporary folder, then a rename).
 
 A warm start (``warm_start``) and the colour scale (from the first pair done, unless ``disp_range``)
-carry over from pair to pair of one call, so of one rank's block: give ``disp_range`` for one scale.
+carry over from pair to pair of one rank's block: give ``disp_range`` for one scale.
 """
 
 from __future__ import annotations
@@ -44,8 +45,7 @@ from monsterpp.jobs.base import Job, JobOptions, JobResult, gather_report
 from monsterpp.jobs.shards import RunSummary
 from monsterpp.stream.options import ExtraOptions, Geometry, resolve_geometry
 
-__all__ = ["BagJob", "BagOutputOptions", "BagRun", "bag_geometry", "bag_sink", "pair_complete", "predict_bag", "finish_out_bag",
-           "spool_folder", "spool_path"]
+__all__ = ["BagJob", "BagOutputOptions", "pair_complete", "finish_out_bag", "spool_folder", "spool_path"]
 
 
 @dataclass(frozen=True)
@@ -69,12 +69,20 @@ class BagOutputOptions:
     skip_existing: bool = False
     keep_going: bool = False
 
+    def check(self, options: ExtraOptions) -> Optional[Tuple[float, float]]:
+        """Refuse what these outputs cannot write with ``options`` (one line each); returns the colour range
+        given, if any."""
+        from monsterpp.stream.sinks import check_range
 
-def bag_geometry(bag: StereoBag, extras: ExtraOptions, *, needed: bool = False) -> Geometry:
-    """The geometry a run over ``bag`` uses (module docstring); ``needed``: refuse to go on without one."""
-    from monsterpp.stream.sources import BagFrames
-
-    return resolve_geometry(extras, BagFrames(bag, ()).geometry, needed=needed)
+        if options.save_mono:
+            raise InputError("`save_mono` applies to image pairs and videos; a bag run writes the stereo outputs")
+        if self.out_bag and (self.save_npy or not self.color):
+            raise InputError("`save_npy` and `no_color` apply to the files; `out_bag` writes messages")
+        if self.out_points and not self.out_bag:
+            raise InputError("`out_points` applies to `out_bag` (the files already hold NAME.ply)")
+        if self.out_bag and options.no_ply:
+            raise InputError("`no_ply` applies to the files; an `out_bag` holds points only with `out_points`")
+        return check_range(self.disp_range)
 
 
 def spool_folder(out_bag: str) -> str:
@@ -100,70 +108,6 @@ def pair_complete(pair: BagPair, outputs: BagOutputOptions) -> bool:
     return files_complete(outputs.out, pair.name)
 
 
-def bag_sink(bag: StereoBag, geometry: Geometry, extras: ExtraOptions, outputs: BagOutputOptions,
-             max_disp: Optional[float]) -> Any:
-    """The sink of a bag run: a :class:`~monsterpp.stream.BagSink` (``out_bag``) or the files
-    (:class:`~monsterpp.stream.FileSink`, rectified frame, one colour scale)."""
-    from monsterpp.stream.sinks import BagSink, FileSink
-
-    scale = _check_outputs(extras, outputs) or "first"
-    if outputs.out_bag:
-        return BagSink(outputs.out_bag, bag.kind, prefix=outputs.out_prefix, points=outputs.out_points,
-                       confidence=extras.writes_confidence, max_disp=max_disp)
-    return FileSink(outputs.out, extras, geometry, color=outputs.color, save_npy=outputs.save_npy,
-                    color_scale=scale, original_frame=False)
-
-
-def _check_outputs(extras: ExtraOptions, outputs: BagOutputOptions) -> Optional[Tuple[float, float]]:
-    """Refuse output options that contradict each other; returns the colour range given, if any."""
-    from monsterpp.stream.sinks import check_range
-
-    if outputs.out_points and not outputs.out_bag:
-        raise InputError("`out_points` applies to `out_bag` (the files already hold NAME.ply)")
-    if outputs.out_bag and extras.no_ply:
-        raise InputError("`no_ply` applies to the files; an `out_bag` holds points only with `out_points`")
-    return check_range(outputs.disp_range)
-
-
-@dataclass
-class BagRun:
-    """What :func:`predict_bag` did: the ``summary`` (done, skipped, failed pairs), the colour scale
-    ``disp_range`` used (``None`` when no pair was done or the run wrote a bag) and the ``seconds`` spent
-    reading and predicting; ``report``: the stream's counts and times."""
-
-    summary: RunSummary
-    disp_range: Optional[Tuple[float, float]]
-    seconds: float
-    report: Any = None
-
-
-def predict_bag(model: Any, bag: StereoBag, pairs: Sequence[BagPair], *, outputs: BagOutputOptions = BagOutputOptions(),
-                extras: ExtraOptions = ExtraOptions(), progress: Optional[Callable[[int], None]] = None,
-                overlap: Union[bool, str] = "auto", **predict_kw: Any) -> BagRun:
-    """Run ``model`` (a model or a bound :class:`monsterpp.Predictor`) on ``pairs`` (of ``bag.pairs``) and
-    write their outputs (module docstring).
-
-    ``predict_kw``: ``runtime``, ``device``, ``precision``, ``iters``, ``max_disp``, ``strip_rows``,
-    ``max_memory``, ``until``, ``time_budget`` (:class:`~monsterpp.stream.Stream`). ``progress(n)`` hears
-    after each pair. Pairs already complete are skipped with ``skip_existing``; a pair that fails is
-    recorded with ``keep_going``, else its error (naming the topic and frame) is raised. ``overlap``: decode
-    and write in threads while the network runs (``"auto"``: when it runs on a GPU)."""
-    from monsterpp.stream.sources import BagFrames
-    from monsterpp.stream.stream import Stream
-
-    geometry = bag_geometry(bag, extras, needed=bool(outputs.out_bag))
-    _check_outputs(extras, outputs)
-    todo: List[BagPair] = [p for p in pairs if not (outputs.skip_existing and pair_complete(p, outputs))]
-    stream = Stream(BagFrames(bag, todo), model, options=extras, geometry=geometry, warm_start=outputs.warm_start,
-                    keep_going=outputs.keep_going, overlap=overlap, **predict_kw)
-    sink = bag_sink(bag, geometry, extras, outputs, stream.processor.max_disp)
-    stream.sinks = [sink]
-    report = stream.run(progress)
-    summary = RunSummary(report.done, len(pairs) - len(todo), list(report.failed))
-    scale = getattr(sink, "scale", None)
-    return BagRun(summary, None if scale is None else scale.range, report.seconds, report)
-
-
 def finish_out_bag(bag: StereoBag, pairs: Sequence[BagPair], outputs: BagOutputOptions) -> int:
     """Write ``outputs.out_bag`` from the spooled messages of ``pairs`` (every rank's, all done), in stamp
     order, then remove the spool folder. Returns the number of messages written."""
@@ -187,10 +131,12 @@ def finish_out_bag(bag: StereoBag, pairs: Sequence[BagPair], outputs: BagOutputO
 
 class BagJob:
     """The matched pairs of a ROS bag (``left_topic``/``right_topic``, matched within ``sync_tolerance``
-    seconds, ``start``/``end``/``every`` of them) into files under ``out`` or into ``out_bag``
-    (:func:`monsterpp.jobs.bags.predict_bag`), sharded by pair range and resumable; rank 0 writes the output bag
-    once every rank is done. The bag is opened and its pairs matched when it is built (:meth:`describe` says
-    what it holds), the selection and the output checked by :meth:`prepare`."""
+    seconds, ``start``/``end``/``every`` of them) into files under ``out`` or into ``out_bag`` (module
+    docstring), sharded by pair range and resumable; rank 0 writes the output bag once every rank is done.
+
+    The output options are checked and the bag opened and its pairs matched when it is built
+    (:meth:`describe` says what it holds); the selection, the geometry and the output's place are checked by
+    :meth:`prepare` (which :meth:`run` calls), so every refusal comes before a model is loaded."""
 
     def __init__(self, bag: PathLike, left_topic: str, right_topic: str, *, out: PathLike = "out",
                  out_bag: Optional[PathLike] = None, out_prefix: str = "/monsterpp", out_points: bool = False,
@@ -201,27 +147,28 @@ class BagJob:
                  job: JobOptions = JobOptions(), env: Optional[ShardEnv] = None) -> None:
         from monsterpp.io.ros.bags import StereoBag, select_pairs
 
-        if options.save_mono:
-            raise InputError("`save_mono` applies to image pairs and videos; a bag run writes the stereo outputs")
-        if out_bag and (save_npy or not color):
-            raise InputError("`save_npy` and `no_color` apply to the files; `out_bag` writes messages")
         self.options = options
         self.outputs = BagOutputOptions(out=os.fspath(out), out_bag=None if out_bag is None else os.fspath(out_bag),
                                         out_prefix=out_prefix, out_points=out_points, color=color, save_npy=save_npy,
                                         warm_start=warm_start, disp_range=disp_range,
                                         skip_existing=job.skip_existing, keep_going=job.continues)
+        self.color_range = self.outputs.check(options)
         self.job = Job(job, env)
         self.bag = StereoBag.open(bag, left_topic, right_topic, left_info_topic=left_info_topic,
                                   right_info_topic=right_info_topic, sync_tolerance=sync_tolerance)
         self.selected = select_pairs(self.bag.pairs, start, end, every)
         self.sync_tolerance = sync_tolerance
         self.finished = False
+        self.geometry: Optional[Geometry] = None
         self.mine: List[Any] = []
         self._prepared = False
 
     def prepare(self) -> "BagJob":
-        """Refuse an empty selection, check the output bag's place and take this rank's pairs (once; ``run``
-        calls it). ``finished``: the output bag exists and ``skip_existing`` keeps it."""
+        """Refuse an empty selection, resolve the geometry (an output bag needs one), check the output bag's
+        place and take this rank's pairs, less the complete ones with ``skip_existing`` (once).
+        ``finished``: the output bag exists and ``skip_existing`` keeps it."""
+        from monsterpp.stream.sources import BagFrames
+
         if self._prepared:
             return self
         if not self.selected:
@@ -229,11 +176,14 @@ class BagJob:
                              + ("" if self.bag.pairs else "; no stamps match: give `sync_tolerance` SECONDS"))
         out_bag = self.outputs.out_bag
         self.finished = bool(out_bag and self.job.options.skip_existing and os.path.exists(out_bag))
+        if not self.finished:
+            self.geometry = resolve_geometry(self.options, BagFrames.geometry_of(self.bag), needed=bool(out_bag))
         if out_bag and not self.finished:
             from monsterpp.io.ros.bag_writer import check_bag_target
 
             check_bag_target(out_bag, self.bag.kind)
-        self.mine = [] if self.finished else self.job.select(self.selected)
+        self.mine = [] if self.finished else self.job.select(self.selected,
+                                                             lambda pair: pair_complete(pair, self.outputs))
         self._prepared = True
         return self
 
@@ -245,18 +195,45 @@ class BagJob:
                 f"{b.frames_left} {b.left_topic} and {b.frames_right} {b.right_topic} frames; unmatched: "
                 f"{b.unmatched_left} left, {b.unmatched_right} right; running {len(self.selected)}")
 
+    def sink(self, max_disp: Optional[float]) -> Any:
+        """The sink of the run: a :class:`~monsterpp.stream.BagSink` (``out_bag``; ``max_disp``: the
+        ``DisparityImage``'s maximum disparity) or the files (:class:`~monsterpp.stream.FileSink`, rectified
+        frame, one colour scale)."""
+        from monsterpp.stream.sinks import BagSink, FileSink
+
+        o = self.outputs
+        if o.out_bag:
+            return BagSink(o.out_bag, self.bag.kind, prefix=o.out_prefix, points=o.out_points,
+                           confidence=self.options.writes_confidence, max_disp=max_disp)
+        return FileSink(o.out, self.options, self.prepare().geometry, color=o.color, save_npy=o.save_npy,
+                        color_scale=self.color_range or "first", original_frame=False)
+
     def run(self, model: Any, *, progress: Optional[Callable[[int], None]] = None, overlap: Union[bool, str] = "auto",
-            **predict_kw: Any) -> JobResult:
-        """Run this rank's pairs with ``model`` (``predict_kw`` as for :func:`monsterpp.jobs.bags.predict_bag`),
-        gather every rank's counts, and (rank 0, nothing failed) write the output bag."""
+            **stream_kw: Any) -> JobResult:
+        """Run this rank's pairs with ``model`` (a model, a weights file or name, or a bound
+        :class:`monsterpp.Predictor`), gather every rank's counts, and (rank 0, nothing failed) write the
+        output bag. ``stream_kw``: as for :meth:`monsterpp.jobs.pairs.PairsJob.run`. ``progress(n)`` hears
+        after each pair; a pair that fails is recorded with ``keep_going`` (or ``skip_existing``), else its
+        error (naming the topic and frame) is raised. ``overlap``: decode and write in threads while the
+        network runs (``"auto"``: when it runs on a GPU)."""
+        from monsterpp.stream.process import bind_predictor
+        from monsterpp.stream.sources import BagFrames
+        from monsterpp.stream.stream import Stream
+
         try:
             if self.prepare().finished:
                 return JobResult(RunSummary(), None, self.job.env.is_main)
-            run = predict_bag(model, self.bag, self.mine, outputs=self.outputs, extras=self.options,
-                              progress=progress, overlap=overlap, **predict_kw)
-            self.job.summary.skipped += run.summary.skipped
-            total = gather_report(self.job, run.report)
-            result = JobResult(total, run.report, self.job.env.is_main, run.disp_range)
+            bound = {k: stream_kw.pop(k) for k in ("runtime", "device", "precision", "max_disp", "strip_rows",
+                                                    "threads") if k in stream_kw}
+            predictor = bind_predictor(model, **bound)
+            sink = self.sink(predictor.max_disparity)
+            stream = Stream(BagFrames(self.bag, self.mine), predictor, [sink], options=self.options,
+                            geometry=self.geometry, warm_start=self.outputs.warm_start,
+                            keep_going=self.outputs.keep_going, overlap=overlap, **stream_kw)
+            report = stream.run(progress)
+            total = gather_report(self.job, report)
+            scale = getattr(sink, "scale", None)
+            result = JobResult(total, report, self.job.env.is_main, None if scale is None else scale.range)
             if self.outputs.out_bag and not total.failed:
                 if self.job.env.is_main:
                     result.messages = finish_out_bag(self.bag, self.selected, self.outputs)
@@ -264,4 +241,3 @@ class BagJob:
             return result
         finally:
             self.job.close()
-

@@ -1,5 +1,6 @@
-"""Image pairs on disk in, disparity files out: what ``monsterpp predict --left ... --right ...`` runs, as a
-:mod:`monsterpp.stream` of :class:`~monsterpp.stream.PairFiles` into a :class:`~monsterpp.stream.FileSink`.
+"""Image pairs on disk in, disparity files out: :class:`PairsJob`, what ``monsterpp predict --left ... --right
+...`` runs, a :class:`~monsterpp.stream.Stream` of :class:`~monsterpp.stream.PairFiles` into a
+:class:`~monsterpp.stream.FileSink`, sharded under torchrun and resumable.
 
 For each pair ``(name, left, right)`` (from :func:`monsterpp.io.inputs.pair_inputs`) it writes, under
 ``out``: ``NAME.pfm`` (float32 disparity), ``NAME.png`` (16-bit, disparity x 256, the KITTI convention),
@@ -19,11 +20,8 @@ from monsterpp.core.errors import InputError
 from monsterpp.core.types import PathLike
 from monsterpp.jobs.base import Job, JobOptions, JobResult, gather_report
 from monsterpp.stream.options import ExtraOptions
-from monsterpp.stream.run import StreamReport
-from monsterpp.stream.writers import DISPARITY_SUFFIXES, write_disparity
 
-__all__ = ["PairsJob", "DISPARITY_SUFFIXES", "check_no_overwrite", "predict_pair_files", "pair_sink", "write_disparity",
-           "pair_complete"]
+__all__ = ["PairsJob", "check_no_overwrite", "pair_complete"]
 
 Pair = Tuple[str, str, str]
 
@@ -43,64 +41,63 @@ def pair_complete(out: PathLike, name: str) -> bool:
     return os.path.isfile(os.path.join(os.fspath(out), name + ".pfm"))
 
 
-def pair_sink(out: PathLike, options: ExtraOptions = ExtraOptions(), *, color: bool = True,
-              save_npy: bool = False) -> Tuple[Any, Any]:
-    """``(geometry, FileSink)`` of a pairs run into ``out``: the geometry the options give (image files carry
-    none) and the files of ``monsterpp predict``, each image coloured on its own scale."""
-    from monsterpp.stream.options import resolve_geometry
-    from monsterpp.stream.sinks import FileSink
-
-    geometry = resolve_geometry(options)
-    return geometry, FileSink(out, options, geometry, color=color, save_npy=save_npy, color_scale="frame")
-
-
-def predict_pair_files(model: Any, pairs: Sequence[Pair], out: PathLike, *, options: ExtraOptions = ExtraOptions(),
-                       color: bool = True, save_npy: bool = False,
-                       progress: Optional[Callable[[int], None]] = None,
-                       keep_going: bool = False, overlap: Union[bool, str] = "auto", **predict_kw: Any) -> StreamReport:
-    """Run ``model`` (a model or a bound :class:`monsterpp.Predictor`) on every pair and write its files
-    (module docstring); returns the :class:`~monsterpp.stream.StreamReport` (``done``, ``failed``).
-
-    ``predict_kw``: ``runtime``, ``device``, ``precision``, ``iters``, ``max_disp``, ``strip_rows``,
-    ``max_memory``, ``until``, ``time_budget`` (:class:`~monsterpp.stream.Stream`). ``progress(n)``
-    hears after each pair written. An error about one pair is raised naming both of its
-    files; with ``keep_going`` it is recorded in the report and the run goes on. ``overlap``: read and write
-    in threads while the network runs (``"auto"``: when it runs on a GPU; :class:`monsterpp.stream.Stream`)."""
-    from monsterpp.stream.sources import PairFiles
-    from monsterpp.stream.stream import Stream
-
-    geometry, sink = pair_sink(out, options, color=color, save_npy=save_npy)
-    check_no_overwrite(pairs, out, sink.suffixes)
-    return Stream(PairFiles(pairs), model, [sink], options=options, geometry=geometry, keep_going=keep_going,
-                  overlap=overlap, **predict_kw).run(progress)
-
-
 class PairsJob:
     """Image pairs (``left``/``right``: files, folders or globs, :func:`monsterpp.io.inputs.pair_inputs`) into
-    the files of ``monsterpp predict`` under ``out`` (:func:`monsterpp.jobs.pairs.predict_pair_files`), sharded and
-    resumable. The pairs are found and the outputs checked against the inputs when it is built."""
+    the files of ``monsterpp predict`` under ``out`` (module docstring), sharded and resumable.
+
+    ``options``: what is computed beside the disparity; ``color``/``save_npy``: the colour PNG / ``.npy``;
+    ``job``: resuming and failures (:class:`~monsterpp.jobs.base.JobOptions`); ``env``: this rank (default:
+    torchrun's environment). The options are checked, the pairs found and the outputs checked against the
+    inputs when it is built (:meth:`for_pairs`: given pairs instead of paths)."""
 
     def __init__(self, left: PathLike, right: PathLike, out: PathLike, *, options: ExtraOptions = ExtraOptions(),
                  color: bool = True, save_npy: bool = False, job: JobOptions = JobOptions(),
                  env: Optional[ShardEnv] = None) -> None:
         from monsterpp.io.inputs import pair_inputs
 
+        self._outputs(out, options, color, save_npy)  # the options are checked before any folder is listed
+        self._take(pair_inputs(os.fspath(left), os.fspath(right)), job, env)
+
+    @classmethod
+    def for_pairs(cls, pairs: Sequence[Pair], out: PathLike, *, options: ExtraOptions = ExtraOptions(),
+                  color: bool = True, save_npy: bool = False, job: JobOptions = JobOptions(),
+                  env: Optional[ShardEnv] = None) -> "PairsJob":
+        """The job of ``pairs`` ``[(name, left path, right path)]`` as they are."""
+        self = cls.__new__(cls)
+        self._outputs(out, options, color, save_npy)
+        self._take(pairs, job, env)
+        return self
+
+    def _outputs(self, out: PathLike, options: ExtraOptions, color: bool, save_npy: bool) -> None:
+        from monsterpp.stream.options import resolve_geometry
+        from monsterpp.stream.sinks import FileSink
+
         self.out, self.options, self.color, self.save_npy = os.fspath(out), options, color, save_npy
-        _, sink = pair_sink(out, options, color=color, save_npy=save_npy)  # checks the options
-        self.pairs = pair_inputs(os.fspath(left), os.fspath(right))
-        check_no_overwrite(self.pairs, out, sink.suffixes)
+        self.geometry = resolve_geometry(options)  # image files carry none
+        self.sink = FileSink(out, options, self.geometry, color=color, save_npy=save_npy, color_scale="frame")
+
+    def _take(self, pairs: Sequence[Pair], job: JobOptions, env: Optional[ShardEnv]) -> None:
+        self.pairs = list(pairs)
+        check_no_overwrite(self.pairs, self.out, self.sink.suffixes)
         self.job = Job(job, env)
         self.todo = self.job.select(self.pairs, lambda pair: pair_complete(self.out, pair[0]))
 
     def run(self, model: Any, *, progress: Optional[Callable[[int], None]] = None, overlap: Union[bool, str] = "auto",
-            **predict_kw: Any) -> JobResult:
-        """Run this rank's pairs with ``model`` (a model, a weights file or name, or a bound Predictor;
-        ``predict_kw`` as for :func:`monsterpp.jobs.pairs.predict_pair_files`), gather every rank's counts."""
+            **stream_kw: Any) -> JobResult:
+        """Run this rank's pairs with ``model`` (a model, a weights file or name, or a bound
+        :class:`monsterpp.Predictor`) and gather every rank's counts. ``stream_kw``: the per-frame options
+        (``max_memory``, ``until``, ``time_budget``, ``iters``) and, for a model, what binds it (``runtime``,
+        ``device``, ``precision``, ``max_disp``, ``strip_rows``: :class:`~monsterpp.stream.Stream`).
+        ``progress(n)`` hears after each pair written. An error about one pair names both of its files;
+        with ``keep_going`` (or ``skip_existing``) it is recorded and the run goes on. ``overlap``: read and
+        write in threads while the network runs (``"auto"``: when it runs on a GPU)."""
+        from monsterpp.stream.sources import PairFiles
+        from monsterpp.stream.stream import Stream
+
         try:
-            report = predict_pair_files(model, self.todo, self.out, options=self.options, color=self.color,
-                                        save_npy=self.save_npy, progress=progress,
-                                        keep_going=self.job.options.continues, overlap=overlap, **predict_kw)
+            stream = Stream(PairFiles(self.todo), model, [self.sink], options=self.options, geometry=self.geometry,
+                            keep_going=self.job.options.continues, overlap=overlap, **stream_kw)
+            report = stream.run(progress)
             return JobResult(gather_report(self.job, report), report, self.job.env.is_main)
         finally:
             self.job.close()
-

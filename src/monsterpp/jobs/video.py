@@ -26,7 +26,7 @@ DEFAULT_FPS = 10.0  # for image sequences, which carry no frame rate of their ow
 
 # ------------------------------------------------------------------------------------------ running
 def _stream(model: Any, source: Any, mono: bool, warm_start: bool, overlap: Union[bool, str], precision: str,
-            **predict_kw: Any) -> Any:
+            sinks: Sequence[Any] = (), **predict_kw: Any) -> Any:
     from monsterpp.stream.options import ExtraOptions
     from monsterpp.stream.sources import VideoFrames
     from monsterpp.stream.stream import Stream
@@ -34,7 +34,7 @@ def _stream(model: Any, source: Any, mono: bool, warm_start: bool, overlap: Unio
     kw = {k: v for k, v in predict_kw.items() if v is not None and not (k == "runtime" and v == "torch")}
     if precision != "fp32":
         kw["precision"] = precision
-    return Stream(VideoFrames(source), model, options=ExtraOptions(save_mono=mono), warm_start=warm_start,
+    return Stream(VideoFrames(source), model, sinks, options=ExtraOptions(save_mono=mono), warm_start=warm_start,
                   overlap=overlap, **kw)
 
 
@@ -100,11 +100,14 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
 
     disp_range = check_range(disp_range, "the disparity range")
     rate = float(fps or source.fps or DEFAULT_FPS)
-    stream = _stream(model, source, mono_path is not None, warm_start, overlap, precision, runtime=runtime,
-                     device=device, iters=iters, max_disp=max_disp, max_memory=max_memory, until=until,
-                     time_budget=time_budget)
     sink = VideoSink(out_path, rate, codec=codec, disp_range=disp_range, frames_dir=frames_dir, mono_path=mono_path)
-    stream.sinks = [sink]
+    try:
+        stream = _stream(model, source, mono_path is not None, warm_start, overlap, precision, [sink],
+                         runtime=runtime, device=device, iters=iters, max_disp=max_disp, max_memory=max_memory,
+                         until=until, time_budget=time_budget)
+    except BaseException:
+        sink.abort()  # nothing of the video is left behind
+        raise
     report = stream.run(progress)
     assert sink.disp_range is not None or report.done == 0
     return VideoResult(sink.path, report.done, rate, sink.disp_range or (0.0, 1.0), sink.frames_dir,

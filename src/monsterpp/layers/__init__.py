@@ -1,4 +1,7 @@
-"""Building blocks shared by every model in the package."""
+"""Building blocks shared by every model in the package.
+
+Imports: nothing of the package.
+"""
 
 from .blocks import configure_inference, freeze_batchnorm, ConvNormAct, FeatureAttention, UpConcat, DispHead, ConvGRU, pool2x, resize_to
 

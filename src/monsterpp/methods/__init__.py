@@ -1,5 +1,7 @@
 """Evaluation methods: what ``--method`` names, for the stereo benchmarks and for multi-view depth.
 
+Imports: stream, models, volume, core.
+
 A method is a *predictor*: a callable, with capabilities declared as attributes (see :class:`Method`).
 
 * stereo (``monsterpp evaluate`` on a stereo benchmark): ``predictor(left, right) -> disparity``,

@@ -1,4 +1,7 @@
-"""Model compositions built from the package's parts."""
+"""The model tree: compositions over one base of parts, the factory, checkpoints, the memory model.
+
+Imports: weights, mono, volume, refine, layers, io, core.
+"""
 
 from .common import StereoOutput
 from .monster import MonSter

@@ -18,13 +18,15 @@ The model's confidence is their product :func:`stereo_confidence`. An optional t
 :func:`left_right_consistency`, needs a second forward pass on the mirrored pair and is
 applied by :func:`monsterpp.inference.oneshot.predict` (``lr_check=True``), not inside ``forward``.
 
-Everything here is tensor arithmetic on the model's device (no host synchronisation).
+Everything here is tensor arithmetic on the model's device (no host synchronisation); the left-right factor
+also takes the numpy arrays of the graph runtimes.
 """
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any, Optional
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -94,14 +96,17 @@ def stereo_confidence(prob: torch.Tensor, disp: torch.Tensor, disp_mono: Optiona
     return mass if disp_mono is None else mass * agreement(disp, disp_mono)
 
 
-def left_right_consistency(disp_left: torch.Tensor, disp_right: torch.Tensor, tau: float = LR_TAU) -> torch.Tensor:
+def left_right_consistency(disp_left: Any, disp_right: Any, tau: float = LR_TAU) -> Any:
     """Left-right check as a soft factor ``(B, 1, H, W)`` in ``[0, 1]``.
 
     ``disp_left``: left-view disparity; ``disp_right``: right-view disparity (positive, a right
-    pixel ``x`` matches left ``x + d``), both ``(B, 1, H, W)``. Each left pixel reads the right
-    map at ``x - d_left`` (linear interpolation) and scores ``exp(-|d_left - d_right| / tau)``;
-    pixels whose match falls outside the right image (seen by the left camera only) get 0.
+    pixel ``x`` matches left ``x + d``), both ``(B, 1, H, W)`` torch tensors or numpy arrays (the graph
+    runtimes'). Each left pixel reads the right map at ``x - d_left`` (linear interpolation, the coordinate
+    clamped to the image) and scores ``exp(-|d_left - d_right| / tau)``; pixels whose match falls outside
+    the right image (seen by the left camera only) get 0.
     """
+    if isinstance(disp_left, np.ndarray):
+        return _lr_numpy(disp_left, np.asarray(disp_right), tau)
     b, _, h, w = disp_left.shape
     dl = disp_left.float()
     xs = torch.arange(w, device=dl.device, dtype=torch.float32).view(1, 1, w).expand(b, h, w)
@@ -112,3 +117,19 @@ def left_right_consistency(disp_left: torch.Tensor, disp_right: torch.Tensor, ta
     dr = F.grid_sample(disp_right.float(), grid, mode="bilinear", padding_mode="border", align_corners=True)
     inside = ((xr >= -0.5) & (xr <= w - 0.5)).unsqueeze(1)
     return torch.where(inside, agreement(dl, dr, tau), torch.zeros_like(dl))
+
+
+def _lr_numpy(disp_left: np.ndarray, disp_right: np.ndarray, tau: float) -> np.ndarray:
+    """:func:`left_right_consistency` on numpy arrays: the same linear read of the right map along each row."""
+    w = disp_left.shape[-1]
+    dl = disp_left.astype(np.float32)
+    xr = np.arange(w, dtype=np.float32) - dl[:, 0]  # (B, H, W)
+    x = np.clip(xr, 0.0, w - 1.0)  # grid_sample's "border" padding
+    x0 = np.floor(x)
+    frac = x - x0
+    i0 = x0.astype(np.int64)
+    i1 = np.minimum(i0 + 1, w - 1)
+    row = disp_right[:, 0].astype(np.float32)
+    dr = (np.take_along_axis(row, i0, 2) * (1.0 - frac) + np.take_along_axis(row, i1, 2) * frac)[:, None]
+    inside = ((xr >= -0.5) & (xr <= w - 0.5))[:, None]
+    return np.where(inside, np.exp(-np.abs(dl - dr) / tau), 0.0).astype(np.float32)

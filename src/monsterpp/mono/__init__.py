@@ -1,4 +1,7 @@
-"""Monocular priors: DINOv2 / Depth Anything (V1, V2), MiDaS BEiT, and the interface MonSter++ uses them by."""
+"""Monocular priors behind one interface: DINOv2 / Depth Anything (V1, V2), MiDaS BEiT, the alignment.
+
+Imports: core.
+"""
 
 from .align import align_scale_shift
 from .dinov2 import VIT_CONFIGS, DinoVisionTransformer, build_vit

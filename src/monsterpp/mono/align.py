@@ -2,21 +2,25 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
 import torch
 
 
 def align_scale_shift(
-    mono: torch.Tensor,
-    stereo: torch.Tensor,
+    mono: Any,
+    stereo: Any,
     *,
     percentile: float = 0.2,
     min_mono: float = 1e-2,
     eps: float = 1e-6,
     solver: str = "stable",
-) -> torch.Tensor:
+) -> Any:
     """Least-squares ``s * mono + t ~ stereo`` per sample; returns ``s * mono + t``.
 
-    ``mono``, ``stereo``: ``(B, 1, H, W)``. Pixels used in the fit, per sample (the official
+    ``mono``, ``stereo``: ``(B, 1, H, W)`` torch tensors, or numpy arrays (the graph runtimes' monocular
+    maps; the ``"stable"`` solver, in float32 as on tensors). Pixels used in the fit, per sample (the official
     rule, which differs from the paper's "20 %-90 % of the stereo disparity"): stereo > 0,
     mono > ``min_mono`` and mono strictly above its own ``percentile`` order statistic (the
     value at sorted index ``int(percentile * H * W)``). The normal equations carry an ``eps``
@@ -39,6 +43,8 @@ def align_scale_shift(
     Both are tensor arithmetic on the device (no ``.item()``, no data-dependent shapes), so the
     function can be exported and captured in graphs.
     """
+    if isinstance(mono, np.ndarray):
+        return _align_numpy(mono, np.asarray(stereo), percentile, min_mono, eps, solver)
     b = mono.shape[0]
     x = mono.reshape(b, -1).float()
     y = stereo.reshape(b, -1).float()
@@ -87,14 +93,18 @@ def _solve_official(x: torch.Tensor, y: torch.Tensor, m: torch.Tensor, eps: floa
     return scale, shift
 
 
-def _solve_stable(x: torch.Tensor, y: torch.Tensor, m: torch.Tensor, eps: float):
-    n = m.sum(1, keepdim=True)
-    n_safe = n.clamp(min=1.0)
-    mx = (m * x).sum(1, keepdim=True) / n_safe
-    my = (m * y).sum(1, keepdim=True) / n_safe
+def _solve_stable(x: Any, y: Any, m: Any, eps: float):
+    """The closed form below on ``(B, N)`` tensors or numpy arrays (``m``: the float mask)."""
+    if isinstance(x, np.ndarray):
+        total, n_safe = (lambda a: a.sum(1, keepdims=True)), (lambda n: np.maximum(n, 1.0))
+    else:
+        total, n_safe = (lambda a: a.sum(1, keepdim=True)), (lambda n: n.clamp(min=1.0))
+    n = total(m)
+    mx = total(m * x) / n_safe(n)
+    my = total(m * y) / n_safe(n)
     dx = (x - mx) * m
-    sxx = (dx * dx).sum(1, keepdim=True)
-    sxy = (dx * (y - my)).sum(1, keepdim=True)
+    sxx = total(dx * dx)
+    sxy = total(dx * (y - my))
     # Ridge-regularised normal equations [[Sxx, Sx], [Sx, n]] + eps*I with Sxx = sxx + n*mx^2 and
     # Sx = n*mx, solved in closed form. Expanding the determinant and numerators by hand cancels
     # the large n^2*mx^2 terms exactly instead of in floating point.
@@ -102,3 +112,19 @@ def _solve_stable(x: torch.Tensor, y: torch.Tensor, m: torch.Tensor, eps: float)
     scale = (n * sxy + eps * (sxy + n * mx * my)) / det
     shift = (n * (my * sxx - mx * sxy) + eps * n * my) / det
     return scale, shift
+
+
+def _align_numpy(mono: np.ndarray, stereo: np.ndarray, percentile: float, min_mono: float, eps: float,
+                 solver: str) -> np.ndarray:
+    """:func:`align_scale_shift` on numpy arrays: the same mask and the ``"stable"`` solver's closed form."""
+    if solver != "stable":
+        raise ValueError(f"numpy arrays are aligned with the 'stable' solver, got {solver!r}")
+    b = mono.shape[0]
+    x = mono.reshape(b, -1).astype(np.float32)
+    y = stereo.reshape(b, -1).astype(np.float32)
+    k = x.shape[1] * int(round(percentile * 1000)) // 1000
+    threshold = np.partition(x, k, axis=1)[:, k:k + 1]  # the value at sorted index k, as torch.sort gives it
+    m = ((y > 0) & (x > min_mono) & (x > threshold)).astype(np.float32)
+    scale, shift = _solve_stable(x, y, m, eps)
+    out = scale.reshape(b, 1, 1, 1) * mono.astype(np.float32) + shift.reshape(b, 1, 1, 1)
+    return out.astype(np.float32)

@@ -1,5 +1,7 @@
 """Multi-view stereo harness: posed images in (COLMAP / MVSNet cameras), depth maps and fused clouds out.
 
+Imports: volume, data, io, core.
+
 * :mod:`.scene`: camera files + image folder -> checked :class:`~.scene.MVSScene`.
 * :mod:`.pipeline`: resizing to the model's multiple, source visibility, one prediction.
 * :mod:`.outputs`: depth PFM / 16-bit PNG / colour / confidence / PLY / cam.txt writers.

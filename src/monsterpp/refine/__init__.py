@@ -1,5 +1,7 @@
-"""Iterative refinement: ConvGRU update blocks (stereo-only and mutual SGA/MGR) and the
-final full-resolution residual refinement."""
+"""Iterative refinement: ConvGRU update blocks (stereo-only and mutual SGA/MGR), the final refinement.
+
+Imports: layers.
+"""
 
 from .remp import ResidualRefinement
 from .update import CoarseToFineUpdateBlock, DualMotionEncoder, MonoAwareMotionEncoder, MotionEncoder, MultiLevelUpdateBlock

@@ -1,5 +1,7 @@
 """A live ROS 2 node: stereo images in, disparity, depth and point clouds out (``monsterpp ros2``).
 
+Imports: stream, inference, runtimes, io, core.
+
 * :mod:`monsterpp.ros2.params`: every option of the node as a ROS parameter (:data:`PARAMS`,
   :class:`NodeParams`), settable with ``--ros-args -p name:=value``, a params YAML, or the command's flags.
 * :mod:`monsterpp.ros2.topics`: :class:`TopicFrames`, the live source of the stream pipeline

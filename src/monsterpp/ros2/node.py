@@ -17,7 +17,7 @@ from __future__ import annotations
 import threading
 from typing import Any, Callable, Dict, Optional, Sequence
 
-from monsterpp.core.errors import InputError, MonsterError
+from monsterpp.core.errors import InputError
 from monsterpp.ros2.context import ros_node, stop_on_signals
 from monsterpp.ros2.params import PARAMS, QOS_CHOICES, NodeParams
 from monsterpp.ros2.status import NodeStatus, RateLimited
@@ -63,45 +63,19 @@ def _qos(params: NodeParams) -> Any:
                       durability=DurabilityPolicy.VOLATILE)
 
 
-def _predictor(params: NodeParams, load_model: Optional[Callable[..., Any]]) -> Dict[str, Any]:
-    """The model, runtime and options the stream is built with (errors before any subscription)."""
-    from monsterpp.core.device import resolve_device
+def _predictor(params: NodeParams, load_model: Optional[Callable[..., Any]]) -> Any:
+    """The bound predictor the stream runs, and its per-pair anytime options (errors before any
+    subscription; :func:`monsterpp.inference.build.open_predictor`, as the command line builds it)."""
+    from monsterpp.inference.build import RuntimeOptions, open_predictor
     from monsterpp.inference.predictor import check_anytime
-    from monsterpp.runtimes import RUNTIMES, check_precision, make_runtime
-    from monsterpp.weights import resolve_weights
 
-    cls = RUNTIMES.get(params.runtime)
-    check_precision(params.precision, params.runtime)
-    weights_file = str(resolve_weights(params.weights, kind="stereo"))
-    options: Dict[str, Any] = {"threads": params.threads or None}
-    if cls.exported:
-        options["weights_file"] = weights_file
-    runtime = make_runtime(params.runtime, **options)
-    runtime.check_device(params.device if params.device != "auto" else None)
-    device = resolve_device("cpu" if cls.exported else params.device)
-    if load_model is None:
-        from monsterpp.models.factory import load_model
-    model = load_model(weights_file, device=device, max_disp=params.max_disp or None)
+    options = RuntimeOptions(runtime=params.runtime, device=params.device, precision=params.precision,
+                             threads=params.threads or None)
+    predictor = open_predictor(params.weights, options, iters=params.iters or None,
+                               max_disp=params.max_disp or None, load_model=load_model)
     anytime = dict(until=params.until or None, time_budget=params.time_budget or None)
-    check_anytime(model, **anytime)
-    return dict(predictor=model, runtime=runtime, device=device, precision=params.precision,
-                iters=params.iters or None, max_disp=params.max_disp or None, **anytime)
-
-
-class _Guarded:
-    """The frame processor with any exception of a frame turned into a frame failure: a live node reports a
-    pair that raises (a network error at an odd size, say) and goes on."""
-
-    def __init__(self, process: Any) -> None:
-        self.process = process
-
-    def __call__(self, frame: Any, init: Any = None) -> Any:
-        try:
-            return self.process(frame, init)
-        except FRAME_ERRORS:
-            raise
-        except Exception as e:
-            raise MonsterError(f"{type(e).__name__}: {' '.join(str(e).split())}") from e
+    check_anytime(predictor.model, **anytime)
+    return predictor, anytime
 
 
 def _diagnostics(node: Any, status: NodeStatus, params: NodeParams, hardware: str) -> None:
@@ -181,21 +155,21 @@ class _NodeRun:
         self.logger = node.get_logger()
         self.status = NodeStatus()
         self.warn = RateLimited(self.logger.warning, params.warn_period)
-        built = _predictor(params, load_model)
-        self.hardware = f"{params.runtime} {params.precision} on {built['device']}"
+        predictor, anytime = _predictor(params, load_model)
+        self.hardware = f"{params.runtime} {params.precision} on {predictor.device}"
         options = replace(params.extra_options(), no_preflight=True)  # a live rig is checked once, not every pair
         self.source = TopicFrames(TopicNames.of(rectify=params.rectify, compressed=params.compressed),
                                   options=options, raw=params.rectify, tolerance=params.sync_tolerance,
                                   warn=self.warn, say=self.logger.info, on_size=self.prepare, status=self.status,
                                   quiet=params.match_timeout)
-        self.stream = Stream(self.source, built.pop("predictor"), options=options, geometry=Geometry(),
-                             warm_start=params.warm_start, keep_going=True, on_failure=self.failed,
-                             scale=params.scale, overlap=False, **built)
+        self.sink = TopicSink(_publishers(node, params), depth=params.publish_depth,
+                              confidence=params.publish_confidence, points=params.publish_points,
+                              max_disp=predictor.max_disparity, on_publish=self.published)
+        # A live node reports a pair that raises anything (a network error at an odd size, say) and goes on.
+        self.stream = Stream(self.source, predictor, [self.sink], options=options, geometry=Geometry(),
+                             warm_start=params.warm_start, keep_going=True, on_failure=self.failed, any_error=True,
+                             scale=params.scale, overlap=False, **anytime)
         self.confidence = self.stream.processor.confidence
-        self.stream.sinks = [TopicSink(_publishers(node, params), depth=params.publish_depth,
-                                       confidence=params.publish_confidence, points=params.publish_points,
-                                       max_disp=self.stream.processor.max_disp, on_publish=self.published)]
-        self.stream.processor = _Guarded(self.stream.processor)  # type: ignore[assignment]
 
     def prepare(self, height: int, width: int) -> None:
         """Export, compile and warm up the network for ``width`` x ``height`` images (after ``scale``): the
@@ -236,7 +210,7 @@ class _NodeRun:
         spinner = threading.Thread(target=_spin, args=(executor,), name="monsterpp-ros2-executor", daemon=True)
         spinner.start()
         self.logger.info(f"ready: {source.names.left_image} + {source.names.right_image} -> "
-                         f"{', '.join(self.stream.sinks[0].publishers)} ({self.hardware})")
+                         f"{', '.join(self.sink.publishers)} ({self.hardware})")
         watcher = threading.Thread(target=lambda: (self.stop.wait(), source.stop()), daemon=True)
         watcher.start()
         try:

@@ -1,4 +1,6 @@
-"""Deployment runtimes: eager PyTorch, onnxruntime and OpenVINO behind ``predict(..., runtime=...)``.
+"""Execution runtimes: eager PyTorch, onnxruntime and OpenVINO behind ``Predictor(..., runtime=...)``.
+
+Imports: export, models, data, core.
 
 * :mod:`~monsterpp.runtimes.base`: the runtime objects and what each declares
   (:class:`TorchRuntime`, :class:`OnnxRuntime`, :class:`OpenVINORuntime`), by name in :data:`RUNTIMES`;
@@ -16,8 +18,6 @@ from __future__ import annotations
 
 from importlib import import_module
 from typing import Any
-
-from monsterpp.core.precision import ALL_PRECISIONS, check_precision as _check_precision
 
 from .base import (DEFAULT_CALIBRATION_PAIRS, RUNTIMES, GraphRuntime, OnnxRuntime, OpenVINORuntime, Runtime,
                    TorchRuntime)
@@ -42,11 +42,10 @@ def resolve_runtime(runtime: Any) -> Runtime:
 
 
 def check_precision(precision: str, runtime: Any = "torch") -> str:
-    """``precision`` if ``runtime`` (a name or an object) runs it, else one line naming the runtimes that do."""
+    """``precision`` if ``runtime`` (a name or an object) runs it, else one line naming the runtimes that do
+    (:meth:`Runtime.check_precision`)."""
     cls = RUNTIMES.get(runtime) if isinstance(runtime, str) else type(runtime)
-    elsewhere = [n for n in RUNTIMES.names() if precision in RUNTIMES.get(n).precisions]
-    return _check_precision(precision, cls.precisions, cls.name,
-                            elsewhere if precision in ALL_PRECISIONS else ())
+    return cls.check_precision(precision)
 
 
 def make_runtime(name: str, **options: Any) -> Runtime:

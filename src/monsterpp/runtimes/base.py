@@ -49,14 +49,34 @@ class Runtime:
             raise InputError(f"`threads` must be at least 1, got {threads!r}")
         self.threads = None if threads is None else int(threads)
 
-    def check_device(self, device: Any) -> None:
+    @classmethod
+    def check_precision(cls, precision: str) -> str:
+        """``precision`` if this runtime runs it, else one line naming the registered runtimes that do."""
+        from monsterpp.core.precision import ALL_PRECISIONS, check_precision
+
+        elsewhere = [n for n in RUNTIMES.names() if precision in RUNTIMES.get(n).precisions] \
+            if precision in ALL_PRECISIONS else ()
+        return check_precision(precision, cls.precisions, cls.name, elsewhere)
+
+    @classmethod
+    def check_device(cls, device: Any) -> None:
         """Refuse a device this runtime does not run on (one line naming both)."""
-        if device is None or self.devices is None:
+        if device is None or cls.devices is None:
             return
         kind = str(device).split(":")[0]
-        if kind not in self.devices:
-            raise InputError(f"`runtime` {self.name} runs on the CPU, not on `device` {device}; "
+        if kind not in cls.devices:
+            raise InputError(f"`runtime` {cls.name} runs on the CPU, not on `device` {device}; "
                              "use `runtime` torch for a GPU")
+
+    @classmethod
+    def device_for(cls, device: Any) -> Any:
+        """The device a run on this runtime takes for ``device`` as asked (``None`` or ``"auto"``: the
+        runtime's own where it runs on one kind only, the CPU for the graph runtimes); refuses one it does
+        not run on."""
+        if device in (None, "auto"):
+            return cls.devices[0] if cls.devices is not None and len(cls.devices) == 1 else device
+        cls.check_device(device)
+        return device
 
     def stages(self, model: Any, *, precision: str = "fp32", max_disp: Optional[int] = None) -> Any:
         """The stage runner of ``model`` on this runtime (module docstring)."""
@@ -114,11 +134,12 @@ class GraphRuntime(Runtime):
             raise InputError(f"`calibration_pairs` must be at least 1, got {calibration_pairs}")
         self.calibration_pairs = int(calibration_pairs)
 
-    def check_available(self) -> None:
+    @classmethod
+    def check_available(cls) -> None:
         """Raise one line naming the package to install when the runtime's package is missing."""
         from .sessions import require
 
-        require(self.package, self.name, self.extra)
+        require(cls.package, cls.name, cls.extra)
 
     def stages(self, model: Any, *, precision: str = "fp32", max_disp: Optional[int] = None) -> Any:
         from .runner import GraphStages

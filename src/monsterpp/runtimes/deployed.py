@@ -9,8 +9,8 @@
 :class:`DeployedModel` opens a cache entry (:mod:`monsterpp.runtimes.cache`; ``monsterpp cache list``
 shows them; its files are checked against their manifest) or a folder of stage graphs written by
 ``monsterpp export --staged DIR``, and does what :class:`monsterpp.Predictor` does around the network:
-the same padding (to multiples of 32, centred, replicated edges, as :class:`monsterpp.inference.steps.InputPadder`),
-the same crop, float32 ``(H, W)`` out (and the confidence, for graphs exported with one). Stage graphs
+the same padding and crop (:class:`~monsterpp.runtimes.padding.InputPadder`, the one the predictor's steps
+use: to multiples of 32, centred, replicated edges), float32 ``(H, W)`` out (and the confidence, for graphs exported with one). Stage graphs
 run the refinement loop here (:mod:`monsterpp.runtimes.staged`), so ``iters`` is chosen per call; an
 unrolled graph has its count built in. A fixed-shape export takes only images that pad to its size,
 and says so otherwise; a dynamic-shape entry takes any size. Nothing here imports torch or PIL.
@@ -28,16 +28,11 @@ from monsterpp.core.errors import InputError
 
 from .base import RUNTIMES
 from .cache import CacheEntry
+from .padding import InputPadder, views_differ
 from .sessions import artefact_for, open_graph, open_session
 from .staged import STAGES_MANIFEST, StageGraphs, read_stages
 
-__all__ = ["DeployedModel", "pad_amounts"]
-
-
-def pad_amounts(height: int, width: int, divis_by: int = 32) -> Tuple[int, int, int, int]:
-    """``(left, right, top, bottom)`` padding of :class:`monsterpp.inference.steps.InputPadder`."""
-    pad_h, pad_w = (-height) % divis_by, (-width) % divis_by
-    return pad_w // 2, pad_w - pad_w // 2, pad_h // 2, pad_h - pad_h // 2
+__all__ = ["DeployedModel"]
 
 
 def _graph_runtimes() -> list:
@@ -55,8 +50,7 @@ class DeployedModel:
         graph_runtimes = _graph_runtimes()
         if runtime not in graph_runtimes:
             raise InputError(f"`runtime` must be {' or '.join(graph_runtimes)} for a deployed graph, got {runtime!r}")
-        if precision not in RUNTIMES.get(runtime).precisions:
-            raise InputError(f"`runtime` {runtime} does not run `precision` {precision}")
+        RUNTIMES.get(runtime).check_precision(precision)
         folder = Path(os.path.expanduser(os.fspath(path)))
         self.runtime, self.precision = runtime, precision
         self.stages: Optional[StageGraphs] = None
@@ -94,14 +88,14 @@ class DeployedModel:
                 raise InputError(f"{name} image must be a uint8 RGB array of shape (H, W, 3), got "
                                  f"{getattr(img, 'dtype', type(img).__name__)} of shape {getattr(img, 'shape', '?')}")
         if left.shape != right.shape:
-            raise InputError(f"left and right images differ in size: {left.shape[:2]} and {right.shape[:2]}")
+            raise views_differ(*(f"{v.shape[0]}x{v.shape[1]} (HxW)" for v in (left, right)))
         if iters is not None and self.stages is None:
             raise InputError("this graph has its iteration count built in; `iters` needs stage graphs "
                              "(monsterpp export --staged)")
         kinds = self.stages.kinds(iters) if self.stages is not None else ()
         h, w = left.shape[:2]
-        pl, pr, pt, pb = pad_amounts(h, w)
-        ph, pw = h + pt + pb, w + pl + pr
+        padder = InputPadder((h, w))
+        ph, pw = padder.padded_shape
         if self.shape is not None and (ph, pw) != tuple(self.shape):
             raise InputError(f"these graphs were exported for a padded size of {self.shape[0]}x{self.shape[1]} "
                              f"(HxW); these images are {h}x{w}, padded {ph}x{pw}: export them for this size "
@@ -110,26 +104,15 @@ class DeployedModel:
         if warm != (init_disp is not None):
             raise InputError("these graphs were exported with a warm-start input: pass `init_disp`" if warm else
                              "these graphs were exported without a warm-start input: `init_disp` does not apply")
-
-        def pad(a: np.ndarray) -> np.ndarray:
-            return np.pad(a, ((0, 0), (0, 0), (pt, pb), (pl, pr)), mode="edge")
-
-        feeds = {"left": pad(left.transpose(2, 0, 1)[None].astype(np.float32)),
-                 "right": pad(right.transpose(2, 0, 1)[None].astype(np.float32))}
+        views = [img.transpose(2, 0, 1)[None].astype(np.float32) for img in (left, right)]
+        feeds = dict(zip(("left", "right"), padder.pad_tensors(*views)))
         if warm:
             d = np.asarray(init_disp, dtype=np.float32)
             if d.shape != (h, w) or not np.isfinite(d).all():
                 raise InputError(f"init_disp must be a finite (H, W) = ({h}, {w}) disparity, got shape {d.shape}")
-            feeds["init_disp"] = pad(d[None, None])
-        if self.stages is not None:
-            state = self.stages.begin(feeds)
-            for kind in kinds:
-                self.stages.step(state, kind)
-            out = self.stages.finish(state)
-        else:
-            out = self.session.run(feeds)
-        crop = (0, 0, slice(pt, pt + h), slice(pl, pl + w))
-        disp = np.ascontiguousarray(out["disparity"][crop], dtype=np.float32)
+            (feeds["init_disp"],) = padder.pad_tensors(d[None, None])
+        out = self.stages.run(feeds, kinds) if self.stages is not None else self.session.run(feeds)
+        disp = np.ascontiguousarray(padder.unpad(out["disparity"])[0, 0], dtype=np.float32)
         if "confidence" in out:
-            return disp, np.ascontiguousarray(out["confidence"][crop], dtype=np.float32)
+            return disp, np.ascontiguousarray(padder.unpad(out["confidence"])[0, 0], dtype=np.float32)
         return disp

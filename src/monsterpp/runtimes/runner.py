@@ -8,8 +8,9 @@ RT-MonSter++ (a fixed schedule), a dynamic-shape graph and int8 run the one **un
 key instead (``fused``: the whole pass is one call).
 
 A :class:`GraphStages` owns its open sessions (a few per predictor, the most recently used kept) and the
-weights' content hash, recomputed only when one of the model's tensors changes in place. Batches run
-item by item through the batch-1 graphs.
+weights' content hash, recomputed only when one of the model's tensors changes in place. Its stages take
+and return numpy arrays (the padded views, the warm start, the disparity, the state between the graphs):
+torch serves only to export the model. Batches run item by item through the batch-1 graphs.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from typing import Any, List, Optional, Tuple
 
 import numpy as np
 import torch
+
+from monsterpp.models.memory import estimate_bytes
 
 from .build import cache_key, ensure_artefact, state_stamp, weights_id
 from .sessions import Session, artefact_for, open_session
@@ -45,8 +48,6 @@ def openvino_extra_bytes(iters: int, height: int, width: int) -> int:
 
 
 def _warn_openvino_memory(model: torch.nn.Module, iters: int, shape: Tuple[int, int]) -> None:
-    from monsterpp.models.memory import estimate_bytes
-
     h, w = shape
     eager = estimate_bytes(model, h, w)
     extra = openvino_extra_bytes(iters, h, w)
@@ -63,19 +64,14 @@ class _State:
 
     graphs: StageGraphs
     items: List[dict]
-    device: torch.device
     confidence: bool
 
 
-def _np(t: torch.Tensor) -> np.ndarray:
-    return t.detach().float().cpu().numpy()
-
-
-def _feeds(left: torch.Tensor, right: torch.Tensor, init: Optional[torch.Tensor], i: int) -> dict:
-    """The graph inputs of batch item ``i`` (the graphs are batch-1)."""
-    feeds = {"left": _np(left[i:i + 1]), "right": _np(right[i:i + 1])}
+def _feeds(left: np.ndarray, right: np.ndarray, init: Optional[np.ndarray], i: int) -> dict:
+    """The graph inputs of batch item ``i`` (the graphs are batch-1): views of the padded arrays."""
+    feeds = {"left": left[i:i + 1], "right": right[i:i + 1]}
     if init is not None:
-        feeds["init_disp"] = _np(init[i:i + 1])
+        feeds["init_disp"] = init[i:i + 1]
     return feeds
 
 
@@ -166,9 +162,10 @@ class GraphStages:
     def kinds(self, iters: Optional[int]) -> Tuple[str, ...]:
         return tuple(self.model.step_kinds(self.model.config.iters if iters is None else int(iters)))
 
-    def run(self, left: torch.Tensor, right: torch.Tensor, init: Optional[torch.Tensor], confidence: bool,
-            iters: Optional[int]) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
-        """The whole pass through the unrolled graph of ``iters`` steps (``fused``)."""
+    def run(self, left: np.ndarray, right: np.ndarray, init: Optional[np.ndarray], confidence: bool,
+            iters: Optional[int]) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+        """The whole pass through the unrolled graph of ``iters`` steps (``fused``) on padded ``(B, 3, H, W)``
+        float32 views (and ``(B, 1, H, W)`` warm start): ``(disparity, confidence or None)``, ``(B, 1, H, W)``."""
         b, _, h, w = left.shape
         sess = self.session((h, w), confidence, init is not None, len(self.kinds(iters)))
         disps, confs = [], []
@@ -177,16 +174,15 @@ class GraphStages:
             disps.append(out["disparity"])
             if confidence:
                 confs.append(out["confidence"])
-        return _torch(disps, left.device), _torch(confs, left.device) if confidence else None
+        return _stack(disps), _stack(confs) if confidence else None
 
-    def begin(self, left: torch.Tensor, right: torch.Tensor, init: Optional[torch.Tensor], confidence: bool
-              ) -> _State:
+    def begin(self, left: np.ndarray, right: np.ndarray, init: Optional[np.ndarray], confidence: bool) -> _State:
         b, _, h, w = left.shape
         graphs = self.stage_graphs((h, w), confidence, init is not None)
         items = []
         for i in range(b):
             items.append(graphs.begin(_feeds(left, right, init, i)))
-        return _State(graphs, items, left.device, confidence)
+        return _State(graphs, items, confidence)
 
     def step(self, state: _State, kind: str) -> None:
         for item in state.items:
@@ -196,18 +192,19 @@ class GraphStages:
     def update_size(state: _State) -> float:
         return float(np.mean([StageGraphs.update_size(item) for item in state.items]))
 
-    def finish(self, state: _State) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
+    def finish(self, state: _State) -> Tuple[np.ndarray, Optional[np.ndarray]]:
         outs = [state.graphs.finish(item) for item in state.items]
-        disp = _torch([o["disparity"] for o in outs], state.device)
-        conf = _torch([o["confidence"] for o in outs], state.device) if state.confidence else None
+        disp = _stack([o["disparity"] for o in outs])
+        conf = _stack([o["confidence"] for o in outs]) if state.confidence else None
         return disp, conf
 
-    def prior(self, state: _State) -> Optional[torch.Tensor]:
+    def prior(self, state: _State) -> Optional[np.ndarray]:
         name = state.graphs.manifest.get("prior_map")
         if name is None or name not in state.items[0]:
             return None
-        return _torch([item[name] for item in state.items], state.device)
+        return _stack([item[name] for item in state.items])
 
 
-def _torch(arrays: List[np.ndarray], device: torch.device) -> torch.Tensor:
-    return torch.from_numpy(np.concatenate(arrays)).to(device)
+def _stack(arrays: List[np.ndarray]) -> np.ndarray:
+    """The batch items' ``(1, ...)`` arrays as one ``(B, ...)`` array (one item: itself)."""
+    return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)

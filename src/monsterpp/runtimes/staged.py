@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Optional, Tuple, Union
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -128,6 +128,13 @@ class StageGraphs:
         for name in [n for n in state if n not in keep]:
             del state[name]
         return self._run("finish", state)
+
+    def run(self, feeds: State, kinds: Sequence[str]) -> State:
+        """``begin`` on ``feeds``, the steps ``kinds`` (:meth:`kinds`), ``finish``: one whole pass."""
+        state = self.begin(feeds)
+        for kind in kinds:
+            self.step(state, kind)
+        return self.finish(state)
 
     @staticmethod
     def update_size(state: State) -> float:

@@ -1,5 +1,7 @@
 """One pipeline for every input: **source -> predictor -> sinks**.
 
+Imports: inference, runtimes, rig, io, core.
+
 A source yields :class:`StereoFrame` s (image pairs, folders and globs: :class:`PairFiles`; videos and image
 sequences: :class:`VideoFrames`; ROS bags: :class:`BagFrames`; arrays and the app's uploads:
 :class:`ArrayFrames`; a live camera: :class:`~monsterpp.stream.live.CameraFrames`). A

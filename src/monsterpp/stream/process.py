@@ -58,8 +58,7 @@ class FrameProcessor:
             raise InputError(f"`scale` must be in (0, 1] (the views are shrunk for speed), got {scale}")
         self.predictor, self.geometry, self.options, self.scale = predictor, geometry, options, float(scale)
         self.confidence = bool(confidence or options.needs_confidence)
-        cfg = getattr(predictor.model, "config", None)
-        self.max_disp = predictor.max_disp or getattr(cfg, "max_disp", None)
+        self.max_disp = predictor.max_disparity
         self.call_kw: Dict[str, Any] = dict(iters=iters, max_memory=max_memory, until=until, time_budget=time_budget)
         self._rectifiers: List[Tuple[Any, int, int, Any]] = []
 
@@ -86,7 +85,7 @@ class FrameProcessor:
         if left is None or right is None:
             raise InputError("the frame has no images")
         if left.shape != right.shape:  # before rectifying or checking them, as the predictor would
-            from monsterpp.inference.steps import views_differ
+            from monsterpp.runtimes.padding import views_differ
 
             raise views_differ(*(f"{v.shape[0]}x{v.shape[1]} (HxW)" for v in (left, right)))
         geometry = self.geometry if frame.geometry is None else frame.geometry
@@ -142,14 +141,21 @@ def process_pair(model: Any, left: np.ndarray, right: np.ndarray, *, runtime: An
                  precision: str = "fp32", iters: Optional[int] = None, max_disp: Optional[int] = None,
                  options: ExtraOptions = ExtraOptions(), geometry: Geometry = Geometry(),
                  confidence: bool = False) -> FrameResult:
-    """One pair in memory through the frame processor, for one-shot callers (the demo, the app): on a graph
-    runtime the predictor stays open between calls (:func:`monsterpp.inference.oneshot.shared_predictor`)."""
+    """One pair in memory through the frame processor, for one-shot callers (the demo, the app). ``model``: a
+    bound :class:`monsterpp.Predictor` (then ``iters`` alone may be given, per call), or a model, bound with
+    ``runtime``, ``device``, ``precision``, ``iters`` and ``max_disp``; on a graph runtime its predictor stays
+    open between calls (:func:`monsterpp.inference.oneshot.shared_predictor`)."""
     from monsterpp.inference.oneshot import shared_predictor
-    from monsterpp.inference.predictor import split_iters
+    from monsterpp.inference.predictor import Predictor, split_iters
     from monsterpp.stream.run import iter_results
     from monsterpp.stream.sources import ArrayFrames
 
-    bound, per_call = split_iters(model, iters)
-    predictor = shared_predictor(model, runtime, device, precision, bound, max_disp)
+    if isinstance(model, Predictor):
+        predictor = bind_predictor(model, runtime=runtime, device=device, precision=None if precision == "fp32"
+                                   else precision, max_disp=max_disp)  # refuses what the predictor already has
+        per_call = iters
+    else:
+        bound, per_call = split_iters(model, iters)
+        predictor = shared_predictor(model, runtime, device, precision, bound, max_disp)
     process = FrameProcessor(predictor, geometry, options, confidence=confidence, iters=per_call)
     return next(iter_results(ArrayFrames([(left, right)]), process))

@@ -178,14 +178,31 @@ class _Writer:
             self._check()
 
 
+def _process(process: Callable[..., FrameResult], frame: StereoFrame, init: Optional[np.ndarray],
+             any_error: bool) -> FrameResult:
+    """``process(frame, init)``; with ``any_error`` an exception that is not an input error
+    (:data:`FRAME_ERRORS`) becomes one, so that it is the frame's failure too."""
+    try:
+        return process(frame, init)
+    except FRAME_ERRORS:
+        raise
+    except Exception as e:
+        if not any_error:
+            raise
+        raise MonsterError(f"{type(e).__name__}: {' '.join(str(e).split())}") from e
+
+
 def iter_results(source: Iterable[StereoFrame], process: Callable[[StereoFrame, Optional[np.ndarray]], FrameResult],
                  *, warm_start: bool = False, keep_going: bool = False, report: Optional[StreamReport] = None,
                  overlap: bool = False, queue: int = 2,
-                 on_failure: Optional[Callable[[StereoFrame, str], None]] = None) -> Iterator[FrameResult]:
+                 on_failure: Optional[Callable[[StereoFrame, str], None]] = None,
+                 any_error: bool = False) -> Iterator[FrameResult]:
     """The results of ``source``'s frames, in order (module docstring): the loop :func:`run_stream` writes
     from, for a caller that consumes the results itself. ``report`` (optional) collects the counts and
     times; ``keep_going``: record a failed frame there and go on (or, with ``on_failure``, hand it
-    ``(frame, message)`` instead, as a long-running source does), else raise its error naming it."""
+    ``(frame, message)`` instead, as a long-running source does), else raise its error naming it;
+    ``any_error``: every exception of a frame's processing is its failure, not only the input errors
+    (:data:`FRAME_ERRORS`): a live node reports a pair that hits a bug and goes on."""
     report = StreamReport() if report is None else report
     failed = _Failures(report, keep_going, on_failure)
     stop = threading.Event()
@@ -207,7 +224,7 @@ def iter_results(source: Iterable[StereoFrame], process: Callable[[StereoFrame, 
                 continue
             init = prev if warm_start and frame.index == last + 1 else None
             try:
-                result = process(frame, init)
+                result = _process(process, frame, init, any_error)
             except FRAME_ERRORS as e:
                 failed(frame, e)
                 prev, last = None, -2
@@ -225,10 +242,12 @@ def iter_results(source: Iterable[StereoFrame], process: Callable[[StereoFrame, 
 def run_stream(source: Iterable[StereoFrame], process: Callable[[StereoFrame, Optional[np.ndarray]], FrameResult],
                sinks: Sequence[Any], *, warm_start: bool = False, keep_going: bool = False,
                progress: Optional[Callable[[int], None]] = None, overlap: bool = False, queue: int = 2,
-               on_failure: Optional[Callable[[StereoFrame, str], None]] = None) -> StreamReport:
+               on_failure: Optional[Callable[[StereoFrame, str], None]] = None,
+               any_error: bool = False) -> StreamReport:
     """Run every frame of ``source`` through ``process`` (a :class:`~monsterpp.stream.process.FrameProcessor`)
     into ``sinks`` (module docstring). ``keep_going``: record a frame that fails (or hand it to
-    ``on_failure``) and go on, else raise its error naming it; ``progress(n)`` hears after each frame
+    ``on_failure``) and go on, else raise its error naming it (``any_error``: as for :func:`iter_results`);
+    ``progress(n)`` hears after each frame
     written. Sinks are closed after the last frame, or aborted when the run stops."""
     report = StreamReport()
     writer = _Writer(sinks, report, _Failures(report, keep_going, on_failure), progress, overlap, queue)
@@ -236,7 +255,7 @@ def run_stream(source: Iterable[StereoFrame], process: Callable[[StereoFrame, Op
     ok = False
     try:
         for result in iter_results(source, process, warm_start=warm_start, keep_going=keep_going, report=report,
-                                   overlap=overlap, queue=queue, on_failure=on_failure):
+                                   overlap=overlap, queue=queue, on_failure=on_failure, any_error=any_error):
             writer.put(result)
         ok = True
     finally:

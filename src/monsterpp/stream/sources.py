@@ -69,10 +69,16 @@ class BagFrames(Source):
     becomes a frame with its ``error``."""
 
     def __init__(self, bag: Any, pairs: Sequence[Any]) -> None:
+        self.bag, self.frames = bag, list(pairs)
+        self.geometry = self.geometry_of(bag)
+
+    @staticmethod
+    def geometry_of(bag: Any) -> Any:
+        """The geometry ``bag`` carries (its ``camera_info``), as a
+        :class:`~monsterpp.stream.options.SourceGeometry`."""
         from monsterpp.stream.options import SourceGeometry
 
-        self.bag, self.frames = bag, list(pairs)
-        self.geometry = SourceGeometry(
+        return SourceGeometry(
             bag.calibration, bag.calibration_error, "the bag's",
             " + ".join(t for t in bag.info_topics if t) or "its camera_info topics",
             f"{bag.path} has no camera_info beside {bag.left_topic} and {bag.right_topic}; give `left_info_topic` "

@@ -37,7 +37,9 @@ class Stream:
     option writes it. ``iters``, ``max_memory``, ``until``, ``time_budget``: per frame
     (:class:`monsterpp.Predictor`). ``warm_start``: a frame directly following the previous one starts from
     its disparity; ``keep_going``: a frame that fails is reported in the :class:`StreamReport` (or handed to
-    ``on_failure(frame, message)``) and the run goes on (else it raises, naming the frame); ``scale``: shrink
+    ``on_failure(frame, message)``) and the run goes on (else it raises, naming the frame); ``any_error``: with
+    ``keep_going``, any exception of a frame's processing is that frame's failure, not only an input error (a
+    long-running node reports a pair that hits a bug and goes on); ``scale``: shrink
     the views by this factor before the network (:class:`~monsterpp.stream.process.FrameProcessor`); ``overlap``: decode and encode in threads while the network
     runs (queues of ``queue`` frames); ``"auto"`` overlaps when the network runs off the CPU (a GPU), since
     on the CPU the threads compete with the network for the same cores (docs: performance, "Reading and
@@ -48,8 +50,8 @@ class Stream:
                  confidence: bool = False, iters: Optional[int] = None,
                  max_memory: Optional[Union[int, str]] = None, until: Optional[float] = None,
                  time_budget: Optional[float] = None, warm_start: bool = False, keep_going: bool = False,
-                 on_failure: Optional[Callable[[StereoFrame, str], None]] = None, scale: float = 1.0,
-                 overlap: Union[bool, str] = "auto", queue: int = 2, **predictor_kw: Any) -> None:
+                 on_failure: Optional[Callable[[StereoFrame, str], None]] = None, any_error: bool = False,
+                 scale: float = 1.0, overlap: Union[bool, str] = "auto", queue: int = 2, **predictor_kw: Any) -> None:
         from monsterpp.inference.predictor import Predictor, split_iters
 
         self.source, self.sinks, self.options = source, list(sinks), options
@@ -66,7 +68,7 @@ class Stream:
         if overlap == "auto":
             overlap = _network_off_the_cpu(self.predictor)
         self.warm_start, self.keep_going, self.overlap, self.queue = warm_start, keep_going, bool(overlap), queue
-        self.on_failure = on_failure
+        self.on_failure, self.any_error = on_failure, bool(any_error)
         self.report = StreamReport()
 
     def run(self, progress: Optional[Callable[[int], None]] = None) -> StreamReport:
@@ -74,7 +76,7 @@ class Stream:
         after each frame written."""
         self.report = run_stream(self.source, self.processor, self.sinks, warm_start=self.warm_start,
                                  keep_going=self.keep_going, progress=progress, overlap=self.overlap,
-                                 queue=self.queue, on_failure=self.on_failure)
+                                 queue=self.queue, on_failure=self.on_failure, any_error=self.any_error)
         return self.report
 
     def __iter__(self) -> Iterator[FrameResult]:
@@ -82,7 +84,8 @@ class Stream:
         counts and times go to :attr:`report`."""
         self.report = StreamReport()
         return iter_results(self.source, self.processor, warm_start=self.warm_start, keep_going=self.keep_going,
-                            report=self.report, overlap=self.overlap, queue=self.queue, on_failure=self.on_failure)
+                            report=self.report, overlap=self.overlap, queue=self.queue, on_failure=self.on_failure,
+                            any_error=self.any_error)
 
 
 def _network_off_the_cpu(predictor: Any) -> bool:

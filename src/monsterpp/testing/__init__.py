@@ -1,4 +1,6 @@
-"""Deterministic stand-in weights in the official checkpoint layouts, for tests and benchmarks.
+"""Deterministic stand-in weights in the official checkpoint layouts, and tiny dataset layouts.
+
+Imports: models, io, core.
 
 The golden outputs in ``../shared/parity`` were made by running the official code on pseudo-random
 weights drawn by one rule; :func:`seeded_param` is our implementation of that rule, so the same

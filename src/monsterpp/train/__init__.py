@@ -1,5 +1,7 @@
 """Training: the official recipes of MonSter++ / RT-MonSter++ on one trainer (single process or DDP).
 
+Imports: eval, inference, models, weights, mono, layers, data, io, core.
+
 * :func:`~monsterpp.train.losses.sequence_loss`: the official loss (both variants).
 * :func:`~monsterpp.train.recipes.recipe` / :data:`~monsterpp.train.recipes.RECIPES`: configs.
 * :class:`~monsterpp.train.trainer.Trainer`: ``Trainer(cfg, run_dir, resume=...).fit()``.

@@ -19,7 +19,6 @@ import torch
 from torch.utils.data import Dataset, DistributedSampler
 
 from .config import ConfigError
-from .recipes import UNAVAILABLE_DATASETS
 
 log = logging.getLogger("monsterpp.train")
 
@@ -36,9 +35,8 @@ def build_part(spec: Mapping[str, Any], data_root: str) -> Any:
         return SyntheticStereo(**args)
     from monsterpp.data.datasets import DATASETS, build_dataset
     if name not in DATASETS:
-        why = ("has no loader in monsterpp.data.datasets" if name in UNAVAILABLE_DATASETS
-               else f"is not a known dataset (known: synthetic, {', '.join(sorted(DATASETS))})")
-        raise ConfigError(f"training part {name!r} {why}; remove it from data.train or set data.skip_unavailable=true")
+        raise ConfigError(f"training part {name!r} is not a known dataset (known: synthetic, "
+                          f"{', '.join(sorted(DATASETS))}); remove it from data.train or set data.skip_unavailable=true")
     root = spec.get("root") or name
     path = root if os.path.isabs(root) else os.path.join(data_root, root)
     return build_dataset(name, path, **args)

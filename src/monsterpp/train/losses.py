@@ -40,10 +40,11 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 import torch
 import torch.nn.functional as F
 
-__all__ = ["sequence_loss", "sequence_weights", "valid_mask", "disparity_metrics", "mono_ssi_loss", "VARIANTS",
+__all__ = ["sequence_loss", "sequence_weights", "valid_mask", "disparity_metrics", "mono_ssi_loss", "SEQUENCE_LOSS_VARIANTS",
            "depth_sequence_loss", "depth_train_metrics", "DEPTH_SPACES"]
 
-VARIANTS = ("monster", "rt")
+#: The variants whose training loss is :func:`sequence_loss` (the MVS model's is :func:`depth_sequence_loss`).
+SEQUENCE_LOSS_VARIANTS = ("monster", "rt")
 #: the exponent the MonSter++ "adjusted gamma" normalises to (official constant)
 ADJUSTED_GAMMA_SPAN = 15.0
 
@@ -146,8 +147,8 @@ def sequence_loss(
     is computed in float32 (predictions from a bf16/fp16 forward are cast up first).
     Metrics also hold ``train/loss_init`` and ``train/loss_seq`` (detached parts of the loss).
     """
-    if variant not in VARIANTS:
-        raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    if variant not in SEQUENCE_LOSS_VARIANTS:
+        raise ValueError(f"variant must be one of {SEQUENCE_LOSS_VARIANTS}, got {variant!r}")
     n = len(disp_preds)
     if n < 1:
         raise ValueError("disp_preds is empty")

@@ -35,12 +35,7 @@ from monsterpp.core.registry import Registry
 
 from .config import DEFAULTS, ConfigError, apply_overrides, flatten, merge
 
-__all__ = ["RECIPES", "recipe", "recipe_names", "part", "UNAVAILABLE_DATASETS", "build_config", "expand_short_keys",
-           "run_config"]
-
-#: Datasets of the official mixtures that monsterpp.data.datasets has no loader for: none any more
-#: (kept so that code testing membership still works).
-UNAVAILABLE_DATASETS: Tuple[str, ...] = ()
+__all__ = ["RECIPES", "recipe", "recipe_names", "part", "build_config", "expand_short_keys", "run_config"]
 
 
 def part(dataset: str, root: Optional[str] = None, repeat: int = 1, sparse: Optional[bool] = None,

@@ -1,4 +1,7 @@
-"""Cost volumes, their 3-D aggregation and the geometry-encoding lookup."""
+"""Cost volumes, their 3-D aggregation and the geometry-encoding lookup (stereo and multi-view).
+
+Imports: layers, core.
+"""
 
 from .aggregation import Hourglass
 from .cost import build_gwc_volume, build_local_gwc_volume, disparity_regression, hypothesis_mass, local_disparity_samples

@@ -1,4 +1,6 @@
-"""Weights files by name (the official releases on the Hugging Face Hub and the embedded default).
+"""Weights files by name: the releases' catalogue, the hub (download, cache, verify), the embedded default.
+
+Imports: io, core, version.
 
 The embedded default, ``monsterpp_tiny.safetensors``, lives in this folder (package data).
 :mod:`monsterpp.weights.catalogue` holds the names and what each file is; :mod:`monsterpp.weights.hub`

@@ -1,4 +1,5 @@
-"""ROS bags and messages: the bag reader (:mod:`~monsterpp.io.ros.bags`) and writer
-(:mod:`~monsterpp.io.ros.bag_writer`), images, ``camera_info`` and the output messages
-(:mod:`~monsterpp.io.ros.messages`), with ``rosbags`` or ``rclpy``'s classes (imports: io, core).
+"""ROS bags and messages: the bag reader and writer, images, ``camera_info``, the output messages.
+
+The reader is :mod:`~monsterpp.io.ros.bags`, the writer :mod:`~monsterpp.io.ros.bag_writer`, the messages (with
+``rosbags``' or ``rclpy``'s classes) :mod:`~monsterpp.io.ros.messages`.
 """

@@ -3,8 +3,10 @@
 :class:`StereoBag` opens a ROS 1 ``.bag`` or a ROS 2 bag (a folder with ``metadata.yaml``, sqlite3 or MCAP
 storage, compressed chunks and files included; a bare ``.mcap`` or ``.db3`` file too) with ``rosbags``
 (pure Python, no ROS install; ``pip install 'monsterpp[ros]'``), imported on first use. Opening reads the
-headers of the two image topics once: every problem with the topics, stamps or sizes of raw images shows
-up before any inference, and nothing is decoded twice.
+headers of the two image topics once: every problem with the topics and stamps, and a raw image stream
+whose size changes, shows up before any inference, and nothing is decoded twice. What the bag declares is
+checked against what it holds (a message's size against its data, the stream's against its
+``camera_info``); that the two views of a pair agree is the stream's check, once per frame.
 
 * **Images.** ``sensor_msgs/Image`` with encodings rgb8, bgr8, rgba8, bgra8, mono8, mono16 (alpha dropped,
   grey repeated into three channels, mono16 keeps its top byte as :func:`monsterpp.io.formats.read_image`
@@ -361,11 +363,6 @@ class StereoBag:
         left, right = frames[left_topic], frames[right_topic]
         matched = match_stamps([f.stamp for f in left], [f.stamp for f in right], int(round(sync_tolerance * 1e9)))
         pairs = [BagPair(n, left[i], right[j]) for n, (i, j) in enumerate(matched)]
-        for pair in pairs:
-            if (pair.left.height, pair.left.width) != (pair.right.height, pair.right.width):
-                raise FormatError(f"{pair.right.where()} is {pair.right.width}x{pair.right.height}, its left "
-                                  f"view {pair.left.where()} {pair.left.width}x{pair.left.height}; a stereo "
-                                  "pair has views of one size")
         calib, error = None, None
         if have_info and len(info) == 2:
             try:
@@ -382,7 +379,7 @@ class StereoBag:
                ) -> Iterator[Tuple[BagPair, np.ndarray, np.ndarray]]:
         """Decoded ``(pair, left, right)`` uint8 RGB views of ``pairs`` (a selection of :attr:`pairs`), in
         their order; only the messages of the selection are decoded. A frame that cannot be decoded (or
-        whose size is off) raises, or with ``on_error`` is reported there and its pair left out."""
+        whose size is not its stream's) raises, or with ``on_error`` is reported there and its pair left out."""
         if not pairs:
             return
         want: Dict[Tuple[str, int, int], Tuple[int, int]] = {}
@@ -429,14 +426,6 @@ class StereoBag:
                     nxt += 1
                     if left_img is None or right_img is None:
                         continue  # reported to on_error
-                    if left_img.shape != right_img.shape:
-                        e = FormatError(f"{pairs[nxt - 1].right.where()} is {right_img.shape[1]}x{right_img.shape[0]}, "
-                                        f"its left view {left_img.shape[1]}x{left_img.shape[0]}; a stereo pair has "
-                                        "views of one size")
-                        if on_error is None:
-                            raise e
-                        on_error(pairs[nxt - 1], e)
-                        continue
                     yield pairs[nxt - 1], left_img, right_img
                 if nxt == len(pairs):
                     return
