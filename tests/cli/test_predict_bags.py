@@ -130,7 +130,7 @@ def test_bag_in_bag_out_disparity_depth_points(capsys, fake, tmp_path, kind, nam
 
 def test_files_named_by_stamp_with_depth_from_camera_info_and_one_colour_scale(capsys, fake, tmp_path):
     from monsterpp.io.viz import colorize_disparity
-    from monsterpp.jobs.video import fixed_disparity_range
+    from monsterpp.stream.sinks import fixed_disparity_range
     from PIL import Image
 
     bag, truth = stereo_sequence_bag(str(tmp_path / "in.bag"), "ros1", n=4, fx=FX, baseline=B, cx=CX, cy=CY,

@@ -143,7 +143,7 @@ def test_the_app_shows_the_monocular_branch(model, tmp_path):
 
 def test_video_writes_the_monocular_video_and_frames(capsys, model, tmp_path):
     pytest.importorskip("av", reason="video support needs PyAV (pip install av)")
-    from monsterpp.jobs.video import read_video_frames
+    from monsterpp.io.video import read_video_frames
 
     (tmp_path / "L").mkdir()
     (tmp_path / "R").mkdir()

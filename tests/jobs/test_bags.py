@@ -14,7 +14,8 @@ from monsterpp.stream import BagSink, ExtraOptions, FileSink
 
 pytest.importorskip("rosbags")
 from monsterpp.io.ros.bags import StereoBag  # noqa: E402
-from monsterpp.jobs.bags import BagJob, BagOutputOptions, finish_out_bag, pair_complete, spool_folder, spool_path  # noqa: E402
+from monsterpp.jobs.bags import (BagJob, BagOutputOptions, finish_out_bag, pair_complete, spool_folder,  # noqa: E402
+                                 spool_path)
 from monsterpp.jobs.base import JobOptions  # noqa: E402
 from monsterpp.testing.bags import stereo_sequence_bag  # noqa: E402
 

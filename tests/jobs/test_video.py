@@ -17,8 +17,9 @@ from monsterpp.io.formats import read_pfm, write_image
 from monsterpp.io.viz import colorize_disparity
 
 pytest.importorskip("av", reason="video support needs PyAV (pip install av)")
-from monsterpp.jobs.video import (VideoWriter, fixed_disparity_range, open_stereo_source, predict_video,
-                                  read_video_frames)
+from monsterpp.io.video import VideoWriter, open_stereo_source, read_video_frames  # noqa: E402
+from monsterpp.jobs.video import predict_video  # noqa: E402
+from monsterpp.stream.sinks import fixed_disparity_range  # noqa: E402
 
 H, W, T = 96, 128, 5
 

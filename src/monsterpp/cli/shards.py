@@ -28,7 +28,8 @@ def job_options(args: argparse.Namespace) -> Any:
 
 
 def job_from_args(args: argparse.Namespace) -> Any:
-    """The :class:`monsterpp.jobs.base.Job` of a command (``--skip-existing``; torchrun's ranks from the environment)."""
+    """The :class:`monsterpp.jobs.base.Job` of a command (``--skip-existing``; torchrun's ranks from the
+    environment)."""
     from monsterpp.jobs.base import Job
 
     return Job(job_options(args))

@@ -48,7 +48,7 @@ MOVED: Dict[str, Tuple[str, ...]] = {
     "monsterpp.shards": ("monsterpp.jobs.shards", "monsterpp.core.distributed", "monsterpp.core.device"),
     "monsterpp.bags": ("monsterpp.jobs.bags",),
     "monsterpp.pairs": ("monsterpp.jobs.pairs",),
-    "monsterpp.video": ("monsterpp.jobs.video",),
+    "monsterpp.video": ("monsterpp.jobs.video", "monsterpp.io.video", "monsterpp.stream.sinks"),
     "monsterpp.eval.sharded": ("monsterpp.jobs.evaluate",),
     "monsterpp.demo": ("monsterpp.app.demo",),
 }

@@ -129,7 +129,8 @@ def predict(
 
     Returns:
         float32 disparity in pixels: ``(H, W)`` for unbatched inputs, ``(B, H, W)`` for ``(B, 3, H, W)`` tensors;
-        with ``confidence`` (or ``lr_check``) or ``mono`` a :class:`~monsterpp.inference.results.StereoResult` with fields
+        with ``confidence`` (or ``lr_check``) or ``mono`` a :class:`~monsterpp.inference.results.StereoResult` with
+        fields
         ``disparity``, ``confidence`` (in [0, 1]), ``mono`` and ``mono_disparity`` of that shape (``None``
         where not asked for), which is also the pair ``(disparity, confidence)``.
     """

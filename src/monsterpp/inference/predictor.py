@@ -9,8 +9,9 @@
 
 A predictor is built once and owns what running the model needs: the model on its device, the
 runtime's stage runner (eager PyTorch, :class:`monsterpp.runtimes.eager.TorchStages`, or the graph
-runtimes' sessions of the cached stage graphs, :class:`monsterpp.runtimes.runner.GraphStages`) and the step times it has measured. Each call runs the model's stages
-(:mod:`monsterpp.models.base`): ``begin`` -> ``step`` x N -> ``finish``. For the accuracy models
+runtimes' sessions of the cached stage graphs, :class:`monsterpp.runtimes.runner.GraphStages`) and the
+step times it has measured. Each call runs the model's stages (:mod:`monsterpp.models.base`):
+``begin`` -> ``step`` x N -> ``finish``. For the accuracy models
 (``iterations_at_run_time``) N is the caller's per call: ``iters``, or one of the anytime modes, which
 shorten the stereo-only steps and always run the schedule's mutual steps at the end:
 
@@ -21,8 +22,8 @@ shorten the stereo-only steps and always run the schedule's mutual steps at the 
 
 Around any runner the predictor writes, once, what a call can add: the left-right check (a second
 pass on the mirrored, swapped pair, with the steps the first pass ran), row strips under a memory
-budget (:mod:`monsterpp.inference.tiling`), and the monocular maps (:mod:`monsterpp.inference.results`: from ``begin``'s prior
-map where the model keeps one, else one more prior pass).
+budget (:mod:`monsterpp.inference.tiling`), and the monocular maps (:mod:`monsterpp.inference.results`:
+from ``begin``'s prior map where the model keeps one, else one more prior pass).
 
 Calls are serialised on the predictor's lock, so one predictor may be shared by several threads (they
 take turns); one predictor per thread, each with its own model, runs them in parallel.

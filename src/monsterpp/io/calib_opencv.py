@@ -1,5 +1,6 @@
 """OpenCV stereo calibration files (``cv2.FileStorage`` YAML / XML, and JSON) into a
-:class:`~monsterpp.io.stereo_calibration.StereoCalibration`: the layouts and conventions are in :mod:`monsterpp.io.calib`,
+:class:`~monsterpp.io.stereo_calibration.StereoCalibration`: the layouts and conventions are in
+:mod:`monsterpp.io.calib`,
 whose :func:`~monsterpp.io.calib.read_stereo_calibration` dispatches here."""
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Stereo video: disparity for every frame pair of a recording (optionally warm-started from the previous
 frame), written as a colour video with one fixed colour scale and, if asked, one PFM per frame::
 
-    from monsterpp.jobs.video import open_stereo_source, predict_video
+    from monsterpp.io.video import open_stereo_source
+    from monsterpp.jobs.video import predict_video
     source = open_stereo_source("left.mp4", "right.mp4")          # or ("sbs.mp4", side_by_side=True)
     result = predict_video(model, source, "out/left_disp.mp4", warm_start=True, frames_dir="out/frames")
 
@@ -15,11 +16,9 @@ from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Optional, Sequence, Tuple, Union
 
 from monsterpp.core.types import PathLike
-from monsterpp.io.video import Frame, StereoSource, VideoWriter, open_stereo_source, read_video_frames
-from monsterpp.stream.sinks import fixed_disparity_range
+from monsterpp.io.video import Frame, StereoSource
 
-__all__ = ["StereoSource", "open_stereo_source", "iter_disparities", "predict_video", "VideoResult",
-           "VideoWriter", "read_video_frames", "fixed_disparity_range", "DEFAULT_FPS"]
+__all__ = ["iter_disparities", "predict_video", "VideoResult", "DEFAULT_FPS"]
 
 DEFAULT_FPS = 10.0  # for image sequences, which carry no frame rate of their own
 
@@ -51,7 +50,8 @@ def iter_disparities(model: Any, source: Union[StereoSource, Sequence[Tuple[Fram
     run at cuts. ``model``: a model or a bound :class:`monsterpp.Predictor` (then give none of ``iters``,
     ``max_disp``, ``device``, ``precision``, ``runtime``). ``max_memory``, ``mono``, ``until``,
     ``time_budget``: as in :func:`monsterpp.inference.oneshot.predict`; with ``mono`` each item is a
-    :class:`~monsterpp.inference.results.StereoResult` (each frame's monocular map aligned to that frame's disparity)."""
+    :class:`~monsterpp.inference.results.StereoResult` (each frame's monocular map aligned to that frame's
+    disparity)."""
     stream = _stream(model, source, mono, warm_start, False, precision, runtime=runtime, device=device, iters=iters,
                      max_disp=max_disp, max_memory=max_memory, until=until, time_budget=time_budget)
     for result in stream:
@@ -85,7 +85,7 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
     write the disparity as a Turbo-coloured video.
 
     ``disp_range=(lo, hi)`` fixes the colour scale (pixels); by default it is taken from the first frame
-    (:func:`fixed_disparity_range`) and kept for all frames, so colours mean the same disparity
+    (:func:`~monsterpp.stream.sinks.fixed_disparity_range`) and kept for all frames, so colours mean the same disparity
     throughout and do not pulse with the content. ``frames_dir``: also write ``000000.pfm``, ... there.
     ``fps``: output rate (default: the source's, or :data:`DEFAULT_FPS` for image sequences).
     ``precision``: ``"fp32"`` or ``"bf16"``; ``max_memory``: a budget for each frame's forward pass (both

@@ -52,7 +52,8 @@ class StereoRectifier:
     """Rectification of one raw camera pair at one image size.
 
     Args:
-        calib: a calibration with the raw part (``K1 D1 K2 D2 R T``, :func:`monsterpp.io.calib.read_stereo_calibration`).
+        calib: a calibration with the raw part (``K1 D1 K2 D2 R T``,
+        :func:`monsterpp.io.calib.read_stereo_calibration`).
         width, height: size of the raw images (must match the calibration's size when it gives one).
         alpha: ``cv2.stereoRectify``'s free scaling: 0 (default) keeps only valid pixels (zoomed in),
             1 keeps every source pixel (black borders).

@@ -9,9 +9,9 @@
 :class:`DeployedModel` opens a cache entry (:mod:`monsterpp.runtimes.cache`; ``monsterpp cache list``
 shows them; its files are checked against their manifest) or a folder of stage graphs written by
 ``monsterpp export --staged DIR``, and does what :class:`monsterpp.Predictor` does around the network:
-the same padding and crop (:class:`~monsterpp.runtimes.padding.InputPadder`, the one the predictor's steps
-use: to multiples of 32, centred, replicated edges), float32 ``(H, W)`` out (and the confidence, for graphs exported with one). Stage graphs
-run the refinement loop here (:mod:`monsterpp.runtimes.staged`), so ``iters`` is chosen per call; an
+the same padding and crop (:class:`~monsterpp.runtimes.padding.InputPadder`, the one the predictor's
+steps use: to multiples of 32, centred, replicated edges), float32 ``(H, W)`` out (and the confidence,
+for graphs exported with one). Stage graphs run the refinement loop here (:mod:`monsterpp.runtimes.staged`), so ``iters`` is chosen per call; an
 unrolled graph has its count built in. A fixed-shape export takes only images that pad to its size,
 and says so otherwise; a dynamic-shape entry takes any size. Nothing here imports torch or PIL.
 """

@@ -36,7 +36,8 @@ def build_part(spec: Mapping[str, Any], data_root: str) -> Any:
     from monsterpp.data.datasets import DATASETS, build_dataset
     if name not in DATASETS:
         raise ConfigError(f"training part {name!r} is not a known dataset (known: synthetic, "
-                          f"{', '.join(sorted(DATASETS))}); remove it from data.train or set data.skip_unavailable=true")
+                          f"{', '.join(sorted(DATASETS))}); remove it from data.train or set "
+                          "data.skip_unavailable=true")
     root = spec.get("root") or name
     path = root if os.path.isabs(root) else os.path.join(data_root, root)
     return build_dataset(name, path, **args)

@@ -40,7 +40,8 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 import torch
 import torch.nn.functional as F
 
-__all__ = ["sequence_loss", "sequence_weights", "valid_mask", "disparity_metrics", "mono_ssi_loss", "SEQUENCE_LOSS_VARIANTS",
+__all__ = ["sequence_loss", "sequence_weights", "valid_mask", "disparity_metrics", "mono_ssi_loss",
+           "SEQUENCE_LOSS_VARIANTS",
            "depth_sequence_loss", "depth_train_metrics", "DEPTH_SPACES"]
 
 #: The variants whose training loss is :func:`sequence_loss` (the MVS model's is :func:`depth_sequence_loss`).

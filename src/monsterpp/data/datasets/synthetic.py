@@ -20,7 +20,8 @@ __all__ = ["FSD", "CREStereo", "TartanAir", "SintelStereo", "FallingThings", "In
 
 
 class FSD(StereoDataset):
-    """FoundationStereo dataset: RGB-encoded disparity, base 255 (:func:`~monsterpp.io.encodings.decode_fsd_disparity`)."""
+    """FoundationStereo dataset: RGB-encoded disparity, base 255
+    (:func:`~monsterpp.io.encodings.decode_fsd_disparity`)."""
 
     name = "fsd"
     layout = ("<root>/<part>/<scene>/dataset/data/left/rgb/NAME.jpg, right/rgb/NAME.jpg,\n"
