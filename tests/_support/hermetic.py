@@ -227,7 +227,9 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     if not found:
         return
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
-    lines = ["the tests touched the user's real state folders (every test must use its own):"] + found[:40]
+    lines = ["the user's real state folders changed while the tests ran: a test wrote there (every test must use "
+             "a state of its own), or another process of this user ran meanwhile (a monsterpp command beside the "
+             "suite writes its licence notice and caches there):"] + found[:40]
     if len(found) > 40:
         lines.append(f"... and {len(found) - 40} more")
     if reporter is not None:

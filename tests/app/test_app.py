@@ -135,6 +135,24 @@ def test_estimate_errors_and_the_model_cache(tmp_path):
         ModelCache().get(str(tmp_path / "nope.pth"))
 
 
+def test_an_upload_above_the_pixel_limit_or_the_memory_budget_is_refused_in_one_line(tmp_path):
+    """Uploads are files the app reads: a declared size above the pixel limit is refused before it is decoded,
+    and a pair too large for the memory budget before the network runs."""
+    import zlib
+
+    small = tmp_path / "small.png"
+    Image.fromarray(random_rgb(32, 48)).save(small)
+    png = bytearray(small.read_bytes())
+    struct.pack_into(">II", png, 16, 9000, 9000)  # IHDR: 81 Mpx declared, a few bytes of pixels
+    struct.pack_into(">I", png, 29, zlib.crc32(bytes(png[12:29])) & 0xFFFFFFFF)
+    huge = tmp_path / "huge.png"
+    huge.write_bytes(bytes(png))
+    with pytest.raises(InputError, match=r"declared size 9000x9000 exceeds the 67108864-pixel limit"):
+        estimate(FakeStereoModel(), str(huge), str(small), out_dir=str(tmp_path / "o"))
+    with pytest.raises(InputError, match=r"^a 32x64 pair \(padded\) does not fit `max_memory` 0.00 GiB"):
+        estimate(FakeStereoModel(), str(small), str(small), out_dir=str(tmp_path / "o"), max_memory=1024)
+
+
 def test_the_sample_pair_is_found():
     assert sample_pair() == (os.path.join(SAMPLE_DIR, "left.png"), os.path.join(SAMPLE_DIR, "right.png"))
 

@@ -132,6 +132,24 @@ def test_mismatched_pair_sizes(capsys, fake_loader, tmp_path):
     )
 
 
+def test_an_image_declaring_a_size_above_the_pixel_limit_is_one_line(capsys, fake_loader, tmp_path):
+    import struct
+    import zlib
+
+    weights, _ = fake_loader
+    write_image(tmp_path / "r.png", random_rgb(40, 50))
+    png = bytearray((tmp_path / "r.png").read_bytes())
+    struct.pack_into(">II", png, 16, 9000, 9000)  # IHDR: 81 Mpx declared in a few hundred bytes
+    struct.pack_into(">I", png, 29, zlib.crc32(bytes(png[12:29])) & 0xFFFFFFFF)
+    (tmp_path / "l.png").write_bytes(bytes(png))
+    rc, _, err = run_cli(capsys, fake_loader.load, "predict", "--weights", weights, "--left", tmp_path / "l.png",
+                         "--right", tmp_path / "r.png", "--out", tmp_path / "o")
+    assert rc == 2
+    assert assert_one_error_line(err) == (f"monsterpp: error: image {tmp_path / 'l.png'}: declared size 9000x9000 "
+                                          "exceeds the 67108864-pixel limit (corrupt header?)")
+    assert not (tmp_path / "o").exists() or not os.listdir(tmp_path / "o")
+
+
 def test_unreadable_image(capsys, fake_loader, tmp_path):
     weights, _ = fake_loader
     write_image(tmp_path / "l.png", random_rgb(8, 8))

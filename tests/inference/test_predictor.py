@@ -236,3 +236,56 @@ def test_a_graph_runtime_s_call_is_numpy_from_end_to_end(model, pair):
     assert graphs.runner.seen == {"ndarray"}
     for name in ("disparity", "confidence", "mono", "mono_disparity"):
         np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-4, atol=1e-4)
+
+
+def test_prepare_refuses_a_size_above_the_pixel_limit_before_allocating_it(model):
+    p = monsterpp.Predictor(model)
+    with pytest.raises(InputError, match=r"^the size to prepare the network for: declared size 100000x100000 "
+                                         r"exceeds the 67108864-pixel limit$"):
+        p.prepare(100_000, 100_000)  # 28 GiB of views, had it allocated them
+    with pytest.raises(InputError, match=r"^a 256x8192 pair \(padded\) does not fit `max_memory` 0.59 GiB: one pass "
+                                         r"needs about \d+\.\d+ GiB, and even a 96-row strip of this width about "):
+        p.prepare(256, 8192, max_memory="600M")  # too wide for any strip of the budget: said before the pass
+
+
+def test_prepare_under_a_budget_prepares_the_strips(model):
+    calls = []
+
+    class Recording(monsterpp.runtimes.TorchRuntime):
+        def stages(self, m, **kw):
+            runner = super().stages(m, **kw)
+            original = runner.prepare
+            runner.prepare = lambda h, w, c, ws: (calls.append((h, w)), original(h, w, c, ws))
+            return runner
+
+    from monsterpp.models.memory import estimate_bytes
+
+    budget = estimate_bytes(model, 192, 256)  # room for a 192-row strip of a 256-wide pair, not for 512 rows
+    monsterpp.Predictor(model, runtime=Recording()).prepare(512, 256, max_memory=budget)
+    assert len(calls) == 1 and calls[0][1] == 256 and 64 <= calls[0][0] < 512
+
+
+@pytest.mark.parametrize("weights", ["rt", "default"])
+def test_a_plain_predict_says_nothing_beyond_the_licence_notice(weights, tmp_path):
+    """RT-MonSter++ runs its own fixed schedule: no warning about iterations; nor does the default at its
+    own count."""
+    import subprocess
+    import sys
+
+    from monsterpp.io.formats import write_image
+    from _support.parity import official_state_dict
+
+    rng = np.random.default_rng(1)
+    left = rng.integers(0, 256, (64, 96, 3), dtype=np.uint8)
+    write_image(tmp_path / "l.png", left)
+    write_image(tmp_path / "r.png", np.roll(left, -3, axis=1))
+    spec = "default"
+    if weights == "rt":
+        spec = str(tmp_path / "rt.pth")
+        torch.save(official_state_dict("rt_vits", 0), spec)
+    out = subprocess.run([sys.executable, "-m", "monsterpp", "predict", "--weights", spec, "--left", "l.png",
+                          "--right", "r.png", "--out", "out", "--device", "cpu"], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    lines = [line for line in out.stderr.splitlines() if line.strip()]
+    assert all("(shown once per machine)" in line for line in lines), lines  # the licence notice alone

@@ -134,7 +134,7 @@ def test_memory_budget_picks_the_tallest_strip_that_fits(default_model):
     rows = strip_rows_for_budget(default_model, h, w, budget)
     assert rows % 32 == 0 and MIN_STRIP_ROWS <= rows < h
     assert estimate_bytes(default_model, rows, w) <= budget < estimate_bytes(default_model, rows + 32, w)
-    with pytest.raises(InputError, match="too small for this model at width 2560"):
+    with pytest.raises(InputError, match=r"x2560 pair \(padded\) does not fit `max_memory` .*: one pass needs about "):
         strip_rows_for_budget(default_model, h, w, fixed + 1000)
 
 
@@ -143,7 +143,7 @@ def test_max_memory_runs_in_strips_and_a_generous_one_changes_nothing(default_mo
     tight = estimate_bytes(default_model, 192, 512)  # room for a 192-row strip, not the 256-row image
     assert strip_rows_for_budget(default_model, 256, 512, tight) == 192
     np.testing.assert_array_equal(run(max_memory=tight), run(strip_rows=192))
-    with pytest.raises(InputError, match="too small"):
+    with pytest.raises(InputError, match="does not fit `max_memory`"):
         predict(default_model, sample[0], sample[1], max_memory="1M")
 
 

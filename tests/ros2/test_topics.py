@@ -168,7 +168,7 @@ def test_a_camera_info_without_a_baseline_is_a_warning_naming_the_topic_and_the_
     src.image(1, image(1 * S, view(2)))
     consume(src, lambda s: s.rejected == 1)
     (key, message), = log.warnings
-    assert key == "right/camera_info:calibration"
+    assert key.startswith("right/camera_info:calibration:") and "has no baseline" in key  # the cause keys it
     assert "camera_info on right/camera_info (frame_id cam) has no baseline" in message
     assert "waiting for a camera_info that has it" in message
     src._stop.clear()
@@ -185,7 +185,7 @@ def test_an_unknown_encoding_is_rejected_with_the_topic_named_and_the_next_pair_
     src.image(1, image(1 * S, view(2)))
     consume(src, lambda s: s.rejected == 1)
     (key, message), = log.warnings
-    assert key == "left/image_rect:decode"
+    assert key.startswith("left/image_rect:decode:unknown image encoding 'yuv422'")  # the cause keys it
     assert message.startswith("left/image_rect (stamp 1.000000000, frame_id cam): unknown image encoding 'yuv422'")
     src._stop.clear()
     src.image(0, image(2 * S, view(1), "mono8"))  # grey: three equal channels, as the pair path reads it
@@ -204,14 +204,14 @@ def test_sizes_that_disagree_are_rejected_and_a_size_change_prepares_again():
     src.image(0, image(1 * S, view(1, 2 * H, 2 * W)))  # not the camera_info's size
     src.image(1, image(1 * S, view(2, 2 * H, 2 * W)))
     consume(src, lambda s: s.rejected == 1)
-    assert log.warnings[-1] == ("left/image_rect:info-size", f"left/image_rect is {2 * W}x{2 * H}, its camera_info on "
+    assert log.warnings[-1] == (f"left/image_rect:info-size:{2 * W}x{2 * H}/{W}x{H}", f"left/image_rect is {2 * W}x{2 * H}, its camera_info on "
                                 f"left/camera_info says {W}x{H}: are they of one camera and one resolution?")
     src._stop.clear()
     src.image(0, image(2 * S, view(1)))
     src.image(1, image(2 * S, view(2, H, W + 2)))
     consume(src, lambda s: s.rejected == 2)
     key, message = log.warnings[-1]
-    assert key == "right/image_rect:size" and "a stereo pair has views of one size" in message
+    assert key.startswith("right/image_rect:size:") and "a stereo pair has views of one size" in message
     src._stop.clear()
     with_info(src, w=2 * W, h=2 * H)  # the camera changed its resolution, with its camera_info
     src.image(0, image(3 * S, view(1, 2 * H, 2 * W)))
@@ -264,3 +264,127 @@ def test_stamps_that_go_back_start_the_pairing_over():
     assert f.stamp == 5 * S and f.index == 1
     assert log.said == ["left/image_rect: the stamps went back by 95.000 s (a camera restarted, or a recording "
                         "replayed again); pairing starts over"]
+
+
+def _huge_declared(stamp, w=100_000, h=100_000):
+    """An Image message that declares ``w`` x ``h`` rgb8 and carries a few bytes (what a bad driver sends)."""
+    msg = image(stamp, view(1))
+    msg.width, msg.height, msg.step = w, h, 3 * w
+    return msg
+
+
+def test_two_problems_of_one_kind_within_the_period_are_each_said():
+    """The rate limiter's key carries the cause: an oversized image and an unknown encoding on one topic within
+    the warning period are two lines, and a repeat of either is held back."""
+    from monsterpp.ros2.status import RateLimited
+
+    log = Log()
+    lines = []
+    src = TopicFrames(TopicNames(), warn=RateLimited(lines.append, period=5.0), say=log.say)
+    with_info(src)
+    src.image(0, _huge_declared(1 * S))
+    src.image(1, image(1 * S, view(2)))
+    consume(src, lambda s: s.rejected == 1)
+    src._stop.clear()
+    for k, encoding in ((2, "foo"), (3, "foo")):
+        src.image(0, image(k * S, view(1), encoding))
+        src.image(1, image(k * S, view(2)))
+        consume(src, lambda s, k=k: s.rejected == k)
+        src._stop.clear()
+    assert len(lines) == 2, lines
+    assert "declared size 100000x100000 exceeds the 67108864-pixel limit" in lines[0]
+    assert "unknown image encoding 'foo'" in lines[1]
+
+
+def test_a_camera_info_of_an_impossible_size_is_refused_before_anything_is_prepared():
+    prepared, log = [], Log()
+    src = TopicFrames(TopicNames(), warn=log.warn, say=log.say, on_size=lambda h, w: prepared.append((w, h)))
+    src.camera_info(0, info(w=100_000, h=100_000))
+    src.camera_info(1, info(w=100_000, h=100_000))
+    consume(src, lambda s: len(log.warnings) >= 2, timeout=3)
+    assert prepared == []
+    assert all("declared size 100000x100000 exceeds the 67108864-pixel limit" in m for _, m in log.warnings)
+
+
+def test_a_compressed_image_declaring_a_huge_size_is_refused_before_it_is_decoded():
+    import io
+    import struct
+    import zlib
+
+    from PIL import Image
+
+    from monsterpp.io.formats import FormatError
+    from monsterpp.io.ros.messages import decode_image
+
+    buf = io.BytesIO()
+    Image.fromarray(view(1)).save(buf, format="PNG")
+    png = bytearray(buf.getvalue())
+    struct.pack_into(">II", png, 16, 20_000, 20_000)  # IHDR's width and height
+    struct.pack_into(">I", png, 29, zlib.crc32(bytes(png[12:29])) & 0xFFFFFFFF)
+    msg = image(1 * S, view(1), "png")
+    msg.data = np.frombuffer(bytes(png), np.uint8)
+    with pytest.raises(FormatError, match=r"^cam: declared size exceeds the 67108864-pixel limit \(Image size "
+                                          r"\(400000000 pixels\) exceeds limit"):
+        decode_image(msg, "cam")  # Pillow itself refuses this one at open; a smaller excess is ours to refuse
+    struct.pack_into(">II", png, 16, 9_000, 9_000)  # 81 Mpx: above our limit, below Pillow's
+    struct.pack_into(">I", png, 29, zlib.crc32(bytes(png[12:29])) & 0xFFFFFFFF)
+    msg.data = np.frombuffer(bytes(png), np.uint8)
+    with pytest.raises(FormatError, match=r"^cam: declared size 9000x9000 exceeds the 67108864-pixel limit \(corrupt header\?\)$"):
+        decode_image(msg, "cam")
+
+
+def test_no_message_ends_the_source():
+    """An error of any kind while a pair is taken (here the message's data cannot even be read) rejects that
+    pair, says so, and the next pair passes."""
+
+    class Broken:
+        def __init__(self, msg):
+            self._msg = msg
+
+        def __getattr__(self, name):
+            if name == "data":
+                raise MemoryError("a buffer that cannot be had")
+            return getattr(self._msg, name)
+
+    src, log = source()
+    with_info(src)
+    src.image(0, Broken(image(1 * S, view(1))))  # the callback itself must not raise (the executor would stop)
+    assert src.rejected == 1 and "a buffer that cannot be had" in log.warnings[-1][1]
+    src._stop.clear()
+    src.image(0, image(2 * S, view(1)))
+    src.image(1, image(2 * S, view(2)))
+    frames = consume(src, lambda s: s.delivered == 1)
+    assert frames[0].stamp == 2 * S
+
+
+def test_lost_images_are_told_from_a_wrong_topic_name():
+    """A topic without a publisher gets the remap advice; one whose best-effort publisher sends images larger
+    than Fast DDS's default segment, and of which few arrive, gets the cause and the fix instead."""
+    from monsterpp.ros2.delivery import Publisher
+
+    graph = {"left/image_rect": [Publisher("/cam", True)], "right/image_rect": [Publisher("/cam", True)]}
+    clock = [0.0]
+    log = Log()
+    src = TopicFrames(TopicNames(), warn=log.warn, say=log.say, quiet=2.0, publishers=lambda t: graph.get(t, []),
+                      clock=lambda: clock[0])
+    big = view(1, 480, 640)
+    for k in range(30):  # 15 Hz on the left for 2 s, one image on the right
+        clock[0] = k / 15
+        src.image(0, image(k * S // 15, big))
+    src.image(1, image(0, big))
+    clock[0] = 2.5
+    src._check_delivery()
+    (key, message), = log.warnings
+    assert key == "right/image_rect:dds"
+    assert "sends best effort and its images are 0.9 MB, larger than Fast DDS's default 512 KiB" in message
+    assert "FASTDDS_DEFAULT_PROFILES_FILE=" in message and "-p qos:=reliable" in message
+    graph["right/image_rect"] = [Publisher("/cam", False)]  # reliable: not this cause
+    assert src.delivery.diagnose(2.5) is None
+    graph["right/image_rect"] = []  # no publisher at all: the name advice
+    for k in range(30):
+        clock[0] = 8.0 + k / 15
+        src.image(0, image(S * 8 + k * S // 15, big))
+    clock[0] = 10.0
+    src._idle((None, None))
+    key, message = log.warnings[-1]
+    assert key == "right/image_rect:none" and "is the topic's name right (remap it with --ros-args -r)?" in message

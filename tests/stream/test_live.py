@@ -122,6 +122,13 @@ def test_bad_devices_are_one_line(tmp_path, sbs):
 
     with pytest.raises(InputError, match="must be even"):
         list(CameraFrames([odd], capture=Odd))
+
+    class Huge(Odd):
+        def get(self, prop):
+            return 100_000.0 if prop in (cv2.CAP_PROP_FRAME_WIDTH, cv2.CAP_PROP_FRAME_HEIGHT) else self.cap.get(prop)
+
+    with pytest.raises(InputError, match=r"declared size 100000x100000 exceeds the 67108864-pixel limit$"):
+        CameraFrames([odd], capture=Huge)  # said before a frame is grabbed
     assert parse_devices("0,1") == [0, 1] and parse_devices(sbs) == [sbs] and parse_devices("2") == [2]
     with pytest.raises(InputError, match="one device"):
         parse_devices("0,1,2")

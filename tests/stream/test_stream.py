@@ -220,3 +220,26 @@ def test_a_stream_is_complete_when_built(tmp_path):
                     keep_going=True, any_error=True)
     assert stream.sinks == [sink] and stream.any_error and stream.processor.max_disp == stream.predictor.max_disparity
     assert stream.run().done == 1 and (tmp_path / "out" / "000000.pfm").is_file()
+
+
+class _Starved(SnapshotFake):
+    """A model whose allocator fails on frames of one width, as PyTorch's does (a RuntimeError)."""
+
+    def forward(self, left, right, *args, **kw):
+        if left.shape[-1] == 128:
+            raise RuntimeError("[enforce fail at alloc_cpu.cpp:121] DefaultCPUAllocator: can't allocate memory: "
+                               "you tried to allocate 29882744832 bytes")
+        return super().forward(left, right, *args, **kw)
+
+
+def test_an_allocation_that_fails_is_the_frame_s_failure_in_one_line():
+    a, wide = random_rgb(24, 40, seed=1), random_rgb(24, 100, seed=2)
+    frames = [StereoFrame(0, "a", a, a, where="frame a"), StereoFrame(1, "b", wide, wide, where="frame b"),
+              StereoFrame(2, "c", a, a, where="frame c")]
+    stream = Stream(frames, _Starved(), keep_going=True)
+    assert [r.frame.name for r in stream] == ["a", "c"]
+    (name, message), = stream.report.failed
+    assert name == "b" and message.startswith("frame b: out of memory: [enforce fail at alloc_cpu.cpp:121] "
+                                              "DefaultCPUAllocator: can't allocate memory")
+    with pytest.raises(monsterpp.MonsterError, match=r"^frame b: out of memory: "):
+        list(Stream(frames, _Starved()))  # without keep_going: one line naming the frame, not a RuntimeError

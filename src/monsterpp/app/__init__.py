@@ -96,11 +96,13 @@ class AppResult:
 def _as_rgb(image: Any, name: str) -> np.ndarray:
     if image is None:
         raise InputError(f"no {name} image: upload both views of the pair (or use the sample pair)")
-    if isinstance(image, (str, os.PathLike)):
-        from monsterpp.io.formats import read_image
+    from monsterpp.io.formats import check_pixels, read_image
 
-        return read_image(image)
+    if isinstance(image, (str, os.PathLike)):
+        return read_image(image)  # refuses a declared size above the pixel limit before decoding
     arr = np.asarray(image)
+    if arr.ndim >= 2:
+        check_pixels(arr.shape[0], arr.shape[1], f"the {name} image", hint="")
     if arr.ndim == 2:
         arr = np.repeat(arr[..., None], 3, axis=2)
     if arr.ndim != 3 or arr.shape[2] not in (3, 4):
@@ -111,14 +113,17 @@ def _as_rgb(image: Any, name: str) -> np.ndarray:
 
 
 def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, focal_px: float = 0.0,
-             baseline: float = 1.0, out_dir: Optional[str] = None, runtime: Any = "torch") -> AppResult:
+             baseline: float = 1.0, out_dir: Optional[str] = None, runtime: Any = "torch",
+             max_memory: Optional[Any] = None) -> AppResult:
     """Run ``model`` on a pair and write everything the app offers into ``out_dir`` (a new temporary
     folder by default).
 
     ``focal_px`` (0: the image width, a ~53 degree field of view) and ``baseline`` (its unit is the
     cloud's) only scale the point cloud; without a calibration the cloud's shape is right up to scale.
     Pixels with less than 1 px of disparity (farther than ``focal_px * baseline``) are left out of it.
-    ``runtime``: what runs the network (by name, or a runtime object). The pair runs through
+    ``runtime``: what runs the network (by name, or a runtime object). ``max_memory``: the pair's memory
+    budget (``"auto"``: this machine's memory): a larger pair runs in row strips, or is refused in one line.
+    The views are files (read with the pixel limit checked before decoding) or arrays. The pair runs through
     :func:`monsterpp.stream.process.process_pair`.
     """
     from monsterpp.io.depth import disparity_to_pointcloud
@@ -136,7 +141,7 @@ def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, 
     iters = int(iters) if iters else None
     with_mono = getattr(model, "mono", None) is not None
     result = process_pair(model, lrgb, rrgb, iters=iters, runtime=runtime, options=ExtraOptions(save_mono=with_mono),
-                          confidence=getattr(model, "supports_confidence", False)).prediction
+                          confidence=getattr(model, "supports_confidence", False), max_memory=max_memory).prediction
     disp, confidence = np.asarray(result.disparity, dtype=np.float32), result.confidence
 
     out_dir = out_dir or tempfile.mkdtemp(prefix="monsterpp_app_")
@@ -186,10 +191,11 @@ def estimate(model: Any, left: Any, right: Any, *, iters: Optional[int] = None, 
 
 
 def build_app(weights: Optional[str] = None, *, device: Any = "cpu", cache: Optional[ModelCache] = None,
-              runtime: str = "torch", threads: Optional[int] = None) -> Any:
+              runtime: str = "torch", threads: Optional[int] = None, max_memory: Optional[Any] = "auto") -> Any:
     """The Gradio ``Blocks`` of the app (not launched). ``weights``: the checkpoint filled in at start
     (default ``$MONSTERPP_WEIGHTS``); the page can name another one, or pick a registered name.
-    ``runtime``: the runtime selected at start (the page offers every one); ``threads``: its CPU threads."""
+    ``runtime``: the runtime selected at start (the page offers every one); ``threads``: its CPU threads;
+    ``max_memory``: each pair's memory budget (:func:`estimate`). Uploads reach :func:`estimate` as files."""
     import gradio as gr
 
     from monsterpp.runtimes import make_runtime, runtime_names
@@ -213,7 +219,7 @@ def build_app(weights: Optional[str] = None, *, device: Any = "cpu", cache: Opti
                 options["weights_file"] = cache.weights_file
             rt = make_runtime(runtime_name or "torch", **options)
             res = estimate(model, left, right, iters=iters, focal_px=focal or 0.0, baseline=baseline or 1.0,
-                           out_dir=os.path.join(workdir, str(runs[0])), runtime=rt)
+                           out_dir=os.path.join(workdir, str(runs[0])), runtime=rt, max_memory=max_memory)
         except (MonsterError, OSError, ValueError) as e:
             raise gr.Error(str(e), print_exception=False) from None
         return [res.color, res.confidence_image, res.mono_image, res.glb, res.files, res.summary]
@@ -222,9 +228,10 @@ def build_app(weights: Optional[str] = None, *, device: Any = "cpu", cache: Opti
         gr.Markdown("## MonSter++ stereo\nUpload a rectified stereo pair (left and right views of the same "
                     "size), then press **Estimate disparity**.")
         with gr.Row():
-            left = gr.Image(label="left view", type="numpy", image_mode="RGB", sources=["upload", "clipboard"],
+            # As files: the app reads them (the pixel limit checked before decoding), not Gradio.
+            left = gr.Image(label="left view", type="filepath", image_mode="RGB", sources=["upload", "clipboard"],
                             elem_id="left_image")
-            right = gr.Image(label="right view", type="numpy", image_mode="RGB", sources=["upload", "clipboard"],
+            right = gr.Image(label="right view", type="filepath", image_mode="RGB", sources=["upload", "clipboard"],
                              elem_id="right_image")
         with gr.Row():
             spec = gr.Textbox(label="weights (checkpoint path or registered name)", value=default_weights,

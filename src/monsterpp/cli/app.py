@@ -9,6 +9,7 @@ from typing import Any
 from monsterpp.core.errors import MonsterError
 
 from .common import WEIGHTS_ENV, Context
+from .argtypes import memory_budget
 from .runtime_options import add_runtime_arguments, runtime_options
 
 __all__ = ["add_parser", "run"]
@@ -32,7 +33,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     if args.weights:
         # A file or a registered name; one that does not fit is reported now, not on the first click.
         cache.get(args.weights)
-    demo = build_app(args.weights, device=device, cache=cache, runtime=args.runtime, threads=args.threads)
+    demo = build_app(args.weights, device=device, cache=cache, runtime=args.runtime, threads=args.threads,
+                     max_memory=None if args.max_memory == "none" else args.max_memory)
     demo.queue(default_concurrency_limit=1)  # one forward pass at a time: they share the model and the CPU
     _, url, _ = demo.launch(server_name=args.host, server_port=args.port, prevent_thread_lock=True,
                             ssr_mode=False, quiet=True, show_error=True)
@@ -56,5 +58,8 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (0.0.0.0: every interface)")
     p.add_argument("--port", type=int, default=7860, help="port (default 7860)")
     p.add_argument("--device", default="auto", help="auto (default: cuda if available), cpu, cuda, cuda:N")
+    p.add_argument("--max-memory", default="auto", type=memory_budget, metavar="SIZE",
+                   help="peak memory budget of a pair (e.g. 8G; default auto: this machine's memory; none: no "
+                        "budget): a larger pair runs in row strips that fit it, or is refused in one line")
     add_runtime_arguments(p)
     p.set_defaults(func=run)

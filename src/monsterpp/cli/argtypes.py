@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["positive_int", "positive_float", "finite_float", "unit_float", "memory_size"]
+__all__ = ["positive_int", "positive_float", "finite_float", "unit_float", "memory_size", "memory_budget"]
 
 
 def _number(text: str, kind: type, what: str):
@@ -53,3 +53,12 @@ def memory_size(text: str) -> int:
         return parse_memory(text)
     except InputError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def memory_budget(text: str) -> str:
+    """A memory budget as a long-running command takes it: a size (:func:`memory_size`), ``auto`` (this
+    machine's memory) or ``none``; kept as text, resolved by the library."""
+    if text.strip().lower() in ("auto", "none"):
+        return text.strip().lower()
+    memory_size(text)
+    return text

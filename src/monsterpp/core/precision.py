@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import warnings
-from typing import TYPE_CHECKING, Any, ContextManager, Sequence, Tuple, Union
+from typing import TYPE_CHECKING, ContextManager, Sequence, Tuple, Union
 
 from .errors import InputError
 

@@ -19,9 +19,10 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import os
 import sys
 
-__all__ = ["limit_heap_retention", "DEFAULT_MMAP_THRESHOLD"]
+__all__ = ["limit_heap_retention", "physical_memory", "DEFAULT_MMAP_THRESHOLD"]
 
 #: Allocations of at least this many bytes are served by mmap (and unmapped when freed).
 DEFAULT_MMAP_THRESHOLD = 1 << 20
@@ -47,3 +48,11 @@ def limit_heap_retention(threshold: int = DEFAULT_MMAP_THRESHOLD) -> bool:
     mallopt.restype = ctypes.c_int
     _applied = mallopt(_M_MMAP_THRESHOLD, int(threshold)) == 1
     return _applied
+
+
+def physical_memory() -> int:
+    """This machine's physical memory in bytes (``max_memory="auto"``); 16 GiB where the system cannot tell."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return 16 << 30

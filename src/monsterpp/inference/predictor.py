@@ -136,20 +136,28 @@ class Predictor:
         self._warned_unaligned = False
 
     # ------------------------------------------------------------------------------ lifecycle
-    def prepare(self, height: int, width: int, *, confidence: bool = False, warm_start: bool = False) -> "Predictor":
+    def prepare(self, height: int, width: int, *, confidence: bool = False, warm_start: bool = False,
+                max_memory: Optional[Union[int, str]] = None) -> "Predictor":
         """Make the first pair of this size (before padding) as fast as the later ones: export and compile
         what the runtime needs, then run one pass on a generated pair (which also times the steps for
-        ``time_budget``). Returns the predictor."""
-        from monsterpp.inference.steps import InputPadder
+        ``time_budget``). ``max_memory``: the pairs' memory budget; where it takes row strips, the strips'
+        graphs are the ones prepared. A size above the pixel limit of every input
+        (:data:`monsterpp.io.formats.MAX_PIXELS`), or one that no strip of the budget fits, is refused in one
+        line before anything is allocated. Returns the predictor."""
+        from monsterpp.io.formats import check_pixels
+        from monsterpp.runtimes.padding import InputPadder
 
-        ph, pw = InputPadder((int(height), int(width))).padded_shape
+        height, width = int(height), int(width)
+        check_pixels(height, width, "the size to prepare the network for", hint="")
+        ph, pw = InputPadder((height, width)).padded_shape
+        rows, _ = tiling.resolve_strips(self.model, (1, 3, ph, pw), max_memory, self.strip_rows, self.strip_overlap)
         with self._lock:
             self._check_open()
-            self.stages.prepare(ph, pw, confidence, warm_start)
+            self.stages.prepare(ph if rows is None else rows, pw, confidence, warm_start)
         rng = np.random.default_rng(0)
-        left = rng.integers(0, 256, (int(height), int(width), 3), dtype=np.uint8)
-        init = np.full((int(height), int(width)), 8.0, np.float32) if warm_start else None
-        self(left, np.roll(left, -8, axis=1), confidence=confidence, init_disp=init)
+        left = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+        init = np.full((height, width), 8.0, np.float32) if warm_start else None
+        self(left, np.roll(left, -8, axis=1), confidence=confidence, init_disp=init, max_memory=max_memory)
         return self
 
     def close(self) -> None:
@@ -232,8 +240,11 @@ class Predictor:
                              "one unrolled graph here (int8 or a dynamic shape): use fp32 or bf16 at a fixed size")
         iters = self.iters if iters is None else int(iters)
         kinds = self.stages.kinds(iters)
-        if kinds and "align" not in kinds and "mutual" in kinds and not self._warned_unaligned:
-            # The official schedule: fewer steps than its mutual ones never align the prior.
+        mutual = getattr(self.model.config, "mutual_iters", None) if run_time else None
+        if mutual and kinds and "align" not in kinds and not self._warned_unaligned and \
+                "align" in self.stages.kinds(mutual):
+            # The official schedule: fewer steps than its mutual ones never align the prior. Only a schedule
+            # that aligns at all says so (RT-MonSter++'s fixed one, say, has no alignment step).
             self._warned_unaligned = True
             warnings.warn(f"iters={len(kinds)} is fewer than the schedule's {self.model.config.mutual_iters} mutual "
                           "steps, so the monocular map enters the refinement unaligned (as the "

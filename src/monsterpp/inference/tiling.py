@@ -39,7 +39,12 @@ DEFAULT_OVERLAP = 64
 
 
 def parse_memory(text: str) -> int:
-    """``"8G"``, ``"8GB"``, ``"512M"``, ``"1.5g"`` or a plain number of GiB -> bytes (binary units)."""
+    """``"8G"``, ``"8GB"``, ``"512M"``, ``"1.5g"`` or a plain number of GiB -> bytes (binary units);
+    ``"auto"``: this machine's physical memory (:func:`monsterpp.inference.hostmem.physical_memory`)."""
+    if str(text).strip().lower() == "auto":
+        from monsterpp.inference.hostmem import physical_memory
+
+        return physical_memory()
     t = str(text).strip().lower().removesuffix("b").removesuffix("i")
     units = {"k": 2 ** 10, "m": 2 ** 20, "g": 2 ** 30, "t": 2 ** 40}
     scale = 2 ** 30
@@ -48,7 +53,7 @@ def parse_memory(text: str) -> int:
     try:
         value = float(t)
     except ValueError:
-        raise InputError(f"cannot read a memory size from {text!r}; use e.g. 8G, 512M or 6.5 (GiB)") from None
+        raise InputError(f"cannot read a memory size from {text!r}; use e.g. 8G, 512M, 6.5 (GiB) or auto") from None
     if not math.isfinite(value) or value <= 0:
         raise InputError(f"a memory budget must be positive, got {text!r}")
     return int(value * scale)
@@ -70,9 +75,9 @@ def strip_rows_for_budget(model: torch.nn.Module, height: int, width: int, budge
     need = estimate(smallest)
     if need > budget:
         raise InputError(
-            f"a memory budget of {budget / 2 ** 30:.2f} GiB is too small for this model at width {width}: "
-            f"even a {smallest}-row strip needs about {need / 2 ** 30:.2f} GiB (weights included); "
-            "raise --max-memory or use a smaller input")
+            f"a {height}x{width} pair (padded) does not fit `max_memory` {budget / 2 ** 30:.2f} GiB: one pass needs "
+            f"about {estimate(height) / 2 ** 30:.2f} GiB, and even a {smallest}-row strip of this width about "
+            f"{need / 2 ** 30:.2f} GiB (weights included); raise `max_memory` or give smaller images")
     rows = smallest
     while rows + 32 < height and estimate(rows + 32) <= budget:
         rows += 32

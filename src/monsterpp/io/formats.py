@@ -11,11 +11,12 @@ Readers raise :class:`FormatError` (a ``ValueError``) naming the file and what i
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import re
 import uuid
 import warnings
-from typing import IO, Iterator, Optional, Tuple
+from typing import IO, Any, Callable, Iterator, Optional, Tuple
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
@@ -34,6 +35,7 @@ __all__ = [
     "read_kitti_disparity",
     "write_kitti_disparity",
     "read_image",
+    "decode_image_bytes",
     "write_image",
 ]
 
@@ -164,13 +166,15 @@ MAX_PIXELS = 1 << 26
 _PNG_MAX_RATIO = 1100
 
 
-def check_pixels(height: int, width: int, what: str) -> None:
-    """Refuse a declared size that is empty or larger than :data:`MAX_PIXELS` (before allocating it)."""
+def check_pixels(height: int, width: int, what: str, hint: str = "corrupt header?") -> None:
+    """Refuse a declared size that is empty or larger than :data:`MAX_PIXELS` (before allocating it): the one
+    pixel limit of every input (files, messages, a camera, a size to prepare for). ``hint``: the likely cause,
+    in brackets after the message (``""``: none)."""
     if height <= 0 or width <= 0:
         raise FormatError(f"{what}: declared size {width}x{height} is empty")
     if height * width > MAX_PIXELS:
-        raise FormatError(f"{what}: declared size {width}x{height} exceeds the {MAX_PIXELS}-pixel limit "
-                          "(corrupt header?)")
+        raise FormatError(f"{what}: declared size {width}x{height} exceeds the {MAX_PIXELS}-pixel limit"
+                          + (f" ({hint})" if hint else ""))
 
 
 def _check_png_chunks(p: str, what: str) -> None:
@@ -196,36 +200,56 @@ _BANDS_BYTES = {"1": 0.125, "L": 1, "P": 1, "I;16": 2, "I;16B": 2, "I;16L": 2, "
 
 
 def _open_image(path: PathLike, what: str) -> Image.Image:
+    """Open and fully decode an image file, turning every decoder failure into one clear error
+    (:func:`_decode`; a PNG's chunk list is checked against the file's size first)."""
+    p = _existing_file(path, what)
+    return _decode(p, f"{what} {p}", os.path.getsize(p), lambda reason: f"cannot read {what} {p}: {reason}",
+                   lambda: _check_png_chunks(p, what))
+
+
+def decode_image_bytes(data: bytes, where: str, failed: Optional[Callable[[str], str]] = None) -> Image.Image:
+    """An encoded image in memory (a ROS ``CompressedImage``'s data), opened and decoded by the rules of the
+    files (:func:`_decode`); errors name ``where``, a failure to decode is ``failed(reason)`` (default
+    ``"cannot read WHERE: REASON"``)."""
+    return _decode(io.BytesIO(bytes(data)), where, len(data), failed or (lambda reason: f"cannot read {where}: {reason}"))
+
+
+def _decode(source: Any, label: str, nbytes: int, failed: Callable[[str], str],
+            png_check: Callable[[], None] = lambda: None) -> Image.Image:
     """Open and fully decode an image, turning every decoder failure into one clear error.
 
-    The declared size is checked before decoding (:func:`check_pixels`, and for PNG against the file
+    The declared size is checked before decoding (:func:`check_pixels`, and for PNG against the data's
     size), so a corrupt or hostile header fails fast instead of allocating its claimed size. Pillow's
     decoders raise many exception types on damaged data (OSError, SyntaxError, ValueError, EOFError,
-    struct.error, zlib.error, IndexError, DecompressionBombError, ...): all become :class:`FormatError`.
+    struct.error, zlib.error, IndexError, ...): all become :class:`FormatError`; a size so large that Pillow
+    refuses it itself (``DecompressionBombError``) is the pixel limit's refusal.
     """
-    p = _existing_file(path, what)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # our own limit applies
-            with Image.open(p) as img:
+            with Image.open(source) as img:
                 w, h = img.size
-                check_pixels(h, w, f"{what} {p}")
+                check_pixels(h, w, label)
                 if img.format == "PNG":
-                    _check_png_chunks(p, what)
+                    png_check()
                     raw = h * (1 + w * _BANDS_BYTES.get(img.mode, 4))
-                    if raw > _PNG_MAX_RATIO * max(os.path.getsize(p), 1):
-                        raise FormatError(f"cannot read {what} {p}: the file is corrupt or truncated (it declares "
-                                          f"{w}x{h} pixels in only {os.path.getsize(p)} bytes)")
+                    if raw > _PNG_MAX_RATIO * max(nbytes, 1):
+                        raise FormatError(failed(f"the file is corrupt or truncated (it declares {w}x{h} pixels "
+                                                 f"in only {nbytes} bytes)"))
                 img.load()  # decode now: a truncated file fails here, not later in a conversion
-                return img.copy()
+                out = img.copy()
+                out.format = img.format  # a copy keeps the pixels, not what they were decoded from
+                return out
     except FormatError:
         raise
+    except Image.DecompressionBombError as e:
+        raise FormatError(f"{label}: declared size exceeds the {MAX_PIXELS}-pixel limit ({e})") from None
     except UnidentifiedImageError:
-        raise FormatError(f"cannot read {what} {p}: not an image in a format Pillow knows (corrupt file?)") from None
+        raise FormatError(failed("not an image in a format Pillow knows (corrupt file?)")) from None
     except MemoryError:
         raise  # a real shortage, not a property of the file (the size checks above bound what a file may claim)
     except Exception as e:  # noqa: BLE001 - see the docstring; anything a decoder raises means a bad file
-        raise FormatError(f"cannot read {what} {p}: the file is corrupt or truncated ({type(e).__name__}: {e})") from None
+        raise FormatError(failed(f"the file is corrupt or truncated ({type(e).__name__}: {e})")) from None
 
 
 def read_kitti_disparity(path: PathLike) -> Tuple[np.ndarray, np.ndarray]:

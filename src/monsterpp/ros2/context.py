@@ -22,6 +22,10 @@ def ros_node(name: str, ros_args: Sequence[str] = (), **node_kw: Any) -> Iterato
     rclpy = rclpy_module()
     use_dds_profile()
     from rclpy.node import Node
+
+    from monsterpp.ros2.shm import reclaim_stale_segments
+
+    reclaimed = reclaim_stale_segments() if _fast_dds() else (0, 0)
     from rclpy.signals import SignalHandlerOptions
 
     context = rclpy.Context()
@@ -33,11 +37,21 @@ def ros_node(name: str, ros_args: Sequence[str] = (), **node_kw: Any) -> Iterato
     node = None
     try:
         node = Node(name, context=context, **node_kw)
+        if reclaimed[0]:
+            node.get_logger().info(f"removed {reclaimed[0]} stale Fast DDS shared-memory segment"
+                                   f"{'s' if reclaimed[0] > 1 else ''} ({reclaimed[1] / 1e6:.0f} MB of RAM) that "
+                                   "processes left behind when they ended without closing them")
         yield node, context
     finally:
         if node is not None:
             node.destroy_node()
         context.try_shutdown()
+
+
+def _fast_dds() -> bool:
+    import os
+
+    return os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") in ("rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
 
 
 @contextlib.contextmanager

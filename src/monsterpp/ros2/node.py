@@ -15,14 +15,15 @@ SIGTERM end the node after the pair in progress (a second one at once), without 
 from __future__ import annotations
 
 import threading
-from typing import Any, Callable, Dict, Optional, Sequence
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 from monsterpp.core.errors import InputError
 from monsterpp.ros2.context import ros_node, stop_on_signals
+from monsterpp.ros2.delivery import Publisher
 from monsterpp.ros2.params import PARAMS, QOS_CHOICES, NodeParams
 from monsterpp.ros2.status import NodeStatus, RateLimited
 from monsterpp.ros2.topics import TopicFrames, TopicNames
-from monsterpp.stream.run import FRAME_ERRORS
+from monsterpp.stream.run import FRAME_ERRORS, out_of_memory
 
 __all__ = ["run_node", "NODE_NAME"]
 
@@ -110,6 +111,21 @@ def _subscribe(node: Any, source: TopicFrames, params: NodeParams) -> None:
         node.create_subscription(CameraInfo, source.names.info(side), lambda m, s=side: source.camera_info(s, m), qos)
 
 
+def _graph_publishers(node: Any) -> Callable[[str], Optional[List[Publisher]]]:
+    """A topic's publishers as the ROS graph lists them (the topic relative to the node's namespace)."""
+    from rclpy.qos import ReliabilityPolicy
+
+    def publishers(topic: str) -> Optional[List[Publisher]]:
+        try:
+            infos = node.get_publishers_info_by_topic(node.resolve_topic_name(topic))
+        except Exception:  # a graph query that fails tells nothing; the warnings then say less
+            return None
+        return [Publisher(f"{i.node_namespace.rstrip('/')}/{i.node_name}",
+                          i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT) for i in infos]
+
+    return publishers
+
+
 def _publishers(node: Any, params: NodeParams) -> Dict[str, Any]:
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import CameraInfo, Image, PointCloud2
@@ -161,14 +177,14 @@ class _NodeRun:
         self.source = TopicFrames(TopicNames.of(rectify=params.rectify, compressed=params.compressed),
                                   options=options, raw=params.rectify, tolerance=params.sync_tolerance,
                                   warn=self.warn, say=self.logger.info, on_size=self.prepare, status=self.status,
-                                  quiet=params.match_timeout)
+                                  quiet=params.match_timeout, publishers=_graph_publishers(node))
         self.sink = TopicSink(_publishers(node, params), depth=params.publish_depth,
                               confidence=params.publish_confidence, points=params.publish_points,
                               max_disp=predictor.max_disparity, on_publish=self.published)
         # A live node reports a pair that raises anything (a network error at an odd size, say) and goes on.
         self.stream = Stream(self.source, predictor, [self.sink], options=options, geometry=Geometry(),
                              warm_start=params.warm_start, keep_going=True, on_failure=self.failed, any_error=True,
-                             scale=params.scale, overlap=False, **anytime)
+                             scale=params.scale, overlap=False, max_memory=params.budget, **anytime)
         self.confidence = self.stream.processor.confidence
 
     def prepare(self, height: int, width: int) -> None:
@@ -176,20 +192,33 @@ class _NodeRun:
         first pair (no warm start) and, with ``warm_start``, the later ones."""
         scale = self.params.scale
         h, w = max(1, round(height * scale)), max(1, round(width * scale))
-        self.logger.info(f"preparing the network for {width}x{height} images"
-                         + (f" ({w}x{h} after scale)" if scale != 1 else ""))
+        what = f"preparing the network for {width}x{height} images" + (f" ({w}x{h} after scale)" if scale != 1 else "")
+        self.logger.info(what)
+        self.status.set_waiting(what)
         try:
             for warm in sorted({False, self.params.warm_start}):
-                self.stream.predictor.prepare(h, w, confidence=self.confidence, warm_start=warm)
-        except (*FRAME_ERRORS, RuntimeError) as e:
-            self.warn(f"prepare:{width}x{height}", f"cannot prepare the network for {width}x{height} images: {e}")
+                self.stream.predictor.prepare(h, w, confidence=self.confidence, warm_start=warm,
+                                              max_memory=self.params.budget)
+        except Exception as e:  # a size no message may turn into the node's end: said, and the node goes on
+            memory = out_of_memory(e)
+            reason = " ".join(str(memory if memory is not None else e).split()) or type(e).__name__
+            if not isinstance(e, FRAME_ERRORS) and memory is None:
+                reason = f"{type(e).__name__}: {reason}"
+            self.warn(f"prepare:{width}x{height}", f"cannot prepare the network for {width}x{height} images: {reason}")
+        finally:
+            self.status.set_waiting(None, only=what)
 
     def failed(self, frame: Any, message: str) -> None:
         self.status.count("failed")
-        self.warn(f"frame:{message[:60]}", message)  # the message names the frame
+        # Rate limited by the cause, not by the frame the message names: each pair has another stamp.
+        cause = message[len(frame.where) + 2:] if frame.where and message.startswith(frame.where + ": ") else message
+        self.warn(f"frame:{cause[:120]}", message)
 
     def published(self, result: Any, times: Dict[str, Optional[float]]) -> None:
-        self.status.output(times["latency"], times["processing"], times["network"], result.prediction.iterations)
+        said = self.status.output(times["latency"], times["processing"], times["network"],
+                                  result.prediction.iterations)
+        if said is not None:
+            self.logger.warning(said)
 
     def run(self, context: Any) -> int:
         """Subscribe and run the stream until a signal; returns the exit status."""

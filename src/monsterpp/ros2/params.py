@@ -66,6 +66,8 @@ PARAMS: Tuple[Param, ...] = (
     Param("time_budget", 0.0, "MonSter++: as many stereo-only iterations as fit in this many milliseconds per pair "
                               "(0: off)", _M, minimum=0.0),
     Param("max_disp", 0, "maximum disparity in pixels (0: the model's)", _M, minimum=0),
+    Param("max_memory", "auto", "peak memory budget of a pair (4G, 512M; auto: this machine's memory; none): a "
+                                "larger pair runs in row strips that fit, or is refused in one line", _M),
     Param("scale", 1.0, "shrink the views by this factor before the network, for speed; the outputs are at the "
                         "shrunk size, with a depth/camera_info to match", _M, minimum=0.0, above=True, maximum=1.0),
     Param("warm_start", True, "start each pair from the previous output's disparity", _M),
@@ -155,6 +157,14 @@ def _from_values(cls: type, values: Dict[str, Any]) -> Any:
                          "describe rectified images")
     if (out.width > 0) != (out.height > 0):
         raise InputError("parameters width and height go together (the size to prepare the network for)")
+    if out.max_memory not in ("auto", "none"):
+        from monsterpp.inference.tiling import parse_memory
+
+        try:
+            parse_memory(out.max_memory)
+        except InputError:
+            raise InputError(f"parameter max_memory is a size such as 4G or 512M, auto or none, got "
+                             f"{out.max_memory!r}") from None
     if out.lr_check and not out.publish_confidence:
         raise InputError("parameter lr_check multiplies the published confidence: set publish_confidence too")
     return out
@@ -171,6 +181,11 @@ def _extra_options(self: Any) -> Any:
                         min_confidence=self.min_confidence or None)
 
 
+def _budget(self: Any) -> Any:
+    """The ``max_memory`` of a pair: a size, ``"auto"`` (this machine's memory), or ``None`` (``none``)."""
+    return None if self.max_memory == "none" else self.max_memory
+
+
 def _changed(self: Any) -> Dict[str, Any]:
     """The parameters whose values differ from the defaults."""
     return {p.name: getattr(self, p.name) for p in PARAMS if getattr(self, p.name) != p.default}
@@ -179,6 +194,7 @@ def _changed(self: Any) -> Dict[str, Any]:
 NodeParams = dataclasses.make_dataclass(
     "NodeParams", [(p.name, type(p.default), dataclasses.field(default=p.default)) for p in PARAMS], frozen=True,
     namespace={"from_values": classmethod(_from_values), "extra_options": _extra_options, "changed": _changed,
+               "budget": property(_budget),
                "__module__": __name__,
                "__doc__": "The node's parameters, one field per entry of :data:`PARAMS` (same name, type and "
                           "default). Build with :meth:`from_values`, which checks them."})

@@ -31,6 +31,7 @@ import numpy as np
 from monsterpp.core.errors import InputError
 from monsterpp.io.formats import FormatError
 from monsterpp.io.ros.bags import stamp_text
+from monsterpp.ros2.delivery import DeliveryWatch, Publisher
 from monsterpp.io.ros.messages import CameraInfo, calibration_from_camera_info, decode_image, header_stamp
 from monsterpp.stream.frames import StereoFrame
 from monsterpp.stream.options import ExtraOptions, Geometry, SourceGeometry, resolve_geometry
@@ -92,7 +93,10 @@ class TopicFrames:
     is first known (from ``camera_info`` or a pair) and when it changes, before a pair of that size is
     yielded: the node prepares its predictor there. ``status``: a :class:`~monsterpp.ros2.status.NodeStatus`
     to count in. ``keep``: unpaired images kept per camera; ``quiet``: seconds without a pair before a warning
-    says why."""
+    says why. ``publishers(topic)``: the topic's publishers as the ROS graph lists them
+    (:class:`~monsterpp.ros2.delivery.Publisher`; ``None``: unknown), from which the warnings tell a topic
+    without a publisher (a name to remap) from one whose images are lost on the way
+    (:class:`~monsterpp.ros2.delivery.DeliveryWatch`)."""
 
     live = True
     geometry = None  # each frame carries its own (frame.geometry), from the camera_info of its time
@@ -101,6 +105,7 @@ class TopicFrames:
                  tolerance: float = 0.0, warn: Optional[Callable[[str, str], Any]] = None,
                  say: Optional[Callable[[str], Any]] = None, on_size: Optional[Callable[[int, int], Any]] = None,
                  status: Any = None, keep: int = 8, quiet: float = 5.0,
+                 publishers: Optional[Callable[[str], Optional[List[Publisher]]]] = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if not (np.isfinite(tolerance) and tolerance >= 0):
             raise InputError(f"`sync_tolerance` must be a number of seconds >= 0, got {tolerance}")
@@ -126,15 +131,32 @@ class TopicFrames:
         self._geometry_error: Optional[str] = None
         self._said: set = set()
         self._size: Optional[Tuple[int, int]] = None  # (width, height) prepared for
+        self.publishers = publishers
+        self.delivery = DeliveryWatch((names.left_image, names.right_image), max(self.quiet, 2.0), publishers)
+        self._checked = clock()  # when the delivery was last looked at
         self.received = [0, 0]
         self.unmatched = [0, 0]
         self.paired = self.skipped = self.rejected = self.delivered = 0
 
     # ------------------------------------------------------------------------------ callbacks
     def image(self, side: int, msg: Any) -> None:
-        """An image of camera ``side`` (0 left, 1 right) arrived."""
+        """An image of camera ``side`` (0 left, 1 right) arrived (the executor's callback: nothing a message holds
+        may raise out of it, or the executor would stop)."""
+        try:
+            self._image(side, msg)
+        except Exception as e:
+            self.rejected += 1
+            self._count("rejected")
+            self.warn(f"{self.names.image(side)}:message:{type(e).__name__}", f"{self.names.image(side)}: an image "
+                      f"that cannot be read: {type(e).__name__}: {' '.join(str(e).split())}")
+
+    def _image(self, side: int, msg: Any) -> None:
         stamp, now = header_stamp(msg), self.clock()
         went_back = 0
+        if self.status is not None and self._first_image is None:
+            self.status.image_in()
+        data = getattr(msg, "data", None)
+        self.delivery.image(side, None if data is None else len(data), now)
         with self._cond:
             self.received[side] += 1
             self._seen[side] = (stamp, now)
@@ -190,12 +212,12 @@ class TopicFrames:
         self._cond.notify_all()
 
     def camera_info(self, side: int, msg: Any) -> None:
-        """A ``camera_info`` of camera ``side`` arrived."""
+        """A ``camera_info`` of camera ``side`` arrived (the executor's callback)."""
         topic = self.names.info(side)
         try:
             info = CameraInfo.from_message(msg, topic)
-        except FormatError as e:
-            self.warn(f"{topic}:message", str(e))
+        except Exception as e:  # FormatError, or a message whose fields cannot even be read
+            self.warn(f"{topic}:message:{str(e)[:120]}", str(e))
             return
         with self._cond:
             self._infos[side] = info
@@ -217,11 +239,16 @@ class TopicFrames:
                 infos = tuple(self._infos)
             if self._stop.is_set():
                 return
-            if pair is None:
-                self._idle(infos)
-                continue
-            pair.taken = self.clock()
-            frame = self._frame(pair, infos)
+            try:
+                self._check_delivery()
+                if pair is None:
+                    self._idle(infos)
+                    continue
+                pair.taken = self.clock()
+                frame = self._frame(pair, infos)
+            except Exception as e:  # no message may end the source: a bug in its handling is a rejected pair
+                frame = self._reject(f"source:{type(e).__name__}", f"a pair could not be taken: "
+                                     f"{type(e).__name__}: {' '.join(str(e).split())}")
             if frame is not None:
                 self.delivered += 1
                 yield frame
@@ -246,6 +273,19 @@ class TopicFrames:
         if self.on_size is not None:
             self.on_size(height, width)
 
+    def _check_delivery(self) -> None:
+        """Every second or so, whether images are lost on the way (:class:`DeliveryWatch`): said, and on the
+        node's status until it stops."""
+        now = self.clock()
+        if now - self._checked < 1.0:
+            return
+        self._checked = now
+        found = self.delivery.diagnose(now)
+        if found is not None:
+            self.warn(*found)
+            if self.status is not None:
+                self.status.note(found[1])
+
     def _idle(self, infos: Tuple[Optional[CameraInfo], ...]) -> None:
         """No pair came: prepare for the camera_info's size, and say why nothing pairs."""
         left = infos[0]
@@ -260,11 +300,23 @@ class TopicFrames:
             return
         seen = [s is not None and now - s[1] < self.quiet for s in self._seen]
         l_topic, r_topic = self.names.left_image, self.names.right_image
+        lost = self.delivery.diagnose(now)
+        if lost is not None:  # images lost on the way, said by _check_delivery: not a name or a clock to fix
+            return
         if seen[0] != seen[1]:
             have, lack = (l_topic, r_topic) if seen[0] else (r_topic, l_topic)
-            self.warn(f"{lack}:none", f"{lack}: no images (in the last {self.quiet:g} s) while {have} has "
-                                      f"{self.received[0 if seen[0] else 1]}; is the topic's name right (remap it "
-                                      "with --ros-args -r)?")
+            pubs = None if self.publishers is None else self.publishers(lack)
+            got = self.received[0 if seen[0] else 1]
+            if pubs:
+                qos = ", ".join(sorted({"best effort" if p.best_effort else "reliable" for p in pubs}))
+                self.warn(f"{lack}:silent", f"{lack}: no images (in the last {self.quiet:g} s) while {have} has {got}, "
+                                            f"though {len(pubs)} publisher{'s' if len(pubs) > 1 else ''} ({qos}) "
+                                            "are on it: is the camera driver sending, and does this node's qos "
+                                            "parameter match its QoS (a reliable subscription hears no best-effort "
+                                            "publisher)?")
+            else:
+                self.warn(f"{lack}:none", f"{lack}: no images (in the last {self.quiet:g} s) while {have} has "
+                                          f"{got}; is the topic's name right (remap it with --ros-args -r)?")
         elif seen[0] and seen[1]:
             gap = abs(self._seen[0][0] - self._seen[1][0]) / 1e9  # type: ignore[index]
             self.warn(f"{r_topic}:match", f"{r_topic}: no image matches the stamps of {l_topic} (the latest are "
@@ -290,13 +342,14 @@ class TopicFrames:
                 calib = calibration_from_camera_info(left, right, raw=self.raw)
                 source = SourceGeometry(calib, owner="the", what=f"{left.topic} + {right.topic}")
                 self._geometry, self._geometry_error = resolve_geometry(self.options, source, needed=True), None
-            except (FormatError, InputError) as e:
+            except (FormatError, InputError, ValueError, ArithmeticError) as e:  # numpy's LinAlgError is a ValueError
                 self._geometry, self._geometry_error = None, str(e)
         if self._geometry is None:
             if self.status is not None:
                 self.status.set_waiting(f"no usable camera_info: {self._geometry_error}")
-            self.warn(f"{self.names.right_info}:calibration", f"{self._geometry_error}; waiting for a camera_info "
-                                                             "that has it (or set the focal and baseline parameters)")
+            self.warn(f"{self.names.right_info}:calibration:{str(self._geometry_error)[:120]}",
+                      f"{self._geometry_error}; waiting for a camera_info that has it (or set the focal and baseline "
+                      "parameters)")
         return self._geometry
 
     def _frame(self, pair: PendingPair, infos: Tuple[Optional[CameraInfo], ...]) -> Optional[StereoFrame]:
@@ -312,18 +365,22 @@ class TopicFrames:
             where = f"{topic} (stamp {stamp_text(header_stamp(msg))}, frame_id {msg.header.frame_id or '-'})"
             try:
                 views.append(decode_image(msg, where))
-            except FormatError as e:
-                return self._reject(f"{topic}:decode", str(e))
+            except (FormatError, MemoryError) as e:
+                cause = str(e) or type(e).__name__
+                cause = cause[len(where) + 2:] if cause.startswith(where + ": ") else cause
+                # The key carries the cause (an encoding, a size), so that two problems of one topic are two lines.
+                return self._reject(f"{topic}:decode:{cause[:120]}", f"{where}: {cause}")
         left, right = views
         size = (left.shape[1], left.shape[0])
         if right.shape != left.shape:
             r_topic = self.names.right_image
-            return self._reject(f"{r_topic}:size", f"{r_topic} is {right.shape[1]}x{right.shape[0]}, "
+            return self._reject(f"{r_topic}:size:{right.shape[1]}x{right.shape[0]}/{size[0]}x{size[1]}",
+                                f"{r_topic} is {right.shape[1]}x{right.shape[0]}, "
                                 f"{self.names.left_image} {size[0]}x{size[1]}: a stereo pair has views of one size")
         info = infos[0]
         if self.explicit is None and info is not None and info.width and info.height and \
                 (info.width, info.height) != size:
-            return self._reject(f"{self.names.left_image}:info-size",
+            return self._reject(f"{self.names.left_image}:info-size:{size[0]}x{size[1]}/{info.width}x{info.height}",
                                 f"{self.names.left_image} is {size[0]}x{size[1]}, its camera_info on {info.topic} says "
                                 f"{info.width}x{info.height}: are they of one camera and one resolution?")
         self.set_size(*size, why="an image of the new size")
@@ -334,6 +391,7 @@ class TopicFrames:
                            item=pair)
 
     def _reject(self, key: str, message: str) -> None:
+        """Count a rejected pair and warn (rate limited by ``key``: the topic and the cause)."""
         self.rejected += 1
         self._count("rejected")
         self.warn(key, message)

@@ -49,7 +49,7 @@ class StereoFrame:
 
 def frame_error_message(frame: StereoFrame, error: BaseException) -> str:
     """``error``'s message naming ``frame`` (``WHERE: message`` unless it already does)."""
-    text = str(error)
+    text = str(error) or type(error).__name__
     if not frame.where or any(m and m in text for m in frame.mentions):
         return text
     return f"{frame.where}: {text}"

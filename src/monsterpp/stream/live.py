@@ -43,7 +43,8 @@ def parse_devices(text: str) -> List[Device]:
 def open_camera(device: Device, *, width: Optional[int] = None, height: Optional[int] = None,
                 fps: Optional[float] = None, capture: Optional[Callable[[Device], Any]] = None) -> Any:
     """``cv2.VideoCapture(device)``, opened, with the size and rate asked for (a device may pick its nearest);
-    a device that does not open is one line naming it."""
+    a device that does not open, or that declares a frame size above the pixel limit of every input
+    (:func:`monsterpp.io.formats.check_pixels`), is one line naming it, before a frame is grabbed."""
     if capture is None:
         import cv2
 
@@ -60,6 +61,15 @@ def open_camera(device: Device, *, width: Optional[int] = None, height: Optional
                         (cv2.CAP_PROP_FPS, fps)):
         if value:
             cap.set(prop, float(value))
+    w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH) or 0), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT) or 0)
+    if w > 0 and h > 0:  # a device that says nothing of its size is checked by its frames' arrays
+        from monsterpp.io.formats import check_pixels
+
+        try:
+            check_pixels(h, w, f"camera {device}" if isinstance(device, int) else str(device), hint="")
+        except InputError:
+            cap.release()
+            raise
     return cap
 
 

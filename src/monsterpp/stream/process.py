@@ -140,8 +140,9 @@ def _shrink(left: np.ndarray, right: np.ndarray, valid: Optional[np.ndarray], sc
 def process_pair(model: Any, left: np.ndarray, right: np.ndarray, *, runtime: Any = "torch", device: Any = None,
                  precision: str = "fp32", iters: Optional[int] = None, max_disp: Optional[int] = None,
                  options: ExtraOptions = ExtraOptions(), geometry: Geometry = Geometry(),
-                 confidence: bool = False) -> FrameResult:
-    """One pair in memory through the frame processor, for one-shot callers (the demo, the app). ``model``: a
+                 confidence: bool = False, max_memory: Optional[Union[int, str]] = None) -> FrameResult:
+    """One pair in memory through the frame processor, for one-shot callers (the demo, the app);
+    ``max_memory``: the pair's memory budget (row strips that fit it, or one line refusing it). ``model``: a
     bound :class:`monsterpp.Predictor` (then ``iters`` alone may be given, per call), or a model, bound with
     ``runtime``, ``device``, ``precision``, ``iters`` and ``max_disp``; on a graph runtime its predictor stays
     open between calls (:func:`monsterpp.inference.oneshot.shared_predictor`)."""
@@ -157,5 +158,6 @@ def process_pair(model: Any, left: np.ndarray, right: np.ndarray, *, runtime: An
     else:
         bound, per_call = split_iters(model, iters)
         predictor = shared_predictor(model, runtime, device, precision, bound, max_disp)
-    process = FrameProcessor(predictor, geometry, options, confidence=confidence, iters=per_call)
+    process = FrameProcessor(predictor, geometry, options, confidence=confidence, iters=per_call,
+                             max_memory=max_memory)
     return next(iter_results(ArrayFrames([(left, right)]), process))

@@ -25,10 +25,26 @@ import numpy as np
 from monsterpp.core.errors import InputError, MonsterError
 from monsterpp.stream.frames import FrameResult, StereoFrame, frame_error_message
 
-__all__ = ["StreamReport", "run_stream", "iter_results", "FRAME_ERRORS"]
+__all__ = ["StreamReport", "run_stream", "iter_results", "FRAME_ERRORS", "out_of_memory"]
 
-#: What one frame may raise without being a bug: a bad input, an unreadable file, a value out of range.
-FRAME_ERRORS = (MonsterError, OSError, ValueError)
+#: What one frame may raise without being a bug: a bad input, an unreadable file, a value out of range, a
+#: memory allocation that failed (an allocator's ``RuntimeError`` is turned into one: :func:`out_of_memory`).
+FRAME_ERRORS = (MonsterError, OSError, ValueError, MemoryError)
+
+#: What an allocator's error says (PyTorch's CPU and CUDA allocators, numpy, OpenVINO, onnxruntime).
+_ALLOCATION_FAILURES = ("can't allocate memory", "cannot allocate memory", "out of memory", "failed to allocate",
+                        "bad_alloc", "unable to allocate")
+
+
+def out_of_memory(error: BaseException) -> Optional[MemoryError]:
+    """``error`` as a :class:`MemoryError` naming what failed, when it is an allocation failure that its library
+    raised as another type (a ``RuntimeError``); else ``None``."""
+    if isinstance(error, MemoryError):
+        return error
+    text = " ".join(str(error).split())
+    if isinstance(error, RuntimeError) and any(s in text.lower() for s in _ALLOCATION_FAILURES):
+        return MemoryError(f"out of memory: {text[:300]}")
+    return None
 _END = object()
 
 
@@ -62,6 +78,8 @@ class _Failures:
     def __call__(self, frame: StereoFrame, error: BaseException) -> None:
         message = frame_error_message(frame, error)
         if not self.keep_going:
+            if isinstance(error, MemoryError):  # a frame's failure, said in one line like any other
+                raise MonsterError(message) from None
             raise (error if message == str(error) else InputError(message)) from None
         if self.on_failure is not None:
             self.on_failure(frame, message)
@@ -187,6 +205,9 @@ def _process(process: Callable[..., FrameResult], frame: StereoFrame, init: Opti
     except FRAME_ERRORS:
         raise
     except Exception as e:
+        memory = out_of_memory(e)
+        if memory is not None:
+            raise memory from e
         if not any_error:
             raise
         raise MonsterError(f"{type(e).__name__}: {' '.join(str(e).split())}") from e

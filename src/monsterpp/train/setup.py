@@ -16,7 +16,6 @@ import torch
 import torch.distributed as dist
 import torch.nn as nn
 
-from monsterpp.core.precision import channels_last_  # noqa: F401  (re-exported for the trainer)
 from monsterpp.layers import freeze_batchnorm as _freeze_batchnorm
 
 from .config import ConfigError

@@ -42,7 +42,7 @@ import torch
 import torch.distributed as dist
 import torch.nn as nn
 
-from monsterpp.core.precision import warn_if_emulated
+from monsterpp.core.precision import channels_last_, warn_if_emulated
 from monsterpp.io.formats import atomic_write
 
 from . import mvs, stereo
@@ -50,10 +50,10 @@ from .checkpointing import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, find_checkpoi
                             load_checkpoint, remove_stale_temporaries, rng_state, save_checkpoint, set_rng_state)
 from .config import ConfigError, merge, DEFAULTS, to_json
 from .loop import RunLoop
-from .setup import (SignalStop as _SignalStop, build_optimizer, build_scheduler, channels_last_, freeze_batchnorm,
+from .setup import (SignalStop as _SignalStop, build_optimizer, build_scheduler, freeze_batchnorm,
                     init_distributed, log_images, param_groups)
 
-# the public names of the trainer module before it was split (re-exported from .setup / .checkpointing)
+# the trainer module's public names include its helpers in .setup and .checkpointing
 
 log = logging.getLogger("monsterpp.train")
 

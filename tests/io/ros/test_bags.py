@@ -206,3 +206,20 @@ def test_written_bag_appears_whole_or_not_at_all(tmp_path, kind, name):
     assert vals[0] == 1.5 and np.isnan(vals[1]) and img.encoding == "32FC1"
     with pytest.raises(InputError, match="exists; remove it or choose another name"):
         write_bag(tmp_path / name, kind, msgs)
+
+
+def test_declared_sizes_above_the_pixel_limit_are_refused_before_any_allocation():
+    """A camera_info or an Image that claims 100000x100000 (the bytes of 28 GiB of pixels) is one line naming
+    it; nothing of that size is allocated."""
+    pytest.importorskip("rosbags")
+    from monsterpp.testing.bags import camera_info_message, image_message
+
+    _, info = camera_info_message("ros2", 0, "cam", 100_000, 100_000, fx=50.0, cx=0.0, cy=0.0, tx=0.0)
+    with pytest.raises(FormatError, match=r"^camera_info on /l \(frame_id cam\): declared size 100000x100000 "
+                                          r"exceeds the 67108864-pixel limit$"):
+        CameraInfo.from_message(info, "/l")
+    _, msg = image_message("ros2", 0, "cam", np.zeros((4, 4, 3), np.uint8))
+    msg.width, msg.height, msg.step = 100_000, 100_000, 300_000
+    with pytest.raises(FormatError, match=r"^/l frame 0: declared size 100000x100000 exceeds the 67108864-pixel "
+                                          r"limit$"):
+        decode_image(msg, "/l frame 0")

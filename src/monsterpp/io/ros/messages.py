@@ -22,7 +22,6 @@ The output messages:
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
@@ -30,7 +29,7 @@ import numpy as np
 
 from monsterpp.core.errors import InputError
 from monsterpp.io.calib import StereoCalibration
-from monsterpp.io.formats import FormatError
+from monsterpp.io.formats import FormatError, check_pixels, decode_image_bytes
 
 __all__ = ["IMAGE_ENCODINGS", "CameraInfo", "decode_image", "calibration_from_camera_info", "default_info_topic",
            "header_stamp", "OutputMessages", "result_messages", "OUTPUT_TOPICS", "DISPARITY", "IMAGE", "POINTS",
@@ -68,6 +67,7 @@ def decode_image(msg: Any, where: str) -> np.ndarray:
     data = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
     if h <= 0 or w <= 0:
         raise FormatError(f"{where}: empty image ({w}x{h})")
+    check_pixels(h, w, where, hint="")
     if step < w * ch * size or data.size < h * step:
         raise FormatError(f"{where}: {data.size} bytes of data for a {w}x{h} {enc} image with step {step} "
                           f"(needs {h * max(step, w * ch * size)}): the message is truncated")
@@ -85,16 +85,12 @@ def decode_image(msg: Any, where: str) -> np.ndarray:
 
 
 def _decode_compressed(msg: Any, where: str) -> np.ndarray:
-    from PIL import Image, UnidentifiedImageError
-
     fmt = str(msg.format).lower()
     if "compresseddepth" in fmt:
         raise FormatError(f"{where}: CompressedImage format {msg.format!r} is a compressed depth image, not a view")
-    try:
-        img = Image.open(io.BytesIO(np.asarray(msg.data, dtype=np.uint8).tobytes()))
-        img.load()
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as e:
-        raise FormatError(f"{where}: cannot decode the CompressedImage (format {msg.format!r}): {e}") from None
+    # By the files' rules: the header's size checked against the pixel limit before any pixel is decoded.
+    img = decode_image_bytes(np.asarray(msg.data, dtype=np.uint8).tobytes(), where, lambda reason: (
+        f"{where}: cannot decode the CompressedImage (format {msg.format!r}): {reason}"))
     if img.format not in ("JPEG", "PNG"):
         raise FormatError(f"{where}: CompressedImage holds {img.format}, read are jpeg and png")
     if img.mode in ("I;16", "I;16B", "I;16L", "I"):
@@ -129,7 +125,10 @@ class CameraInfo:
                                   f"{int(np.prod(shape))}")
             return a.reshape(shape) if shape else a
 
-        return cls(topic, str(msg.header.frame_id), int(msg.width), int(msg.height),
+        width, height = int(msg.width), int(msg.height)
+        if width or height:  # zero: a camera_info that gives no size
+            check_pixels(height, width, f"camera_info on {topic} (frame_id {msg.header.frame_id or '-'})", hint="")
+        return cls(topic, str(msg.header.frame_id), width, height,
                    str(msg.distortion_model), arr("d", ()), arr("k", (3, 3)), arr("r", (3, 3)), arr("p", (3, 4)))
 
     @property

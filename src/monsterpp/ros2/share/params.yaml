@@ -11,6 +11,7 @@
     until: 0.0  # MonSter++: stop the stereo-only iterations once the mean update is below this many pixels (0: off)
     time_budget: 0.0  # MonSter++: as many stereo-only iterations as fit in this many milliseconds per pair (0: off)
     max_disp: 0  # maximum disparity in pixels (0: the model's)
+    max_memory: "auto"  # peak memory budget of a pair (4G, 512M; auto: this machine's memory; none): a larger pair runs in row strips that fit, or is refused in one line
     scale: 1.0  # shrink the views by this factor before the network, for speed; the outputs are at the shrunk size, with a depth/camera_info to match
     warm_start: true  # start each pair from the previous output's disparity
     # geometry (instead of camera_info)
