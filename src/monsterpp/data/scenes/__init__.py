@@ -20,6 +20,9 @@ the right view at ``x - d`` on the same row.
   surface or outside the right image), ``nocc = valid & ~occ``.
 * :class:`SyntheticStereo` -> a dataset of such pairs with the sample-dict interface of
   :mod:`monsterpp.data.datasets` (registered there as ``"synthetic"``).
+* :func:`render_night_pair` / :func:`render_night_sequence` -> a second stereo domain the default never
+  saw in training (lamp-lit night streets: glossy and dark materials, falloff lighting, vignetting,
+  sensor noise), unlabelled for adaptation and labelled for scoring it (:mod:`.night`).
 * :func:`render_multiview_scene` -> posed views of a 3-D scene (ground, walls, boxes, pillars)
   for multi-view stereo: images, exact per-view depth, ``K``, world-to-camera poses.
 """
@@ -28,6 +31,7 @@ from .geometry import Camera, Cylinder, Plane, Scene, Shape, Sphere, Surface
 from .multiview import look_at, make_multiview_scene, render_multiview_scene
 from .rich import (RichStereoScene, RichSyntheticStereo, RichSyntheticStereoDataset, make_rich_stereo_scene,
                    render_rich_pair)
+from .night import NIGHT_LAYOUTS, NightStereoScene, make_night_scene, render_night_pair, render_night_sequence
 from .stereo import StereoScene, SyntheticStereo, SyntheticStereoDataset, make_stereo_scene, render_stereo_pair
 from .textures import RasterTexture, Texture, photo_library, random_raster_texture, random_texture
 
@@ -36,4 +40,5 @@ __all__ = [
     "make_stereo_scene", "render_stereo_pair", "SyntheticStereo", "SyntheticStereoDataset",
     "make_multiview_scene", "render_multiview_scene", "look_at", "RasterTexture", "photo_library",
     "random_raster_texture", "RichStereoScene", "RichSyntheticStereo", "RichSyntheticStereoDataset", "make_rich_stereo_scene", "render_rich_pair",
+    "NightStereoScene", "make_night_scene", "render_night_pair", "render_night_sequence", "NIGHT_LAYOUTS",
 ]
