@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     import torch.nn as nn
 
 __all__ = ["PRECISIONS", "ALL_PRECISIONS", "check_precision", "autocast",
-           "channels_last_", "bf16_is_native", "warn_if_emulated", "SlowPrecisionWarning"]
+           "channels_last_", "bf16_is_native", "cpu_isa", "warn_if_emulated", "SlowPrecisionWarning"]
 
 #: What eager PyTorch runs (``runtime="torch"``).
 PRECISIONS: Tuple[str, ...] = ("fp32", "bf16")
@@ -72,6 +72,22 @@ def bf16_is_native(device: Union[str, torch.device]) -> bool:
         except (AttributeError, RuntimeError):  # an op that a future PyTorch may rename
             return True
     return True
+
+
+def cpu_isa(cpuinfo: str = "/proc/cpuinfo") -> str:
+    """The best of the instruction sets that decide CPU speed here, as ``/proc/cpuinfo`` names them:
+    ``amx_bf16`` (fast bf16), ``avx512_bf16`` (native bf16), ``avx512f``, ``avx2``; ``unknown`` where the file
+    cannot be read (not Linux) or names none of them. Benchmarks and run summaries record it."""
+    try:
+        with open(cpuinfo, encoding="utf-8", errors="replace") as f:
+            flags = set()
+            for line in f:
+                if line.startswith("flags"):
+                    flags.update(line.split(":", 1)[-1].split())
+                    break
+    except OSError:
+        return "unknown"
+    return next((isa for isa in ("amx_bf16", "avx512_bf16", "avx512f", "avx2") if isa in flags), "unknown")
 
 
 def warn_if_emulated(device: Union[str, torch.device], precision: str) -> bool:

@@ -36,7 +36,7 @@ import threading
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, List, Optional, Tuple, Union
+from typing import Any, Callable, ContextManager, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 import torch
@@ -159,6 +159,11 @@ class Predictor:
         init = np.full((height, width), 8.0, np.float32) if warm_start else None
         self(left, np.roll(left, -8, axis=1), confidence=confidence, init_disp=init, max_memory=max_memory)
         return self
+
+    def exclusive(self) -> ContextManager[Any]:
+        """The predictor held between calls: no call runs while the caller holds it (online adaptation changes
+        the model's weights there)."""
+        return self._lock
 
     def close(self) -> None:
         """Release the runtime's sessions; a closed predictor refuses calls."""

@@ -1,6 +1,6 @@
 """Evaluation methods: what ``--method`` names, for the stereo benchmarks and for multi-view depth.
 
-Imports: stream, models, volume, core.
+Imports: inference, models, volume, core.
 
 A method is a *predictor*: a callable, with capabilities declared as attributes (see :class:`Method`).
 

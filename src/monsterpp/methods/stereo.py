@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Dict, Optional
+from typing import Any, Callable, Dict, Optional, Tuple
 
 import numpy as np
 
@@ -16,8 +16,7 @@ __all__ = ["ModelPredictor", "SGBMPredictor"]
 
 class ModelPredictor(Method):
     """A MonSter++ / RT-MonSter++ checkpoint as a stereo predictor (:func:`monsterpp.load_model`, then each pair
-    through the stream's frame processor, :func:`monsterpp.stream.process.process_pair`: padding to a multiple
-    of 32, centred and replicated).
+    through :func:`monsterpp.inference.oneshot.predict`: padding to a multiple of 32, centred and replicated).
 
     ``weights``: a file or a registered name (downloaded on first use). ``loader``: the function that
     loads it (default :func:`monsterpp.load_model`; tests pass a fake). ``precision``, ``runtime``: as in
@@ -42,10 +41,10 @@ class ModelPredictor(Method):
                    runtime=options.get("runtime") or "torch")
 
     def __call__(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        from monsterpp.stream.process import process_pair
+        from monsterpp.inference.oneshot import predict
 
-        return process_pair(self.model, left, right, iters=self.iters, max_disp=self.max_disp, device=self.device,
-                            precision=self.precision, runtime=self.runtime).disparity
+        return predict(self.model, left, right, iters=self.iters, max_disp=self.max_disp, device=self.device,
+                       precision=self.precision, runtime=self.runtime)
 
 
 class SGBMPredictor(Method):
@@ -106,3 +105,27 @@ class SGBMPredictor(Method):
         disp = raw.astype(np.float32) / 16.0  # fixed point with 4 fractional bits
         disp[raw < 0] = np.inf  # (minDisparity - 1) * 16 marks rejected pixels
         return disp
+
+    def right_view(self, left: np.ndarray, right: np.ndarray, ndisp: Optional[int] = None) -> np.ndarray:
+        """The right view's disparity (positive: a right pixel ``x`` matches left ``x + d``), by matching the
+        mirrored views (the right one as the reference); ``inf`` where rejected."""
+        disp = self(np.ascontiguousarray(right[:, ::-1]), np.ascontiguousarray(left[:, ::-1]), ndisp)
+        return np.ascontiguousarray(disp[:, ::-1])
+
+    def proxies(self, left: np.ndarray, right: np.ndarray, min_confidence: float = 0.5,
+                ndisp: Optional[int] = None) -> Tuple[np.ndarray, np.ndarray]:
+        """Sparse pseudo-labels for adaptation without labels: ``(disparity, confidence)``, both float32
+        ``(H, W)``. The left view's matches are checked against the right view's
+        (:func:`monsterpp.models.confidence.left_right_consistency`: ``exp(-|d_left - d_right|)``, 0 where the
+        match leaves the image or either side rejected the pixel); the disparity is NaN where the confidence
+        is below ``min_confidence`` (0.5: the two views agree within 0.69 px)."""
+        from monsterpp.models.confidence import left_right_consistency
+
+        if not 0.0 <= min_confidence <= 1.0:
+            raise InputError(f"min_confidence must be within [0, 1], got {min_confidence}")
+        dl, dr = self(left, right, ndisp), self.right_view(left, right, ndisp)
+        rejected = ~np.isfinite(dl)
+        conf = left_right_consistency(np.where(rejected, 0.0, dl)[None, None],
+                                      np.where(np.isfinite(dr), dr, -1e4)[None, None])[0, 0].astype(np.float32)
+        conf[rejected] = 0.0
+        return np.where(conf >= max(min_confidence, 1e-6), dl, np.nan).astype(np.float32), conf
