@@ -1,10 +1,13 @@
 """Training: the official recipes of MonSter++ / RT-MonSter++ on one trainer (single process or DDP).
 
-Imports: eval, inference, models, weights, mono, layers, data, io, core.
+Imports: eval, methods, stream, inference, models, weights, mono, refine, layers, data, io, core.
 
 * :func:`~monsterpp.train.losses.sequence_loss`: the official loss (both variants).
 * :func:`~monsterpp.train.recipes.recipe` / :data:`~monsterpp.train.recipes.RECIPES`: configs.
 * :class:`~monsterpp.train.trainer.Trainer`: ``Trainer(cfg, run_dir, resume=...).fit()``.
+* adaptation without labels: :func:`~monsterpp.train.adapt.adapt` (``monsterpp adapt``) on frames that
+  :mod:`~monsterpp.train.frames` collects, with the losses of :mod:`~monsterpp.train.unsupervised`, and
+  :class:`~monsterpp.train.online.OnlineAdapter` while a stream runs (``--adapt``).
 * command line: ``monsterpp train --config NAME [--run-dir DIR] [--resume] [key=value ...]``.
 """
 

@@ -11,7 +11,8 @@ Sections (see :data:`DEFAULTS` for every key and its meaning):
 * ``model``: which model, its ``max_disp`` (cost volume range; also the loss's cap), initial weights.
 * ``data``: the training mixture (a list of parts: dataset, root, repeat factor, arguments) and loading.
 * ``augment``: arguments of :func:`monsterpp.data.augment.build_augmentor` (the official keys).
-* ``optim``: AdamW and the one-cycle schedule. ``loss``: the sequence loss.
+* ``optim``: AdamW and its schedule (one-cycle, or constant). ``loss``: the sequence loss, or the loss without
+  labels of adaptation (``loss.kind``).
 * ``train``: batch size (global, over all processes), steps, GRU iterations, precision, seed.
 * ``val``: periodic validation. ``log``: TensorBoard / progress bar. ``ckpt``: checkpoints.
 """
@@ -37,7 +38,8 @@ DEFAULTS: Dict[str, Any] = {
     "recipe": "",                 # name of the recipe this config came from
     "description": "",
     "model": {
-        "name": "monsterpp_vitl",   # registry name (monsterpp.weights.catalogue.MODELS)
+        "name": "monsterpp_vitl",   # registry name (monsterpp.weights.catalogue.MODELS); "" = the architecture
+                                    # of model.init, read from that file (any of our models: adaptation)
         "max_disp": 192,            # cost-volume range in px; the loss ignores GT >= this
         "config": {},               # further MonsterConfig overrides (e.g. {"hidden_dims": [32, 64, 96]})
         "init": None,               # checkpoint to start from (official .pth, ours, or a registered name): restore_ckpt
@@ -79,13 +81,24 @@ DEFAULTS: Dict[str, Any] = {
         "div_factor": 25.0,
         "final_div_factor": 1e4,
         "extra_schedule_steps": 100,    # official: OneCycleLR over total_step + 100 steps
+        "schedule": "one_cycle",        # one_cycle (official) | constant (lr throughout: runs cut by time)
     },
     "loss": {
+        "kind": "supervised",       # supervised (GT disparity) | unsupervised (no labels: adaptation,
+                                    # monsterpp.train.unsupervised; the weights below)
         "gamma": 0.9,
         "adjusted_gamma": None,     # None: by variant (MonSter++ yes, RT no)
         "init_weight": 1.0,         # smooth-L1 term on the initial disparity
         "mono_weight": 0.0,         # scale-and-shift-invariant loss on the raw monocular output (0: off)
         "depth_space": "log",       # MVS only: "log" (L1 on log depth, in hypothesis bins) | "depth" (L1 in metres)
+        "photometric_weight": 1.0,  # unsupervised: SSIM + L1 of the left view against the warped right view
+        "ssim_share": 0.85,         # unsupervised: SSIM's share of the photometric error (the rest is L1)
+        "smooth_weight": 0.1,       # unsupervised: edge-aware smoothness of the disparity
+        "smooth_order": 2,          # unsupervised: 1 (first differences) | 2 (second: slants cost nothing)
+        "proxy_weight": 0.2,        # unsupervised: smooth-L1 to the classical matcher's confident disparities
+        "rehearse_weight": 0.0,     # unsupervised: weight of the supervised loss on the mixture's labelled
+                                    # samples (generated scenes replayed so that adaptation does not forget)
+        "occlusion_margin": 0.5,    # unsupervised: px by which a nearer pixel must cover a pixel to hide it
     },
     "train": {
         "batch_size": 8,            # global batch (all processes); per process = batch_size / world size
@@ -94,7 +107,8 @@ DEFAULTS: Dict[str, Any] = {
         "freeze_bn": "official",    # "official": BatchNorm2d/SyncBatchNorm in eval mode (as the official
                                     # scripts do, every recipe); "all": also BatchNorm3d; "none"
         "precision": "bf16",        # bf16 | fp16 | fp32 on CUDA
-        "cpu_precision": "fp32",    # fp32 | bf16 on CPU (bf16 autocast pays on CPUs with AMX / AVX512-BF16)
+        "cpu_precision": "fp32",    # fp32 | bf16 | auto on CPU (bf16 autocast pays on CPUs with AMX / AVX512-BF16;
+                                    # auto: bf16 with channels-last where the CPU computes it natively, else fp32)
         "channels_last": False,     # 2-D convolutions in channels-last layout (fast bf16 kernels on CPU)
         "seed": 666,
         "find_unused_parameters": True,

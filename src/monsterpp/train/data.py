@@ -33,9 +33,13 @@ def build_part(spec: Mapping[str, Any], data_root: str) -> Any:
     if name == "synthetic":
         from monsterpp.data.scenes import SyntheticStereo
         return SyntheticStereo(**args)
+    if name == "frames":  # a user's unlabelled frames (monsterpp.train.frames): adaptation
+        from .frames import FrameSet
+        root = str(spec.get("root") or ".")
+        return FrameSet(root if os.path.isabs(root) else os.path.join(data_root, root), **args)
     from monsterpp.data.datasets import DATASETS, build_dataset
     if name not in DATASETS:
-        raise ConfigError(f"training part {name!r} is not a known dataset (known: synthetic, "
+        raise ConfigError(f"training part {name!r} is not a known dataset (known: synthetic, frames, "
                           f"{', '.join(sorted(DATASETS))}); remove it from data.train or set "
                           "data.skip_unavailable=true")
     root = spec.get("root") or name
@@ -60,7 +64,8 @@ def _parts(specs: Sequence[Mapping[str, Any]], data_root: str, skip_unavailable:
 
 
 def to_tensors(s: Mapping[str, Any]) -> Dict[str, Any]:
-    """Numpy sample -> tensors: left/right (3, H, W) float32 in [0, 255], disp (1, H, W), valid (H, W).
+    """Numpy sample -> tensors: left/right (3, H, W) float32 in [0, 255], disp (1, H, W), valid (H, W); an
+    unlabelled sample's pseudo-labels ``proxy`` (1, H, W) (NaN: none).
 
     MVS samples (with ``images``) -> images (N, 3, H, W) float32 in [0, 255], intrinsics (N, 3, 3),
     poses (N, 4, 4), depth_range (2,), depth (1, H, W) and valid (H, W), all float32."""
@@ -75,6 +80,8 @@ def to_tensors(s: Mapping[str, Any]) -> Dict[str, Any]:
         valid = s.get("valid")
         valid = np.isfinite(s["disp"]) if valid is None else valid
         out["valid"] = torch.from_numpy(np.ascontiguousarray(valid, dtype=np.float32))
+    if "proxy" in s:
+        out["proxy"] = torch.from_numpy(np.ascontiguousarray(s["proxy"], dtype=np.float32))[None]
     return out
 
 
@@ -121,6 +128,10 @@ class TrainDataset(Dataset):
             self.ends.append(total)
         if total == 0:
             raise ConfigError("the training mixture is empty")
+        unlabelled = [bool(getattr(ds, "unlabelled", False)) for ds, _ in self.parts]
+        # labelled and unlabelled parts in one mixture (adaptation with rehearsal): every sample gets both
+        # kinds of target, empty where it has none, so that any two samples collate into one batch
+        self.mixed = any(unlabelled) and not all(unlabelled)
 
     def __len__(self) -> int:
         return self.ends[-1]
@@ -142,8 +153,21 @@ class TrainDataset(Dataset):
         if aug is not None:
             sample = aug(sample, np.random.default_rng([self.seed, int(epoch), index]))
         out = to_tensors(sample)
+        if self.mixed:
+            _fill_targets(out)
         out["index"] = index
         return out
+
+
+def _fill_targets(out: Dict[str, Any]) -> None:
+    """A stereo sample of a mixed mixture: no ground truth -> ``disp`` 0 with ``valid`` 0 everywhere; no
+    pseudo-labels -> ``proxy`` NaN everywhere."""
+    h, w = out["left"].shape[-2:]
+    if "disp" not in out:
+        out["disp"] = torch.zeros(1, h, w)
+        out["valid"] = torch.zeros(h, w)
+    if "proxy" not in out:
+        out["proxy"] = torch.full((1, h, w), float("nan"))
 
 
 class ValDataset(Dataset):
@@ -236,6 +260,9 @@ def build_train_dataset(cfg: Mapping[str, Any]) -> TrainDataset:
     parts = _parts(data["train"], data["root"], bool(data.get("skip_unavailable", False)))
     augs = []
     for ds, _, spec in parts:
+        if hasattr(ds, "augmentor"):  # data with its own augmentation (unlabelled frames: a crop only)
+            augs.append(ds.augmentor(cfg["augment"]) if cfg["augment"].get("enabled", True) else None)
+            continue
         sparse = spec.get("sparse")
         sparse = bool(getattr(ds, "sparse", False)) if sparse is None else bool(sparse)
         augs.append(_augmentor(cfg, sparse))

@@ -107,7 +107,7 @@ class RunLoop:
         run.count += 1
         if run.bar is not None:
             run.bar.update(1)
-            key = "train/epe" if "train/epe" in values else "train/abs_rel"
+            key = next(k for k in ("train/epe", "train/abs_rel", "train/objective", "train/loss") if k in values)
             run.bar.set_postfix(loss=f"{values['train/loss']:.3f}", **{key[6:]: f"{values[key]:.3f}"},
                                 lr=f"{self.optimizer.param_groups[1]['lr']:.2e}")
         if self.step % log_every == 0 or self.step == max_steps:

@@ -467,3 +467,32 @@ def run_config(name: Optional[str], overrides: Sequence[str], run_dir: str, *, r
     if saved is None and resume and not name:
         raise ConfigError(f"`resume` without `config` needs a run dir holding a run ({run_dir}/config.json)")
     return build_config(name, list(overrides), base=saved)
+
+
+# ------------------------------------------------------------ adaptation without labels (monsterpp adapt)
+# Any of our stereo models (model.init; model.name "" = its own architecture) on a user's unlabelled frames
+# (monsterpp.train.frames, collected into <run dir>/frames), with the loss of monsterpp.train.unsupervised.
+# A constant rate: a run cut by --minutes has no schedule left unfinished. The numbers were chosen on
+# generated scenes only (docs: adapting to your cameras). Half of the samples are generated scenes of the
+# default's training domain with their labels (rehearse=True: adapt() gives the part as many samples as the
+# frames have), so that the model keeps what it knew while it learns the user's cameras.
+REHEARSE = 1.0
+RECIPES["adapt"] = {
+    "description": "Adaptation without labels of a stereo model (the default unless model.init says) to a "
+                   "user's own rectified frames: photometric reconstruction, edge-aware smoothness and SGBM "
+                   "pseudo-labels, with as many labelled generated scenes of the default's training domain replayed "
+                   "(loss.rehearse_weight); 256x384 crops, bf16 where the CPU computes it natively; the monocular "
+                   "branch's encoder and depth head frozen unless model.train_mono",
+    "model": {"name": "", "init": "default", "train_mono": False},
+    "data": {"root": ".", "num_workers": 0, "pin_memory": False,
+             "train": [part("frames", "frames", split="train"),
+                       dict(_rich(180, 7, (256, 256), (384, 384), (12, 192)), rehearse=True)]},
+    "augment": {"crop_size": [256, 384]},
+    "loss": {"kind": "unsupervised", "rehearse_weight": REHEARSE},
+    "optim": {"lr": 1e-4, "schedule": "constant"},
+    "train": {"batch_size": 2, "max_steps": 500, "train_iters": 6, "cpu_precision": "auto", "seed": 0},
+    "val": {"every": 100, "iters": 6,
+            "datasets": [dict(_val("held", "frames", "frames", split="held"))]},
+    "log": {"every": 10, "image_every": 0},
+    "ckpt": {"every": 50, "keep": 2, "save_final_model": False},
+}

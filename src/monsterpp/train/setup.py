@@ -49,6 +49,13 @@ def build_optimizer(model: nn.Module, optim_cfg: Mapping[str, Any]) -> torch.opt
 
 
 def build_scheduler(optimizer: torch.optim.Optimizer, optim_cfg: Mapping[str, Any], max_steps: int):
+    """``optim.schedule``: the official one-cycle schedule over ``max_steps + extra_schedule_steps``, or
+    ``constant`` (each group at its ``lr`` throughout: a run cut short by time has no schedule to finish)."""
+    kind = str(optim_cfg.get("schedule") or "one_cycle")
+    if kind == "constant":
+        return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: 1.0)
+    if kind != "one_cycle":
+        raise ConfigError(f"optim.schedule must be one_cycle or constant, got {kind!r}")
     return torch.optim.lr_scheduler.OneCycleLR(
         optimizer, max_lr=[g["lr"] for g in optimizer.param_groups],
         total_steps=int(max_steps) + int(optim_cfg["extra_schedule_steps"]),
@@ -103,6 +110,8 @@ class SignalStop:
 def log_images(writer: Any, step: int, batch: Mapping[str, torch.Tensor], out: Any) -> None:
     """TensorBoard images of the first sample of a batch: left view, predicted / GT disparity, mono depth."""
     from monsterpp.io.viz import colorize_disparity
+    if "disp" not in batch:  # unlabelled frames: the pseudo-labels stand in for the missing ground truth
+        batch = dict(batch, disp=batch["proxy"].nan_to_num(0.0), valid=torch.isfinite(batch["proxy"][:, 0]).float())
     gt = batch["disp"][0, 0].numpy()
     valid = batch["valid"][0].numpy() >= 0.5
     pred = out.disp_preds[-1][0, 0].detach().float().cpu().numpy()

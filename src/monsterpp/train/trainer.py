@@ -42,7 +42,8 @@ import torch
 import torch.distributed as dist
 import torch.nn as nn
 
-from monsterpp.core.precision import channels_last_, warn_if_emulated
+from monsterpp.core.errors import MonsterError
+from monsterpp.core.precision import bf16_is_native, channels_last_, warn_if_emulated
 from monsterpp.io.formats import atomic_write
 
 from . import mvs, stereo
@@ -50,6 +51,7 @@ from .checkpointing import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, find_checkpoi
                             load_checkpoint, remove_stale_temporaries, rng_state, save_checkpoint, set_rng_state)
 from .config import ConfigError, merge, DEFAULTS, to_json
 from .loop import RunLoop
+from .unsupervised import LOSS_KINDS
 from .setup import (SignalStop as _SignalStop, build_optimizer, build_scheduler, freeze_batchnorm,
                     init_distributed, log_images, param_groups)
 
@@ -57,12 +59,16 @@ from .setup import (SignalStop as _SignalStop, build_optimizer, build_scheduler,
 
 log = logging.getLogger("monsterpp.train")
 
-__all__ = ["Trainer", "build_optimizer", "build_scheduler", "freeze_batchnorm", "find_checkpoints",
+__all__ = ["Trainer", "TrainingDiverged", "build_optimizer", "build_scheduler", "freeze_batchnorm", "find_checkpoints",
            "latest_checkpoint", "load_checkpoint", "save_checkpoint", "init_distributed", "param_groups",
            "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION"]
 
 
 # ----------------------------------------------------------------------------- trainer
+class TrainingDiverged(MonsterError):
+    """The loss or the predictions of a training step are not finite."""
+
+
 class Trainer(RunLoop):
     """Train ``cfg`` (a merged config, see :mod:`monsterpp.train.config`) into ``run_dir``.
 
@@ -133,17 +139,26 @@ class Trainer(RunLoop):
         self.precision = str(tcfg["precision"])
         if self.precision not in ("bf16", "fp16", "fp32"):
             raise ConfigError(f"train.precision must be bf16, fp16 or fp32, got {self.precision!r}")
+        self.channels_last = bool(tcfg.get("channels_last"))
         if self.device.type != "cuda":
             self.precision = str(tcfg.get("cpu_precision") or "fp32")
+            if self.precision == "auto":  # bf16 only where it is fast; emulated bf16 is several times slower
+                self.precision = "bf16" if bf16_is_native(self.device) else "fp32"
+                self.channels_last = self.channels_last or self.precision == "bf16"
             if self.precision not in ("bf16", "fp32"):
-                raise ConfigError(f"train.cpu_precision must be bf16 or fp32, got {self.precision!r}")
+                raise ConfigError(f"train.cpu_precision must be bf16, fp32 or auto, got {self.precision!r}")
         if self.is_main:
             warn_if_emulated(self.device, self.precision)  # the shipped recipes ask for bf16 on CPU
 
         self.model = self._build_model().to(self.device)
-        if tcfg.get("channels_last"):
+        if self.channels_last:
             channels_last_(self.model)
         self.variant = self.model.config.variant
+        kind = str(cfg["loss"]["kind"])
+        if kind not in LOSS_KINDS:
+            raise ConfigError(f"loss.kind must be one of {', '.join(LOSS_KINDS)}, got {kind!r}")
+        if kind == "unsupervised" and self.variant == "mvs":
+            raise ConfigError("loss.kind=unsupervised trains rectified stereo models; the MVS model trains on depth")
         self.optimizer = build_optimizer(self.model, cfg["optim"])
         self.scheduler = build_scheduler(self.optimizer, cfg["optim"], int(tcfg["max_steps"]))
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.precision == "fp16")
@@ -217,6 +232,8 @@ class Trainer(RunLoop):
         from monsterpp.models.checkpoints import load_state_dict_into, read_state_dict
         from monsterpp.models.factory import create_model
         mcfg = self.cfg["model"]
+        if not mcfg.get("name"):
+            return self._model_of_init(mcfg)
         overrides = dict(mcfg.get("config") or {})
         overrides["max_disp"] = int(mcfg["max_disp"])
         if mcfg.get("mono"):
@@ -239,6 +256,23 @@ class Trainer(RunLoop):
             load_state_dict_into(model, sd, source=mcfg["init"])
             self.log(f"model initialised from {mcfg['init']}")
         return model
+
+    def _model_of_init(self, mcfg: Mapping[str, Any]) -> nn.Module:
+        """``model.name`` empty: the model ``model.init`` holds, with the architecture saved in it (any of our
+        stereo models, the RT one too; what adaptation fine-tunes). ``model.config`` overrides its fields."""
+        from monsterpp.models.factory import load_model
+
+        if not mcfg.get("init"):
+            raise ConfigError("model.name is empty, so the model comes from model.init, which is not set either")
+        model = load_model(mcfg["init"], **dict(mcfg.get("config") or {}))
+        if getattr(model, "task", "stereo") != "stereo":
+            raise ConfigError(f"{mcfg['init']} holds an MVS model; adaptation without labels takes stereo models")
+        if mcfg.get("train_mono") and model.mono is not None:
+            for part in model.mono.pretrained():
+                part.requires_grad_(True)
+        if self._resume_state is None:
+            self.log(f"model initialised from {mcfg['init']}")
+        return model.train()
 
     def _restore(self, st: Mapping[str, Any], path: str) -> None:
         self.model.load_state_dict(st["model"], strict=True)
@@ -342,13 +376,27 @@ class Trainer(RunLoop):
         if self.variant == "mvs":
             loss, metrics, out = mvs.forward_loss(self.ddp, batch, cfg, self.device, self.model.config.num_depths,
                                                   self._autocast)
+        elif cfg["loss"]["kind"] == "unsupervised":
+            loss, metrics, out = stereo.forward_unsupervised(self.ddp, batch, cfg, self.device, self.variant,
+                                                             self._autocast, self.channels_last)
         else:
             loss, metrics, out = stereo.forward_loss(self.ddp, batch, cfg, self.device, self.variant, self._autocast)
         return self._optimize(loss, metrics, out)
 
+    def _check_finite(self, loss: torch.Tensor, out: Any) -> None:
+        """Stop, naming the step, when the loss or a prediction is not finite: the run has diverged, and a
+        backward pass through NaN sampling positions crashes the process (PyTorch's CPU ``grid_sample``)."""
+        preds = list(getattr(out, "disp_preds", None) or getattr(out, "depth_preds", None) or [])
+        if bool(torch.stack([torch.isfinite(t.detach()).all() for t in [loss] + preds]).all()):
+            return
+        raise TrainingDiverged(f"step {self.step + 1}: the loss or the model's predictions are not finite, so the run "
+                               f"has diverged; lower `optim.lr` (now {self.cfg['optim']['lr']:g}) or resume from an "
+                               "earlier checkpoint")
+
     def _optimize(self, loss: torch.Tensor, metrics: Dict[str, torch.Tensor], out: Any
                   ) -> Tuple[torch.Tensor, Dict[str, torch.Tensor], Any]:
         cfg = self.cfg
+        self._check_finite(loss, out)
         self.scaler.scale(loss).backward()
         self.scaler.unscale_(self.optimizer)
         gnorm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), float(cfg["optim"]["grad_clip"]))
