@@ -44,6 +44,7 @@ SUBCOMMANDS: Dict[str, Union[str, Callable[[], ModuleType]]] = {
     "export": "monsterpp.cli.export",
     "mvs": "monsterpp.cli.mvs",
     "train": "monsterpp.cli.train",
+    "adapt": "monsterpp.cli.adapt",
     "app": "monsterpp.cli.app",
     "ros2": "monsterpp.cli.ros2",
     "ros2-play": "monsterpp.cli.ros2_play",

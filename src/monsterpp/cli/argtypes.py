@@ -6,7 +6,8 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["positive_int", "positive_float", "finite_float", "unit_float", "memory_size", "memory_budget"]
+__all__ = ["positive_int", "positive_float", "finite_float", "non_negative_float", "unit_float", "memory_size",
+           "memory_budget"]
 
 
 def _number(text: str, kind: type, what: str):
@@ -34,6 +35,13 @@ def finite_float(text: str) -> float:
     v = _number(text, float, "a number")
     if not math.isfinite(v):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {v}")
+    return v
+
+
+def non_negative_float(text: str) -> float:
+    v = finite_float(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {v}")
     return v
 
 

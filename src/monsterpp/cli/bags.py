@@ -7,7 +7,8 @@ import argparse
 
 from monsterpp.core.errors import InputError
 
-from .argtypes import finite_float
+from .argtypes import non_negative_float
+from .adapt import online_adapter
 from .common import Context, extra_options, progress_counter
 from .runtime_options import anytime_options, predictor_from_args
 from .shards import finish, job_options, say
@@ -16,13 +17,6 @@ __all__ = ["add_bag_arguments", "takes_bag", "run_bag"]
 
 _BAG_ONLY = ("left_topic", "right_topic", "left_info_topic", "right_info_topic", "sync_tolerance", "start", "end",
              "every", "out_bag", "out_points")
-
-
-def _non_negative_float(text: str) -> float:
-    v = finite_float(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {v}")
-    return v
 
 
 def add_bag_arguments(p: argparse.ArgumentParser) -> None:
@@ -38,7 +32,7 @@ def add_bag_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--left-info-topic", metavar="T",
                    help="left camera_info topic (default: NS/camera_info beside NS/image...)")
     g.add_argument("--right-info-topic", metavar="T", help="right camera_info topic (default: as for the left)")
-    g.add_argument("--sync-tolerance", type=_non_negative_float, default=0.0, metavar="SECONDS",
+    g.add_argument("--sync-tolerance", type=non_negative_float, default=0.0, metavar="SECONDS",
                    help="pair each left frame with the nearest right frame at most this far apart in header "
                         "stamp (default 0: equal stamps); with two --camera devices, in capture time (default 0.02)")
     g.add_argument("--start", type=int, metavar="N", help="first matched pair (0-based)")
@@ -95,10 +89,13 @@ def run_bag(args: argparse.Namespace, ctx: Context) -> int:
         job.job.close()
         say(job.job, f"monsterpp: {args.out_bag} is complete; nothing to do (--skip-existing)")
         return 0
+    adapter = online_adapter(args)
     predictor = predictor_from_args(args, ctx, job.job.env)
     anytime = anytime_options(args, predictor.model)
     with progress_counter("pair", len(job.mine)) as tick:
-        result = job.run(predictor, progress=tick, max_memory=args.max_memory, **anytime)
+        result = job.run(predictor, progress=tick, max_memory=args.max_memory, adapt=adapter, **anytime)
+    if adapter is not None:
+        say(job.job, f"monsterpp: {adapter.describe()}")
     total, env = result.summary, job.job.env
     if args.out_bag and not total.failed:
         plain = (f"monsterpp: wrote {result.messages} messages of {len(job.selected)} pairs to {args.out_bag}"

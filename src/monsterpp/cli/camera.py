@@ -13,6 +13,7 @@ from typing import Any, Iterator
 from monsterpp.core.errors import InputError
 
 from .argtypes import positive_float, positive_int
+from .adapt import online_adapter
 from .common import Context, extra_options
 from .runtime_options import anytime_options, predictor_from_args
 
@@ -73,6 +74,7 @@ def run_camera(args: argparse.Namespace, ctx: Context) -> int:
     options = extra_options(args)
     geometry = resolve_geometry(options)  # a camera carries none of its own
     devices = parse_devices(args.camera)
+    adapter = online_adapter(args)
     predictor = predictor_from_args(args, ctx)
     anytime = anytime_options(args, predictor.model)
     source = CameraFrames(devices, tolerance=args.sync_tolerance or 0.02, frames=args.frames, seconds=args.seconds)
@@ -85,10 +87,12 @@ def run_camera(args: argparse.Namespace, ctx: Context) -> int:
     if args.preview:
         sinks.append(PreviewSink(on_quit=source.stop))
     stream = Stream(source, predictor, sinks, options=options, geometry=geometry, max_memory=args.max_memory,
-                    warm_start=args.warm_start, **anytime)
+                    warm_start=args.warm_start, adapt=adapter, **anytime)
     print(f"monsterpp: {source.name}: streaming; Ctrl-C stops", file=sys.stderr)
     with source, _stop_on_sigint(source):
         report = stream.run()
+    if adapter is not None:
+        print(f"monsterpp: {adapter.describe()}", file=sys.stderr)
     extra = f" and every frame's files to {frames_dir}" if frames_dir else ""
     print(f"monsterpp: wrote {report.done} frames to {video}{extra}; dropped {source.dropped} (a newer frame was "
           f"there first)" + (f", {source.unpaired} left frames without a right one within "

@@ -12,6 +12,7 @@ from typing import Any
 
 from monsterpp.core.errors import InputError
 
+from .adapt import add_online_arguments
 from .argtypes import finite_float, memory_size, positive_float, positive_int, unit_float
 from .bags import add_bag_arguments
 from .camera import add_camera_arguments
@@ -43,6 +44,9 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         return run_video(args, ctx)
     if not (args.left and args.right):
         raise InputError("predict needs --left and --right (images, folders or globs), or --video")
+    if args.adapt:
+        raise InputError("--adapt applies to --video, --bag and --camera; for image pairs run monsterpp adapt "
+                         "--left ... --right ... --out DIR, then predict with --weights DIR/model.safetensors")
     if args.side_by_side or args.warm_start or args.disp_range or args.save_frames or args.fps:
         raise InputError("--side-by-side, --warm-start, --disp-range, --save-frames and --fps apply to --video "
                          "(--warm-start, --save-frames and --fps also to --camera)")
@@ -151,4 +155,5 @@ def add_parser(subparsers: Any) -> None:
     _add_extra_outputs(p)
     add_bag_arguments(p)
     add_camera_arguments(p)
+    add_online_arguments(p)
     p.set_defaults(func=run)

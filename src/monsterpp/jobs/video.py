@@ -80,7 +80,8 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
                   progress: Optional[Callable[[int], None]] = None, precision: str = "fp32",
                   max_memory: Optional[Union[int, str]] = None, runtime: Any = "torch",
                   mono_path: Optional[PathLike] = None, until: Optional[float] = None,
-                  time_budget: Optional[float] = None, overlap: Union[bool, str] = "auto") -> VideoResult:
+                  time_budget: Optional[float] = None, overlap: Union[bool, str] = "auto",
+                  adapt: Any = None) -> VideoResult:
     """Run ``model`` (a model or a bound :class:`monsterpp.Predictor`) on every frame pair of ``source`` and
     write the disparity as a Turbo-coloured video.
 
@@ -94,7 +95,8 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
     ``mono_path``: also write the monocular branch's disparity (each frame's map aligned to its stereo
     disparity, :mod:`monsterpp.inference.results`) as a second video in the same colours, and with ``frames_dir``
     ``000000_mono.pfm`` (relative inverse depth) and ``000000_mono_disp.pfm`` there. ``overlap``: decode and
-    encode in threads while the network runs (``"auto"``: when it runs on a GPU).
+    encode in threads while the network runs (``"auto"``: when it runs on a GPU). ``adapt``: adapt the model
+    as the frames pass (:class:`monsterpp.train.online.OnlineAdapter`, ``Stream(adapt=...)``).
     """
     from monsterpp.stream.sinks import VideoSink, check_range
 
@@ -104,7 +106,7 @@ def predict_video(model: Any, source: StereoSource, out_path: PathLike, *, iters
     try:
         stream = _stream(model, source, mono_path is not None, warm_start, overlap, precision, [sink],
                          runtime=runtime, device=device, iters=iters, max_disp=max_disp, max_memory=max_memory,
-                         until=until, time_budget=time_budget)
+                         until=until, time_budget=time_budget, adapt=adapt)
     except BaseException:
         sink.abort()  # nothing of the video is left behind
         raise

@@ -1,6 +1,6 @@
 """A live ROS 2 node: stereo images in, disparity, depth and point clouds out (``monsterpp ros2``).
 
-Imports: stream, inference, runtimes, io, core.
+Imports: train, stream, inference, runtimes, io, core.
 
 * :mod:`monsterpp.ros2.params`: every option of the node as a ROS parameter (:data:`PARAMS`,
   :class:`NodeParams`), settable with ``--ros-args -p name:=value``, a params YAML, or the command's flags.

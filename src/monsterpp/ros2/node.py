@@ -111,6 +111,22 @@ def _subscribe(node: Any, source: TopicFrames, params: NodeParams) -> None:
         node.create_subscription(CameraInfo, source.names.info(side), lambda m, s=side: source.camera_info(s, m), qos)
 
 
+def _adapter(params: NodeParams, logger: Any) -> Any:
+    """The online adapter of ``adapt`` (steps after each published pair, on the stream's thread: the executor
+    and the publishing never wait for one), or ``None``."""
+    if not params.adapt:
+        return None
+    import os
+
+    from monsterpp.train.online import OnlineAdapter, OnlineOptions
+
+    OnlineAdapter.check_runtime(params.runtime)
+    path = os.path.abspath(params.adapt_out)
+    logger.info(f"adapting while streaming; the weights go to {path} when the node stops")
+    return OnlineAdapter(OnlineOptions(save_to=path, every=params.adapt_every, share=params.adapt_share),
+                         say=logger.info)
+
+
 def _graph_publishers(node: Any) -> Callable[[str], Optional[List[Publisher]]]:
     """A topic's publishers as the ROS graph lists them (the topic relative to the node's namespace)."""
     from rclpy.qos import ReliabilityPolicy
@@ -171,6 +187,7 @@ class _NodeRun:
         self.logger = node.get_logger()
         self.status = NodeStatus()
         self.warn = RateLimited(self.logger.warning, params.warn_period)
+        self.adapter = _adapter(params, self.logger)  # before the model loads: a graph runtime is refused first
         predictor, anytime = _predictor(params, load_model)
         self.hardware = f"{params.runtime} {params.precision} on {predictor.device}"
         options = replace(params.extra_options(), no_preflight=True)  # a live rig is checked once, not every pair
@@ -184,7 +201,8 @@ class _NodeRun:
         # A live node reports a pair that raises anything (a network error at an odd size, say) and goes on.
         self.stream = Stream(self.source, predictor, [self.sink], options=options, geometry=Geometry(),
                              warm_start=params.warm_start, keep_going=True, on_failure=self.failed, any_error=True,
-                             scale=params.scale, overlap=False, max_memory=params.budget, **anytime)
+                             scale=params.scale, overlap=False, max_memory=params.budget, adapt=self.adapter,
+                             **anytime)
         self.confidence = self.stream.processor.confidence
 
     def prepare(self, height: int, width: int) -> None:
@@ -249,6 +267,8 @@ class _NodeRun:
             source.stop()
             executor.shutdown(timeout_sec=5.0)
             spinner.join(timeout=5.0)
+        if self.adapter is not None:
+            self.logger.info(self.adapter.describe())
         self.logger.info(f"stopped: {self.status.snapshot().line()}")
         return 0
 

@@ -50,7 +50,8 @@ def _runtimes() -> Tuple[str, ...]:
     return tuple(runtime_names())
 
 
-_M, _G, _I, _O, _S = "model", "geometry (instead of camera_info)", "inputs", "outputs", "status"
+_M, _G, _I, _O, _A, _S = ("model", "geometry (instead of camera_info)", "inputs", "outputs",
+                          "adaptation while streaming", "status")
 #: Every parameter of the node, in the order ``--help`` and the params YAML list them.
 PARAMS: Tuple[Param, ...] = (
     Param("weights", "default", "a release name (monsterpp weights list), a weights file, or default (the embedded "
@@ -93,6 +94,14 @@ PARAMS: Tuple[Param, ...] = (
     Param("max_depth", 0.0, "no depth or points beyond this many metres (0: no limit)", _O, minimum=0.0),
     Param("min_confidence", 0.0, "no depth or points where the confidence is below this (0: keep all)", _O,
           minimum=0.0, maximum=1.0),
+    Param("adapt", False, "adapt the model to the camera without labels as pairs stream, after each pair is "
+                          "published (runtime torch; docs: adapting to your cameras)", _A),
+    Param("adapt_out", "adapted.safetensors", "where the adapted weights are saved (atomically) when the node "
+                                              "stops and every 100 steps; load them next time with weights", _A),
+    Param("adapt_share", 0.4, "adapt while the time spent adapting is below this share of the node's time (the "
+                              "output rate stays near 1 - share of the rate without adapt)", _A, minimum=0.0,
+          above=True, maximum=0.95),
+    Param("adapt_every", 0, "instead: one adaptation step every this many pairs (0: by adapt_share)", _A, minimum=0),
     Param("diagnostics_period", 1.0, "seconds between /diagnostics messages (0: none)", _S, minimum=0.0),
     Param("log_period", 10.0, "seconds between status lines in the log (0: none)", _S, minimum=0.0),
     Param("warn_period", 5.0, "a repeated warning is logged at most once in this many seconds", _S, minimum=0.0),

@@ -264,12 +264,13 @@ def run_stream(source: Iterable[StereoFrame], process: Callable[[StereoFrame, Op
                sinks: Sequence[Any], *, warm_start: bool = False, keep_going: bool = False,
                progress: Optional[Callable[[int], None]] = None, overlap: bool = False, queue: int = 2,
                on_failure: Optional[Callable[[StereoFrame, str], None]] = None,
-               any_error: bool = False) -> StreamReport:
+               any_error: bool = False, after: Optional[Callable[[FrameResult], None]] = None) -> StreamReport:
     """Run every frame of ``source`` through ``process`` (a :class:`~monsterpp.stream.process.FrameProcessor`)
     into ``sinks`` (module docstring). ``keep_going``: record a frame that fails (or hand it to
     ``on_failure``) and go on, else raise its error naming it (``any_error``: as for :func:`iter_results`);
-    ``progress(n)`` hears after each frame
-    written. Sinks are closed after the last frame, or aborted when the run stops."""
+    ``progress(n)`` hears after each frame written; ``after(result)``: called once a result is handed to the
+    sinks, before the next frame (online adaptation). Sinks are closed after the last frame, or aborted when
+    the run stops."""
     report = StreamReport()
     writer = _Writer(sinks, report, _Failures(report, keep_going, on_failure), progress, overlap, queue)
     t_start = time.perf_counter()
@@ -278,6 +279,8 @@ def run_stream(source: Iterable[StereoFrame], process: Callable[[StereoFrame, Op
         for result in iter_results(source, process, warm_start=warm_start, keep_going=keep_going, report=report,
                                    overlap=overlap, queue=queue, on_failure=on_failure, any_error=any_error):
             writer.put(result)
+            if after is not None:
+                after(result)
         ok = True
     finally:
         try:

@@ -8,13 +8,15 @@
 
 from __future__ import annotations
 
+import copy
 from typing import Any, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from monsterpp.core.errors import InputError
 from monsterpp.stream.frames import StereoFrame
 
-__all__ = ["Source", "PairFiles", "VideoFrames", "BagFrames", "ArrayFrames"]
+__all__ = ["Source", "PairFiles", "VideoFrames", "BagFrames", "ArrayFrames", "open_recording"]
 
 
 class Source:
@@ -30,6 +32,12 @@ class Source:
 
     def __iter__(self) -> Iterator[StereoFrame]:
         raise NotImplementedError
+
+    def select(self, indices: Sequence[int]) -> "Source":
+        """The same source narrowed to its frames at ``indices`` (ascending): only those are read."""
+        narrowed = copy.copy(self)
+        narrowed.frames = [self.frames[i] for i in indices]
+        return narrowed
 
 
 class PairFiles(Source):
@@ -50,17 +58,23 @@ class PairFiles(Source):
 
 class VideoFrames(Source):
     """The frame pairs of a stereo recording (:class:`monsterpp.io.video.StereoSource`: two videos, one
-    side-by-side video, two image sequences); frame ``i`` is named ``000000``, ... and reported as ``frame i``."""
+    side-by-side video, two image sequences); frame ``i`` is named ``000000``, ... and reported as ``frame i``.
+    ``picked``: deliver only the frames at these indices (the others are decoded and passed over)."""
 
-    def __init__(self, source: Any) -> None:
+    def __init__(self, source: Any, picked: Optional[Iterable[int]] = None) -> None:
         self.source = source
+        self.picked = None if picked is None else frozenset(int(i) for i in picked)
 
     def __len__(self) -> int:
-        return len(self.source)
+        return len(self.source) if self.picked is None else len(self.picked)
 
     def __iter__(self) -> Iterator[StereoFrame]:
         for i, (left, right) in enumerate(self.source):
-            yield StereoFrame(i, f"{i:06d}", left, right, where=f"frame {i}", label=f"frame {i}")
+            if self.picked is None or i in self.picked:
+                yield StereoFrame(i, f"{i:06d}", left, right, where=f"frame {i}", label=f"frame {i}")
+
+    def select(self, indices: Sequence[int]) -> "VideoFrames":
+        return VideoFrames(self.source, indices)
 
 
 class BagFrames(Source):
@@ -113,3 +127,43 @@ class ArrayFrames(Source):
             name, left, right = item if len(item) == 3 else (f"{k:06d}", *item)
             yield StereoFrame(k, str(name), np.asarray(left), np.asarray(right),
                               where=f"pair {name}" if several else "", label=str(name))
+
+
+def open_recording(*, left: Optional[str] = None, right: Optional[str] = None, video: Sequence[str] = (),
+                   side_by_side: bool = False, bag: Optional[str] = None, left_topic: Optional[str] = None,
+                   right_topic: Optional[str] = None, sync_tolerance: float = 0.0, start: Optional[int] = None,
+                   end: Optional[int] = None, every: Optional[int] = None) -> Tuple[Source, str]:
+    """The recorded source of ``predict``'s inputs, and a line naming it: image pairs, folders or globs
+    (``left``, ``right``), a stereo video (``video``: two videos or sequences, or one with ``side_by_side``),
+    or a bag's matched pairs (``bag`` with its topics, ``start``/``end``/``every`` in matched pairs). Exactly
+    one kind of input; errors name the parameter."""
+    given = [name for name, v in (("left", left or right), ("video", video), ("bag", bag)) if v]
+    if len(given) != 1:
+        raise InputError("give one input: `left` and `right` (images, folders or globs), `video`, or `bag` "
+                         f"(got {', '.join(given) or 'none'})")
+    if bag:
+        from monsterpp.io.ros.bags import StereoBag, select_pairs
+
+        if not (left_topic and right_topic):
+            raise InputError("`bag` needs `left_topic` and `right_topic` (its image topics)")
+        opened = StereoBag.open(bag, left_topic, right_topic, sync_tolerance=sync_tolerance)
+        pairs = select_pairs(opened.pairs, start, end, every)
+        if not pairs:
+            raise InputError(f"no pairs in {opened.path}: {len(opened.pairs)} matched"
+                             + ("" if opened.pairs else "; no stamps match: give `sync_tolerance` SECONDS"))
+        return BagFrames(opened, pairs), f"bag {opened.path} ({left_topic}, {right_topic}), {len(pairs)} pairs"
+    if any(v is not None for v in (start, end, every)) or left_topic or right_topic:
+        raise InputError("`left_topic`, `right_topic`, `start`, `end` and `every` apply to `bag` only")
+    if video:
+        from monsterpp.io.video import open_stereo_source
+
+        if len(video) > 2:
+            raise InputError(f"`video` takes one side-by-side video or two (left, right), got {len(video)} paths")
+        opened_video = open_stereo_source(video[0], video[1] if len(video) > 1 else None, side_by_side=side_by_side)
+        return VideoFrames(opened_video), f"video {' '.join(video)}, {len(opened_video)} frames"
+    if not (left and right):
+        raise InputError("`left` and `right` go together (images, folders or globs)")
+    from monsterpp.io.inputs import pair_inputs
+
+    files = pair_inputs(left, right)
+    return PairFiles(files), f"pairs {left} / {right}, {len(files)} pairs"

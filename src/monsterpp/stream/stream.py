@@ -43,7 +43,9 @@ class Stream:
     the views by this factor before the network (:class:`~monsterpp.stream.process.FrameProcessor`); ``overlap``: decode and encode in threads while the network
     runs (queues of ``queue`` frames); ``"auto"`` overlaps when the network runs off the CPU (a GPU), since
     on the CPU the threads compete with the network for the same cores (docs: performance, "Reading and
-    writing beside the network"). The delivery rules are :mod:`monsterpp.stream.run`'s."""
+    writing beside the network"). ``adapt``: an adapter that trains the predictor's model as frames pass
+    (:class:`monsterpp.train.online.OnlineAdapter`; eager runtime only), observing each result once the sinks
+    have it and saving its weights when the run ends. The delivery rules are :mod:`monsterpp.stream.run`'s."""
 
     def __init__(self, source: Iterable[StereoFrame], predictor: Any, sinks: Sequence[Any] = (), *,
                  options: ExtraOptions = ExtraOptions(), geometry: Optional[Geometry] = None,
@@ -51,7 +53,8 @@ class Stream:
                  max_memory: Optional[Union[int, str]] = None, until: Optional[float] = None,
                  time_budget: Optional[float] = None, warm_start: bool = False, keep_going: bool = False,
                  on_failure: Optional[Callable[[StereoFrame, str], None]] = None, any_error: bool = False,
-                 scale: float = 1.0, overlap: Union[bool, str] = "auto", queue: int = 2, **predictor_kw: Any) -> None:
+                 scale: float = 1.0, overlap: Union[bool, str] = "auto", queue: int = 2, adapt: Any = None,
+                 **predictor_kw: Any) -> None:
         from monsterpp.inference.predictor import Predictor, split_iters
 
         self.source, self.sinks, self.options = source, list(sinks), options
@@ -69,23 +72,39 @@ class Stream:
             overlap = _network_off_the_cpu(self.predictor)
         self.warm_start, self.keep_going, self.overlap, self.queue = warm_start, keep_going, bool(overlap), queue
         self.on_failure, self.any_error = on_failure, bool(any_error)
+        self.adapt = None if adapt is None else adapt.attach(self.predictor)
         self.report = StreamReport()
 
     def run(self, progress: Optional[Callable[[int], None]] = None) -> StreamReport:
         """Every frame into the sinks (closed at the end, aborted when the run stops); ``progress(n)`` hears
         after each frame written."""
-        self.report = run_stream(self.source, self.processor, self.sinks, warm_start=self.warm_start,
-                                 keep_going=self.keep_going, progress=progress, overlap=self.overlap,
-                                 queue=self.queue, on_failure=self.on_failure, any_error=self.any_error)
+        try:
+            self.report = run_stream(self.source, self.processor, self.sinks, warm_start=self.warm_start,
+                                     keep_going=self.keep_going, progress=progress, overlap=self.overlap,
+                                     queue=self.queue, on_failure=self.on_failure, any_error=self.any_error,
+                                     after=None if self.adapt is None else self.adapt.observe)
+        finally:
+            if self.adapt is not None:
+                self.adapt.close()  # the adapted weights saved, also when the run stops on Ctrl-C or an error
         return self.report
 
     def __iter__(self) -> Iterator[FrameResult]:
         """The :class:`~monsterpp.stream.frames.FrameResult` of every frame, in order (the sinks are not used);
         counts and times go to :attr:`report`."""
         self.report = StreamReport()
-        return iter_results(self.source, self.processor, warm_start=self.warm_start, keep_going=self.keep_going,
-                            report=self.report, overlap=self.overlap, queue=self.queue, on_failure=self.on_failure,
-                            any_error=self.any_error)
+        results = iter_results(self.source, self.processor, warm_start=self.warm_start, keep_going=self.keep_going,
+                               report=self.report, overlap=self.overlap, queue=self.queue,
+                               on_failure=self.on_failure, any_error=self.any_error)
+        return results if self.adapt is None else self._adapting(results)
+
+    def _adapting(self, results: Iterator[FrameResult]) -> Iterator[FrameResult]:
+        """``results``, the adapter observing each once the caller has taken it (it asks for the next)."""
+        try:
+            for result in results:
+                yield result
+                self.adapt.observe(result)
+        finally:
+            self.adapt.close()
 
 
 def _network_off_the_cpu(predictor: Any) -> bool:

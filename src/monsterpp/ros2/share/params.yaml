@@ -34,6 +34,11 @@
     lr_check: false  # multiply the confidence by a left-right check (a second pass)
     max_depth: 0.0  # no depth or points beyond this many metres (0: no limit)
     min_confidence: 0.0  # no depth or points where the confidence is below this (0: keep all)
+    # adaptation while streaming
+    adapt: false  # adapt the model to the camera without labels as pairs stream, after each pair is published (runtime torch; docs: adapting to your cameras)
+    adapt_out: "adapted.safetensors"  # where the adapted weights are saved (atomically) when the node stops and every 100 steps; load them next time with weights
+    adapt_share: 0.4  # adapt while the time spent adapting is below this share of the node's time (the output rate stays near 1 - share of the rate without adapt)
+    adapt_every: 0  # instead: one adaptation step every this many pairs (0: by adapt_share)
     # status
     diagnostics_period: 1.0  # seconds between /diagnostics messages (0: none)
     log_period: 10.0  # seconds between status lines in the log (0: none)
