@@ -75,8 +75,9 @@ def no_label_readers(monkeypatch):
 
 
 def test_the_default_adapts_to_unlabelled_pairs_and_the_result_loads_and_predicts(tmp_path, no_label_readers):
-    result = adapt(LabelledScenes(6), str(tmp_path), steps=10, settings=SETTINGS, overrides=SMALL,
-                   description="six generated pairs")
+    # without rehearsal: ten steps of the unsupervised loss alone must lower its held-back value
+    result = adapt(LabelledScenes(6), str(tmp_path), steps=10, settings=SETTINGS,
+                   overrides=SMALL + ["loss.rehearse_weight=0"], description="six generated pairs")
     s = result.summary
     assert result.improved and s["objective_after"]["objective"] < s["objective_before"]["objective"]
     assert result.path == str(tmp_path / "model.safetensors") and os.path.isfile(result.path)
@@ -84,10 +85,8 @@ def test_the_default_adapts_to_unlabelled_pairs_and_the_result_loads_and_predict
     assert s["steps"] == 10 and s["frames"]["train"] == 4 and s["frames"]["held"] == 2
     assert [row[0] for row in s["curves"]["loss"]] == [10]  # one line per log.every=10 steps
     assert json.load(open(tmp_path / "summary.json"))["result"] == result.path
-    # half of each epoch replays labelled generated scenes: as many as the frames to adapt on
     run = json.load(open(tmp_path / "config.json"))
-    assert [p["args"]["length"] for p in run["data"]["train"] if p.get("rehearse")] == [4]
-    assert no_label_readers == ["synthetic_rich"]
+    assert [p["dataset"] for p in run["data"]["train"]] == ["frames"] and no_label_readers == []
     model = monsterpp.load_model(result.path)
     default = monsterpp.load_model("default")
     changed = [k for k, v in model.state_dict().items() if not torch.equal(v, default.state_dict()[k])]
@@ -118,10 +117,16 @@ def test_a_run_that_diverges_stops_in_one_line_and_writes_no_model(tmp_path):
     assert not os.path.exists(tmp_path / "model.safetensors")
 
 
-def test_a_run_resumes_from_its_checkpoints_and_a_second_start_is_refused(tmp_path):
+def test_a_run_resumes_from_its_checkpoints_and_a_second_start_is_refused(tmp_path, no_label_readers):
     frames = [(s["left"], s["right"]) for s in LabelledScenes(3).frames]
     kw = dict(settings=FrameSettings(held_share=0.5), overrides=SMALL + ["ckpt.every=2"])
     adapt(frames, str(tmp_path), steps=2, **kw)
+    # half of each epoch replays labelled generated scenes: as many as the frames to adapt on, at the crop size
+    run = json.load(open(tmp_path / "config.json"))
+    (rehearsal,) = [p["args"] for p in run["data"]["train"] if p.get("rehearse")]
+    assert rehearsal["length"] == 1 and rehearsal["height"] == [96, 96] and rehearsal["width"] == [160, 160]
+    assert rehearsal["max_disp"] == pytest.approx([5.0, 80.0])  # the recipe's 12-192 px at 384 px wide
+    assert set(no_label_readers) == {"synthetic_rich"}
     with pytest.raises(InputError, match="holds an adaptation run already"):
         adapt(frames, str(tmp_path), steps=4, **kw)
     again = adapt(frames, str(tmp_path), steps=4, resume=True, **kw)

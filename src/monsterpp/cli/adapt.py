@@ -65,7 +65,7 @@ def add_parser(subparsers: Any) -> None:
                    help="resize the views by S first (as predict --scale would run them; default 1)")
     f.add_argument("--min-confidence", type=unit_float, default=0.5, metavar="C",
                    help="keep SGBM pseudo-labels whose left-right confidence is at least C (default 0.5)")
-    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="settings of the adapt recipe, e.g. optim.lr=5e-5")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="settings of the adapt recipe, e.g. optim.lr=2e-5")
     p.set_defaults(func=run)
 
 

@@ -90,14 +90,19 @@ def _iterations(cfg: Dict[str, Any], model: torch.nn.Module, overrides: Sequence
 
 def _rehearsal(cfg: Dict[str, Any], frames: int) -> None:
     """Give each rehearsal part of the mixture (``rehearse: true``) as many samples as the user's training
-    frames (half of every epoch), or drop them where ``loss.rehearse_weight`` is 0."""
+    frames (half of every epoch), rendered at the crop size with its disparities scaled to the crop's width
+    (the recipe's are for 384 px), or drop them where ``loss.rehearse_weight`` is 0."""
     keep = float(cfg["loss"].get("rehearse_weight") or 0.0) > 0
+    ch, cw = (int(v) for v in cfg["augment"]["crop_size"])
     parts = []
     for spec in cfg["data"]["train"]:
         if spec.get("rehearse"):
             if not keep:
                 continue
-            spec["args"]["length"] = max(1, int(frames))
+            args = spec["args"]
+            if args.get("width") != [cw, cw]:
+                args["max_disp"] = [max(4.0, float(d) * cw / float(args["width"][0])) for d in args["max_disp"]]
+            args.update(length=max(1, int(frames)), height=[ch, ch], width=[cw, cw])
         parts.append(spec)
     cfg["data"]["train"] = parts
 

@@ -476,7 +476,7 @@ def run_config(name: Optional[str], overrides: Sequence[str], run_dir: str, *, r
 # generated scenes only (docs: adapting to your cameras). Half of the samples are generated scenes of the
 # default's training domain with their labels (rehearse=True: adapt() gives the part as many samples as the
 # frames have), so that the model keeps what it knew while it learns the user's cameras.
-REHEARSE = 1.0
+REHEARSE = 0.5
 RECIPES["adapt"] = {
     "description": "Adaptation without labels of a stereo model (the default unless model.init says) to a "
                    "user's own rectified frames: photometric reconstruction, edge-aware smoothness and SGBM "
@@ -489,7 +489,7 @@ RECIPES["adapt"] = {
                        dict(_rich(180, 7, (256, 256), (384, 384), (12, 192)), rehearse=True)]},
     "augment": {"crop_size": [256, 384]},
     "loss": {"kind": "unsupervised", "rehearse_weight": REHEARSE},
-    "optim": {"lr": 1e-4, "schedule": "constant"},
+    "optim": {"lr": 5e-5, "schedule": "constant"},
     "train": {"batch_size": 2, "max_steps": 500, "train_iters": 6, "cpu_precision": "auto", "seed": 0},
     "val": {"every": 100, "iters": 6,
             "datasets": [dict(_val("held", "frames", "frames", split="held"))]},
