@@ -76,6 +76,7 @@ nav:
   - Video: video.md
   - ROS bags: ros-bags.md
   - Live camera: live-camera.md
+  - Adapting to your cameras: adapting.md
   - ROS 2 node: ros2.md
   - Many machines: many-machines.md
   - Browser app: app.md
