@@ -124,7 +124,9 @@ def test_a_run_resumes_from_its_checkpoints_and_a_second_start_is_refused(tmp_pa
     # half of each epoch replays labelled generated scenes: as many as the frames to adapt on, at the crop size
     run = json.load(open(tmp_path / "config.json"))
     (rehearsal,) = [p["args"] for p in run["data"]["train"] if p.get("rehearse")]
-    assert rehearsal["length"] == 1 and rehearsal["height"] == [96, 96] and rehearsal["width"] == [160, 160]
+    frames_to_adapt_on = json.load(open(tmp_path / "frames" / "frames.json"))["train"]
+    assert rehearsal["length"] == len(frames_to_adapt_on) == 2
+    assert rehearsal["height"] == [96, 96] and rehearsal["width"] == [160, 160]
     assert rehearsal["max_disp"] == pytest.approx([5.0, 80.0])  # the recipe's 12-192 px at 384 px wide
     assert set(no_label_readers) == {"synthetic_rich"}
     with pytest.raises(InputError, match="holds an adaptation run already"):
