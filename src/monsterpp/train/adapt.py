@@ -5,13 +5,15 @@
 2. The input model's held-back objective (:func:`~monsterpp.train.stereo.score_objective`: the loss without
    labels of its final prediction, float32, at the model's own iterations), saved in ``OUT/baseline.json``.
 3. The ``adapt`` recipe on the :class:`~monsterpp.train.trainer.Trainer`, run dir ``OUT`` (``checkpoints/``,
-   ``metrics.jsonl``, ``config.json``; ``resume`` continues it), for ``steps`` or ``minutes``.
+   ``metrics.jsonl``, ``config.json``; ``resume`` continues it), for ``steps`` or ``minutes``. Its mixture
+   rehearses as many labelled generated scenes of the default's training domain as there are frames, under
+   the supervised loss (``loss.rehearse_weight``; 0 drops them), so that the model keeps what it knew.
 4. The adapted model's held-back objective. Only if it is lower than the input's is the model written,
    ``OUT/model.safetensors`` (loads as ``--weights`` everywhere); otherwise the result says so in one line
    and the input model stays what to use. ``OUT/summary.json`` records the run either way.
 
-Nothing reads ground truth: the frames are views only, the loss and the objective see views and
-pseudo-labels.
+Nothing reads the user's ground truth: the frames are views only; the loss sees their views and
+pseudo-labels, and labels of generated scenes only; the held-back objective sees views and pseudo-labels.
 """
 
 from __future__ import annotations
@@ -156,7 +158,7 @@ def adapt(frames: Any, out: str, *, weights: str = "default", steps: Optional[in
     training after this long (with ``steps``: whichever comes first); ``resume``: continue the run in
     ``out``. ``train_mono``: adapt the monocular branch's encoder and depth head too (else frozen).
     ``settings``: how frames are sampled and labelled (``settings.max_disp`` defaults to the model's range).
-    ``overrides``: ``key=value`` settings of the ``adapt`` recipe (``optim.lr=5e-5``). ``say``: progress
+    ``overrides``: ``key=value`` settings of the ``adapt`` recipe (``optim.lr=2e-5``). ``say``: progress
     lines; ``progress``: a step bar on stderr.
     """
     from monsterpp.models.checkpoints import save_model
