@@ -109,11 +109,9 @@ def _rehearsal(cfg: Dict[str, Any], frames: int) -> None:
     cfg["data"]["train"] = parts
 
 
-def _baseline(out: str, frames_dir: str, weights: str, cfg: Dict[str, Any], say: Callable[[str], Any]
-              ) -> Dict[str, float]:
-    """The input model's held-back objective, measured once per output folder."""
-    from monsterpp.models.factory import load_model
-
+def _baseline(model: torch.nn.Module, out: str, frames_dir: str, weights: str, cfg: Dict[str, Any],
+              say: Callable[[str], Any]) -> Dict[str, float]:
+    """The held-back objective of the input ``model`` (loaded from ``weights``), measured once per output folder."""
     path = os.path.join(out, BASELINE)
     if os.path.isfile(path):
         with open(path, encoding="utf-8") as f:
@@ -121,7 +119,7 @@ def _baseline(out: str, frames_dir: str, weights: str, cfg: Dict[str, Any], say:
         if saved.get("weights") == weights and saved.get("loss") == cfg["loss"]:
             return saved["objective"]
     say(f"scoring {weights} on the held-back frames")
-    scores = held_objective(load_model(weights), frames_dir, cfg)
+    scores = held_objective(model, frames_dir, cfg)
     with atomic_write(path) as f:
         f.write((json.dumps({"weights": weights, "loss": cfg["loss"], "objective": scores}, indent=2) + "\n").encode())
     return scores
@@ -192,9 +190,9 @@ def adapt(frames: Any, out: str, *, weights: str = "default", steps: Optional[in
     say(f"{len(manifest['train'])} frames to adapt on, {len(manifest['held'])} held back "
         f"({manifest['size'][1]}x{manifest['size'][0]}, pseudo-labels on {100 * manifest['proxy_density']:.0f} % of "
         "the pixels)")
-    del model
     _rehearsal(cfg, len(manifest["train"]))
-    before = _baseline(out, frames_dir, weights, cfg, say)
+    before = _baseline(model, out, frames_dir, weights, cfg, say)
+    del model  # the trainer builds its own from the same weights
     result = _train(cfg, out, resume, minutes, progress)
     trainer, summary_run = result
     after = held_objective(trainer.model, frames_dir, cfg)
