@@ -199,10 +199,13 @@ class Peer:
                                          + (f"\n{where()}" if where else "")) from None
 
     def wait_for(self, topic: str, count: int, timeout: float = 60.0,
-                 where: Optional[Callable[[], str]] = None) -> None:
+                 where: Optional[Callable[[], str]] = None,
+                 until: Optional[Callable[[List[Any]], bool]] = None) -> None:
+        """Wait for ``count`` messages on ``topic`` and, with ``until``, for ``until(messages)`` to hold too
+        (a count alone cannot tell which messages came: the first may be lost, or be the one that came)."""
         deadline = time.monotonic() + timeout
         with self.cond:
-            while len(self.outputs[topic]) < count:
+            while len(self.outputs[topic]) < count or (until is not None and not until(self.outputs[topic])):
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise AssertionError(f"{len(self.outputs[topic])} of {count} {topic} messages within {timeout} s"

@@ -233,8 +233,9 @@ def test_compressed_raw_images_from_the_replayer_are_rectified_as_predict_bag_re
                               "--right-topic", "/cam/right/image_raw/compressed", "--image-name", "image_raw",
                               "--rate", "0.05"], env, tmp_path, name="player")  # a pair every 2 s
         assert player.proc.wait(120) == 0, player.log
-        peer.wait_for("disparity", len(frames) - 1, timeout=60, where=lambda: node.log)
-        time.sleep(0.5)
+        last = BASE + (len(frames) - 1) * 100_000_000
+        peer.wait_for("disparity", len(frames) - 1, timeout=60, where=lambda: node.log,
+                      until=lambda got: any(stamp_of(m) == last for m in got))
         rc = node.stop(signal.SIGINT)
     finally:
         peer.close()
