@@ -46,11 +46,19 @@ def require(package: str, runtime: str, extra: str = "deploy") -> Any:
 
 
 class Session:
-    """A loaded graph: ``inputs``/``outputs`` (names), ``run({name: float32 array}) -> {name: array}``."""
+    """A loaded graph: ``inputs``/``outputs`` (names), ``run({name: float32 array}) -> {name: array}``;
+    ``release()`` hands its working memory back until its next run (a no-op where the runtime shares one
+    arena between graphs)."""
 
-    def __init__(self, runtime: str, run, inputs: Sequence[str], outputs: Sequence[str], path: Path) -> None:
+    def __init__(self, runtime: str, run, inputs: Sequence[str], outputs: Sequence[str], path: Path,
+                 release=None) -> None:
         self.runtime, self._run, self.path = runtime, run, path
         self.inputs, self.outputs = list(inputs), list(outputs)
+        self._release = release
+
+    def release(self) -> None:
+        if self._release is not None:
+            self._release()
 
     def run(self, feeds: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
         missing = [n for n in self.inputs if n not in feeds]
@@ -172,7 +180,10 @@ def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optio
         res = request.infer(feeds, share_inputs=True)
         return {n: np.array(res[compiled.output(n)], copy=True) for n in outputs}
 
-    return Session(runtime, run, [i.get_any_name() for i in compiled.inputs], outputs, path)
+    # Each compiled model plans and keeps its own intermediate buffers; released, they are allocated again
+    # on its next run, which lets graphs that run one after another share the memory (StageGraphs).
+    return Session(runtime, run, [i.get_any_name() for i in compiled.inputs], outputs, path,
+                   release=compiled.release_memory)
 
 
 def _openvino_reason(error: BaseException) -> str:

@@ -75,6 +75,7 @@ class StageGraphs:
         self.schedule = manifest["schedule"]
         self._open = open_graph
         self._sessions: Dict[str, Session] = {}
+        self._last: Optional[str] = None
 
     @property
     def inputs(self) -> List[str]:
@@ -100,7 +101,14 @@ class StageGraphs:
 
     def _run(self, graph: str, state: State) -> State:
         spec = self.manifest["graphs"][graph]
-        out = self.session(graph).run({n: state[n] for n in spec["inputs"]})
+        sess = self.session(graph)
+        if self._last is not None and self._last != graph:
+            # The steps of a kind run in one block (stereo..., align, mutual...), so a graph's working memory
+            # is handed back when the next graph takes over: the process holds one graph's at a time, not
+            # the sum of every graph's (docs: deployment, memory).
+            self._sessions[self._last].release()
+        self._last = graph
+        out = sess.run({n: state[n] for n in spec["inputs"]})
         return {n: out[OUTPUT_PREFIX + n] for n in spec["outputs"]}
 
     def begin(self, feeds: State) -> State:
@@ -144,3 +152,4 @@ class StageGraphs:
 
     def close(self) -> None:
         self._sessions.clear()
+        self._last = None

@@ -1,0 +1,58 @@
+"""StageGraphs on stand-in sessions: which graph runs for each step, and when a graph's working memory is
+handed back (the runtimes themselves: tests/runtimes/test_staged.py)."""
+
+import numpy as np
+
+from monsterpp.runtimes.sessions import Session
+from monsterpp.runtimes.staged import OUTPUT_PREFIX, StageGraphs, step_kinds
+
+SCHEDULE = {"rule": "mutual", "mutual": True, "mutual_iters": 2, "always_align": False}
+GRAPHS = {
+    "begin": {"inputs": ["left", "right"], "outputs": ["disp", "volume"]},
+    "step-stereo": {"inputs": ["disp", "volume"], "outputs": ["disp", "delta"]},
+    "align": {"inputs": ["disp"], "outputs": ["disp"]},
+    "step-mutual": {"inputs": ["disp", "volume"], "outputs": ["disp", "delta"]},
+    "finish": {"inputs": ["disp"], "outputs": ["disparity"]},
+}
+MANIFEST = {"schedule": SCHEDULE, "graphs": GRAPHS, "default_iters": 5,
+            "steps": {"stereo": ["step-stereo"], "align": ["align", "step-mutual"], "mutual": ["step-mutual"]}}
+
+
+def _graphs(events):
+    def open_graph(name):
+        spec = GRAPHS[name]
+
+        def run(feeds):
+            events.append(("run", name))
+            disp = feeds.get("disp", np.zeros((1, 1, 2, 2), np.float32))
+            step = {"begin": 0.0, "step-stereo": 1.0, "align": 10.0, "step-mutual": 100.0, "finish": 0.0}[name]
+            out = {"disp": disp + step, "volume": np.ones((1, 4, 2, 2), np.float32), "delta": np.full_like(disp, step),
+                   "disparity": disp}
+            return {OUTPUT_PREFIX + n: out[n] for n in spec["outputs"]}
+
+        return Session("stand-in", run, spec["inputs"], [OUTPUT_PREFIX + n for n in spec["outputs"]], name,
+                       release=lambda: events.append(("release", name)))
+
+    return StageGraphs(MANIFEST, open_graph)
+
+
+def test_a_graph_hands_its_memory_back_when_the_next_graph_takes_over():
+    events = []
+    graphs = _graphs(events)
+    kinds = step_kinds(SCHEDULE, 5)
+    assert kinds == ("stereo", "stereo", "stereo", "align", "mutual")
+    out = graphs.run({"left": np.zeros((1, 3, 2, 2), np.float32), "right": np.zeros((1, 3, 2, 2), np.float32)},
+                     kinds)
+    np.testing.assert_array_equal(out["disparity"], np.full((1, 1, 2, 2), 3 + 10 + 2 * 100, np.float32))
+    # One release per change of graph, of the graph that ran last; a block of steps of one kind runs on
+    # without any.
+    assert events == [("run", "begin"), ("release", "begin"),
+                      ("run", "step-stereo"), ("run", "step-stereo"), ("run", "step-stereo"),
+                      ("release", "step-stereo"), ("run", "align"), ("release", "align"),
+                      ("run", "step-mutual"), ("run", "step-mutual"), ("release", "step-mutual"),
+                      ("run", "finish")]
+    # The next pass starts by handing back the last pass's finish graph.
+    events.clear()
+    graphs.run({"left": np.zeros((1, 3, 2, 2), np.float32), "right": np.zeros((1, 3, 2, 2), np.float32)},
+               ("mutual",))
+    assert events[:2] == [("release", "finish"), ("run", "begin")]
