@@ -202,7 +202,8 @@ def test_torch_stages_of_a_staged_model_list_its_step_kinds():
     ({}, "fp32", True, False),                      # stage graphs: any iteration count from one entry
     ({"staged": False}, "fp32", True, True),        # the one unrolled graph on request
     ({"dynamic_shape": True}, "fp32", True, True),  # a dynamic shape runs the unrolled graph
-    ({}, "int8", True, True),                       # so does int8
+    ({}, "int8", True, False),                      # int8: the stage graphs, each calibrated on its states
+    ({"staged": False}, "int8", True, True),        # int8 unrolled on request
     ({}, "fp32", False, True),                      # RT-MonSter++: a fixed schedule
 ])
 def test_graph_stages_choose_stage_graphs_or_the_unrolled_one(options, precision, staged_model, fused):

@@ -56,3 +56,28 @@ def test_a_graph_hands_its_memory_back_when_the_next_graph_takes_over():
     graphs.run({"left": np.zeros((1, 3, 2, 2), np.float32), "right": np.zeros((1, 3, 2, 2), np.float32)},
                ("mutual",))
     assert events[:2] == [("release", "finish"), ("run", "begin")]
+
+
+def test_calibration_records_each_step_graph_once_per_pair_moving_through_the_loop():
+    from monsterpp.runtimes.stage_quantize import _Recorder, record_stage_feeds
+
+    events, recorders = [], {}
+
+    def opened(name):
+        recorders[name] = _Recorder(_graphs(events)._open(name))
+        return recorders[name]
+
+    graphs = StageGraphs(MANIFEST, opened)
+    graphs.open_all()
+    kinds = step_kinds(SCHEDULE, 5)  # stereo x3, align (align + step-mutual), mutual: step-mutual runs twice
+    pairs = [{"left": np.full((1, 3, 2, 2), k, np.float32), "right": np.zeros((1, 3, 2, 2), np.float32)}
+             for k in range(4)]
+    got = record_stage_feeds(graphs, recorders, pairs, kinds)
+    assert {g: len(v) for g, v in got.items()} == {g: 4 for g in GRAPHS}  # one feed per graph and pair
+    assert [f["left"][0, 0, 0, 0] for f in got["begin"]] == [0, 1, 2, 3]
+    # Pair k's recorded stereo step is its call k mod 3: the iterates 0, 1, 2, then 0 again.
+    assert [float(f["disp"][0, 0, 0, 0]) for f in got["step-stereo"]] == [0.0, 1.0, 2.0, 0.0]
+    # step-mutual runs after the alignment (disp 3 + 10) and after one more step (+100): calls 0, 1, 0, 1.
+    assert [float(f["disp"][0, 0, 0, 0]) for f in got["step-mutual"]] == [13.0, 113.0, 13.0, 113.0]
+    assert [float(f["disp"][0, 0, 0, 0]) for f in got["finish"]] == [213.0] * 4
+    assert set(got["step-stereo"][0]) == {"disp", "volume"}  # a graph's feeds are its inputs by name

@@ -26,6 +26,7 @@ from monsterpp.runtimes import CacheEntry, make_runtime
 from _support.parity import DATA, official_state_dict
 
 HAS_OPENVINO = importlib.util.find_spec("openvino") is not None
+HAS_NNCF = HAS_OPENVINO and importlib.util.find_spec("nncf") is not None
 RUNTIMES = ["onnxruntime"] + (["openvino"] if HAS_OPENVINO else [])
 # The parity tests' tolerance against the official code's golden output (tests/models/test_parity.py), and
 # the graph tests' against eager PyTorch (tests/runtimes/test_runtimes.py).
@@ -158,6 +159,34 @@ def test_anytime_modes_and_the_monocular_maps_on_the_graphs(vits):
     ref = monsterpp.predict(vits.model, vits.left, vits.right, iters=vits.iters, mono=True, confidence=True)
     for name in ("disparity", "mono", "mono_disparity", "confidence"):
         _close(getattr(res, name), getattr(ref, name))
+
+
+@pytest.mark.skipif(not HAS_NNCF, reason="needs openvino and nncf")
+@pytest.mark.filterwarnings("ignore:iters=4 is fewer")
+def test_int8_stage_graphs_serve_every_iteration_count_and_until_from_one_entry(vits, caplog):
+    runtime = make_runtime("openvino", threads=2, cache_dir=vits.cache, calibration_pairs=1)
+    p = monsterpp.Predictor(vits.model, runtime=runtime, precision="int8")
+    first = p(vits.left, vits.right, iters=4)  # calibrates each stage graph (once)
+    caplog.set_level(logging.INFO, logger="monsterpp")
+    eight = p(vits.left, vits.right, iters=8)
+    mutual = vits.model.config.mutual_iters
+    quick = p(vits.left, vits.right, iters=20, until=1e9)
+    assert (first.iterations, eight.iterations, quick.iterations) == (4, 8, mutual + 1)
+    np.testing.assert_array_equal(quick.disparity, p(vits.left, vits.right, iters=mutual + 1).disparity)
+    assert p(vits.left, vits.right, iters=20, time_budget=1e-3).iterations == mutual
+    assert p.stages.sessions_opened == 5 and not p.stages.fused
+    assert [r.getMessage() for r in caplog.records if r.name == "monsterpp"] == []  # no export, no calibration
+    entries = [e for e in vits.cache.iterdir() if not e.name.startswith(".")]
+    assert len(entries) == 1
+    record = CacheEntry.open(entries[0]).verify("openvino-int8")
+    # finish's modules (upsampling, refinement) all stay float32, align has nothing to quantise.
+    assert record["int8_graphs"] == ["begin", "step-mutual", "step-stereo"]
+    assert record["float_ops"]["step-stereo"] == 0 and record["float_ops"]["finish"] > 0
+    # Quantised, so not the float32 result, but within a pixel of it on average.
+    f32 = vits.predictors["openvino"](vits.left, vits.right, iters=8).disparity
+    d = np.abs(eight.disparity - f32)
+    assert 0 < d.mean() <= 1.0, d.mean()
+    p.close()
 
 
 @pytest.mark.skipif(not HAS_OPENVINO, reason="needs openvino")

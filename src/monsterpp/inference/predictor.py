@@ -242,7 +242,8 @@ class Predictor:
                 raise InputError(f"{name} must be a positive number, got {v}")
         if self.stages.fused and (until is not None or time_budget is not None):
             raise InputError(f"`until` and `time_budget` need the stage graphs; `runtime` {self.runtime.name} runs "
-                             "one unrolled graph here (int8 or a dynamic shape): use fp32 or bf16 at a fixed size")
+                             "one unrolled graph here (a dynamic shape, or staged=False): use a fixed size "
+                             "and the stage graphs")
         iters = self.iters if iters is None else int(iters)
         kinds = self.stages.kinds(iters)
         mutual = getattr(self.model.config, "mutual_iters", None) if run_time else None

@@ -108,7 +108,7 @@ class GraphRuntime(Runtime):
     """A runtime over exported ONNX graphs (:mod:`monsterpp.runtimes.runner`): the graphs are exported
     once per key into the cache (:mod:`monsterpp.runtimes.cache`) and reused. The accuracy models run
     as stage graphs (``begin``, one per step kind, ``finish``: any iteration count from one entry);
-    RT-MonSter++ (a fixed schedule), a dynamic shape and int8 run the one unrolled graph.
+    RT-MonSter++ (a fixed schedule) and a dynamic shape run the one unrolled graph.
 
     ``weights_file``: the checkpoint the model was loaded from (its sha256 keys the cache; without it, the
     file :func:`monsterpp.load_model` read, or a hash of the model's state dict). ``cache_dir``: the

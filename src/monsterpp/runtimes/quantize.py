@@ -9,6 +9,13 @@ modules that measured sensitive (:data:`FLOAT_MODULES`: the cost-volume aggregat
 full-resolution upsampling and refinement); every other operation is in its ignored scope and stays
 float32, so the softmaxes over disparity hypotheses, the lookups and their coordinates and the
 disparity iterate keep full precision.
+
+A staged entry (:mod:`monsterpp.runtimes.staged`) is quantised graph by graph: its float32 stage graphs run
+the calibration pairs at the model's default iteration count, and what each graph was fed is recorded
+(every pair's ``begin`` and ``finish``, and one call of each step graph per pair, at a step that moves
+through the loop from pair to pair), so each step graph calibrates on the states it meets at run time. A
+graph with nothing left to quantise (``align``; ``finish``, whose modules all stay float32) is kept as it
+is. One int8 entry then serves every iteration count, ``until`` and ``time_budget``, as float32 does.
 """
 
 from __future__ import annotations
@@ -32,6 +39,8 @@ QUANTISED_TYPES = ("Convolution", "GroupConvolution", "ConvolutionBackpropData",
 #: shipped default model (256x512, generated scenes), these cost 0.47 px (volume) and 0.56 px (refinement and
 #: upsampling) of mean |diff| to float32, the monocular branch 0.07, the features 0.08 and the GRUs 0.12.
 FLOAT_MODULES = ("aggregation", "classifier", "volume_att", "volume_stem", "refinement", "upsampler", "stage_up")
+#: How many producers back an operation without a scope of its own looks for one (:func:`float_ops`).
+_SCOPE_HOPS = 8
 #: Input size a dynamic-shape graph is calibrated at.
 DYNAMIC_CALIBRATION_SIZE = (256, 512)
 
@@ -56,14 +65,14 @@ def _feeds(inputs: List[str], left: np.ndarray, right: np.ndarray, disp: np.ndar
     return {k: feed[k] for k in inputs}
 
 
-def module_scopes(entry: CacheEntry) -> Dict[str, str]:
+def module_scopes(entry: CacheEntry, graph_name: str = "model") -> Dict[str, str]:
     """ONNX node name -> the path of the model's module that made it (``model.aggregation.conv1``, ...),
-    from the exporter's ``pkg.torch.onnx.name_scopes`` metadata."""
+    from the exporter's ``pkg.torch.onnx.name_scopes`` metadata of the entry's graph ``graph_name``."""
     import ast
 
     import onnx
 
-    graph = onnx.load(str(entry.artefact("onnx") / "model.onnx"), load_external_data=False).graph
+    graph = onnx.load(str(entry.artefact("onnx") / f"{graph_name}.onnx"), load_external_data=False).graph
     out = {}
     for node in graph.node:
         meta = {p.key: p.value for p in node.metadata_props}
@@ -76,38 +85,82 @@ def module_scopes(entry: CacheEntry) -> Dict[str, str]:
     return out
 
 
-def float_ops(entry: CacheEntry, model: Any) -> List[str]:
-    """The OpenVINO convolutions and matrix products of :data:`FLOAT_MODULES`, which stay float32."""
-    scopes = module_scopes(entry)
+def float_ops(entry: CacheEntry, model: Any, graph_name: str = "model") -> List[str]:
+    """The OpenVINO convolutions and matrix products of :data:`FLOAT_MODULES` in the entry's graph
+    ``graph_name``, which stay float32."""
+    scopes = module_scopes(entry, graph_name)
 
-    def top(name: str) -> str:
-        path = scopes.get(name.split("/")[0], "")
+    def scope(op: Any) -> Optional[str]:
+        return scopes.get(op.get_friendly_name().split("/")[0])
+
+    def top(op: Any) -> str:
+        path = scope(op)
+        if path is None and hasattr(op, "input_values"):
+            # An operation OpenVINO's conversion made (a transposed convolution split up, a folded batch
+            # norm: ``Multiply_123``) has no scope of its own: it takes that of the nearest operation with
+            # one, along what feeds its data input, else along what it feeds (a graph input feeds it).
+            path = _nearest(op, scope, lambda n: [v.get_node() for v in n.input_values()[:1]]) or \
+                _nearest(op, scope, lambda n: [t.get_node() for o in n.outputs() for t in o.get_target_inputs()])
+        path = path or ""
         return (path.split(".") + ["", ""])[1] if path.startswith("model.") else ""
 
     return [op.get_friendly_name() for op in model.get_ordered_ops() if op.get_type_name() in QUANTISED_TYPES
-            and top(op.get_friendly_name()).startswith(FLOAT_MODULES)]
+            and top(op).startswith(FLOAT_MODULES)]
 
 
-def quantize_entry(entry: CacheEntry, pairs: int) -> Dict[str, Any]:
-    """Write ``entry``'s ``openvino-int8`` artefact from its ``openvino`` IR; returns its record."""
-    ov = require("openvino", "openvino")
-    nncf = require("nncf", "openvino (`precision` int8)")
-    key = entry.key
-    h, w = key.shape if key.shape is not None else DYNAMIC_CALIBRATION_SIZE
-    model = ov.Core().read_model(str(entry.artefact("openvino") / "model.xml"))
-    inputs = [i.get_any_name() for i in model.inputs]
-    data = [_feeds(inputs, *p) for p in calibration_pairs(pairs, h, w, max_disp=min(key.max_disp * 0.8, w / 4))]
-    record = {"method": "nncf.quantize (PERFORMANCE preset, fast bias correction)", "calibration_pairs": pairs,
-              "calibration_seed": CALIBRATION_SEED, "calibration_size": f"{h}x{w}", "nncf": nncf.__version__}
+def _nearest(op: Any, scope, step, hops: int = _SCOPE_HOPS) -> Optional[str]:
+    """The scope of the nearest operation from ``op`` along ``step`` (its neighbours one way), breadth first,
+    within ``hops`` operations."""
+    frontier = [op]
+    for _ in range(hops):
+        frontier = [n for f in frontier for n in step(f)]
+        for n in frontier:
+            found = scope(n)
+            if found is not None:
+                return found
+    return None
+
+
+def _record(pairs: int, nncf: Any, h: int, w: int) -> Dict[str, Any]:
+    return {"method": "nncf.quantize (PERFORMANCE preset, fast bias correction)", "calibration_pairs": pairs,
+            "calibration_seed": CALIBRATION_SEED, "calibration_size": f"{h}x{w}", "nncf": nncf.__version__}
+
+
+def _quantize_model(nncf: Any, model: Any, data: List[Dict[str, np.ndarray]], kept: List[str]) -> Any:
+    """``model`` with the inputs and weights of its :data:`QUANTISED_TYPES` operations outside ``kept`` in
+    int8, calibrated on ``data`` (feeds by input name)."""
     # Only convolutions and matrix products run in int8: NNCF would also quantise element-wise inputs,
     # among them the disparity iterate and the sampling coordinates (a step of 1/127 of their range).
     others = sorted({op.get_type_name() for op in model.get_ordered_ops()} - set(QUANTISED_TYPES)
                     - {"Parameter", "Result", "Constant"})
+    return nncf.quantize(model, nncf.Dataset(data), subset_size=len(data),
+                         preset=nncf.QuantizationPreset.PERFORMANCE, fast_bias_correction=True,
+                         ignored_scope=nncf.IgnoredScope(names=kept, types=others, validate=False))
+
+
+def quantize_entry(entry: CacheEntry, pairs: int) -> Dict[str, Any]:
+    """Write ``entry``'s ``openvino-int8`` artefact from its ``openvino`` IR (one graph, or a staged entry's
+    stage graphs); returns its record."""
+    ov = require("openvino", "openvino")
+    nncf = require("nncf", "openvino (`precision` int8)")
+    if (entry.artefact("openvino") / "stages.json").is_file():
+        from .stage_quantize import quantize_stages
+
+        return quantize_stages(entry, pairs, ov, nncf)
+    key = entry.key
+    h, w = key.shape if key.shape is not None else DYNAMIC_CALIBRATION_SIZE
+    model = ov.Core().read_model(str(entry.artefact("openvino") / "model.xml"))
+    inputs = [i.get_any_name() for i in model.inputs]
+    data = [_feeds(inputs, *p) for p in calibration_pairs(pairs, h, w, max_disp=calibration_disparity(key, w))]
+    record = _record(pairs, nncf, h, w)
     kept = float_ops(entry, model)
     record.update(int8_ops=list(QUANTISED_TYPES), float_modules=list(FLOAT_MODULES), float_ops=len(kept))
     with entry.building("openvino-int8", **record) as tmp:
-        quantized = nncf.quantize(model, nncf.Dataset(data), subset_size=len(data),
-                                  preset=nncf.QuantizationPreset.PERFORMANCE, fast_bias_correction=True,
-                                  ignored_scope=nncf.IgnoredScope(names=kept, types=others, validate=False))
-        ov.save_model(quantized, str(tmp / "model.xml"), compress_to_fp16=False)
+        ov.save_model(_quantize_model(nncf, model, data, kept), str(tmp / "model.xml"), compress_to_fp16=False)
     return record
+
+
+def calibration_disparity(key: Any, width: int) -> float:
+    """The largest disparity of the calibration scenes: below the model's volume (``0.8 max_disp``) and a
+    quarter of the width."""
+    return min(key.max_disp * 0.8, width / 4)

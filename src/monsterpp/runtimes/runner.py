@@ -4,8 +4,9 @@ The accuracy models (``iterations_at_run_time``) run as **stage graphs** (:mod:`
 ``begin``, one graph per step kind and ``finish``, exported once per weights, padded size and interface
 (a confidence output, a warm-start input) into one cache entry that serves every iteration count; the
 :class:`~monsterpp.Predictor` runs the loop over them (:class:`~monsterpp.runtimes.staged.StageGraphs`).
-RT-MonSter++ (a fixed schedule), a dynamic-shape graph and int8 run the one **unrolled** graph of the
-key instead (``fused``: the whole pass is one call).
+At every precision, int8 included (each stage graph calibrated on its own states:
+:mod:`monsterpp.runtimes.stage_quantize`). RT-MonSter++ (a fixed schedule) and a dynamic-shape graph run the
+one **unrolled** graph of the key instead (``fused``: the whole pass is one call).
 
 A :class:`GraphStages` owns its open sessions (a few per predictor, the most recently used kept) and the
 weights' content hash, recomputed only when one of the model's tensors changes in place. Its stages take
@@ -87,7 +88,7 @@ class GraphStages:
                  max_disp: Optional[int] = None) -> None:
         self.runtime, self.model, self.precision, self.max_disp = runtime, model, precision, max_disp
         self.fused = not (getattr(model, "iterations_at_run_time", False) and runtime.staged
-                          and not runtime.dynamic_shape and precision != "int8")
+                          and not runtime.dynamic_shape)
         self._open: "collections.OrderedDict[Tuple[Any, ...], Any]" = collections.OrderedDict()
         self._weights: Optional[Tuple[Tuple[int, ...], str]] = None
         self.sessions_opened = 0
