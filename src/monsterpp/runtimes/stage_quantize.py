@@ -76,7 +76,7 @@ def quantize_stages(entry: CacheEntry, pairs: int, ov: Any, nncf: Any) -> Dict[s
     kinds = graphs.kinds(None)
     recorded = record_stage_feeds(graphs, recorders, feeds, kinds)
     graphs.close()
-    del recorders
+    recorders.clear()  # the float32 graphs are no longer needed
     quantised, float_counts = {}, {}
     for graph in manifest["graphs"]:
         model = ov.Core().read_model(str(src / f"{graph}.xml"))
