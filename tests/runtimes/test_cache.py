@@ -149,3 +149,33 @@ def test_cli_runtime_options_refuse_what_does_not_apply(tmp_path, capsys, monkey
     assert one_error(capsys.readouterr().err) == ("monsterpp: error: --runtime onnxruntime does not run --precision "
                                                   "bf16 (--runtime openvino or torch); it runs fp32")
     assert not (tmp_path / "o").exists() and not (tmp_path / "cache").exists()  # nothing written, nothing exported
+
+
+def test_an_entry_of_an_older_export_format_is_replaced_with_one_log_line(tmp_path, monkeypatch, caplog):
+    import logging
+
+    from monsterpp.runtimes import build
+    from monsterpp.runtimes.cache import EXPORT_FORMAT, older_formats
+
+    old = _entry(tmp_path, format=EXPORT_FORMAT - 1)
+    other = _entry(tmp_path, format=EXPORT_FORMAT - 1, shape=(128, 320))  # another key: left alone
+    key = _key()
+    assert old.path != CacheEntry(tmp_path, key).path and old.path.name.split("-")[:4] == key.name.split("-")[:4]
+    assert older_formats(tmp_path, key) == [old.path]
+    exported = []
+
+    def export(entry, model):
+        exported.append(entry.key)
+        with entry.building("onnx", exporter="test") as tmp:
+            (tmp / "model.onnx").write_bytes(b"new graph")
+
+    monkeypatch.setattr(build, "_build_onnx", export)
+    caplog.set_level(logging.INFO, logger="monsterpp")
+    entry = build.ensure_artefact(None, key, "onnxruntime", cache_dir=tmp_path)
+    assert exported == [key] and entry.verify("onnx")
+    assert [r.getMessage() for r in caplog.records] == [
+        f"the runtime cache entry {old.path.name} is of an older export format; exporting it again (once)"]
+    assert not old.path.exists() and other.path.exists()
+    caplog.clear()
+    build.ensure_artefact(None, key, "onnxruntime", cache_dir=tmp_path)  # in place now: nothing to say or do
+    assert caplog.records == [] and exported == [key]

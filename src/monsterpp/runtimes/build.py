@@ -26,7 +26,7 @@ import torch
 
 from monsterpp.models.factory import loaded_from, state_stamp
 
-from .cache import CacheCorruptError, CacheEntry, CacheKey, cache_root, file_sha256_cached
+from .cache import CacheCorruptError, CacheEntry, CacheKey, cache_root, file_sha256_cached, older_formats
 from .sessions import artefact_for, require
 
 __all__ = ["weights_id", "state_dict_sha256", "state_stamp", "cache_key", "ensure_artefact", "quiet_exporter"]
@@ -139,11 +139,21 @@ def _build_int8(entry: CacheEntry, model: torch.nn.Module, pairs: int) -> None:
     log.info("quantised in %.1f s", time.perf_counter() - t0)
 
 
+def _replace_older_formats(entry: CacheEntry) -> None:
+    """Remove the entries of the same key in an older export format, which this version does not read, saying
+    so in one line each (the export that follows makes the new one)."""
+    for old in older_formats(entry.root, entry.key):
+        log.info("the runtime cache entry %s is of an older export format; exporting it again (once)", old.name)
+        shutil.rmtree(old, ignore_errors=True)
+
+
 def ensure_artefact(model: torch.nn.Module, key: CacheKey, runtime: str, precision: str = "fp32",
                     cache_dir: Optional[str] = None, calibration_pairs: int = 12) -> CacheEntry:
     """The entry of ``key`` with the artefact ``runtime`` runs at ``precision`` (and those it is built
     from) present and matching their manifests; builds or rebuilds what is not."""
     entry = CacheEntry(cache_root(cache_dir), key)
+    if not entry.path.exists():
+        _replace_older_formats(entry)
     needed = ["onnx"]
     if runtime == "openvino":
         needed.append("openvino")

@@ -44,7 +44,7 @@ from typing import Any, Dict, Iterator, List, Optional, Tuple, Union
 
 from monsterpp.core.errors import MonsterError
 
-__all__ = ["CacheKey", "CacheEntry", "CacheCorruptError", "EXPORT_FORMAT", "cache_root", "list_entries",
+__all__ = ["CacheKey", "CacheEntry", "CacheCorruptError", "EXPORT_FORMAT", "cache_root", "list_entries", "older_formats",
            "clear_entries", "file_sha256_cached", "MANIFEST"]
 
 #: Bumped whenever the export's graph changes for the same key (older entries are then misses).
@@ -254,6 +254,25 @@ def list_entries(root: Optional[Union[str, "os.PathLike[str]"]] = None) -> List[
                 out.append(CacheEntry.open(p))
             except (CacheCorruptError, OSError):
                 continue
+    return out
+
+
+def older_formats(root: Path, key: CacheKey) -> List[Path]:
+    """The entries under ``root`` of ``key`` in an export format older than ``key.format`` (everything else in
+    their ``key.json`` the same): a newer version exports again rather than read them."""
+    if not root.is_dir():
+        return []
+    want = {k: v for k, v in key.to_dict().items() if k != "format"}
+    prefix = key.name.rsplit("-", 1)[0] + "-"  # the readable part of the name, which the format leaves alone
+    out = []
+    for p in sorted(root.glob(prefix + "*")):
+        try:
+            d = json.loads((p / "key.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(d, dict) and int(d.get("format", 0)) < key.format and \
+                {k: v for k, v in d.items() if k != "format"} == want:
+            out.append(p)
     return out
 
 
