@@ -1,16 +1,16 @@
 """Every runtime and precision on this machine: speed, peak memory and accuracy as ratios to eager float32.
 
-For each model (RT-MonSter++ ViT-S and MonSter++ ViT-S, weights of the official layouts from the parity
-rule, :func:`monsterpp.testing.parity_model`) at one size (default 384x1248) on N threads (default 2),
-each configuration runs in its own subprocess, so that its peak resident memory (``ru_maxrss``) is its
-own: ``torch`` fp32 (the baseline of every ratio) and bf16, ``torch+compile`` (``torch.compile``,
-inductor), ``onnxruntime`` fp32 and ``openvino`` fp32, bf16 and int8. The graph runtimes run MonSter++ as
-its stage graphs (fp32 and bf16; int8 runs the unrolled graph), ``openvino+unrolled`` as the one graph
-with every iteration unrolled, for comparison. A graph runtime's graph is exported
-(and converted, quantised) into the cache by a preparation subprocess first, so that the timed process
-only loads it, as a later run of ``monsterpp predict --runtime ...`` does. Printed per configuration:
-wall time (best of ``--repeats``), peak RSS, mean/max |diff| of the disparity against eager float32 on
-the same random-texture pair, and every ratio against eager float32 of the same run.
+For each model (RT-MonSter++ ViT-S and MonSter++ ViT-S, weights of the official layouts from the parity rule,
+:func:`monsterpp.testing.parity_model`; ``--models default``: the shipped default model) at one size (default
+384x1248) on N threads (default 2), each configuration runs in its own subprocess, so that its peak resident
+memory (``ru_maxrss``) is its own: ``torch`` fp32 (the baseline of every ratio) and bf16, ``torch+compile``
+(``torch.compile``, inductor), ``onnxruntime`` fp32 and ``openvino`` fp32, bf16 and int8. The graph runtimes
+run MonSter++ as its stage graphs (fp32, bf16 and int8, each stage graph calibrated on its own states),
+``openvino+unrolled`` as the one graph with every iteration unrolled, for comparison. A graph runtime's graph
+is exported (and converted, quantised) into the cache by a preparation subprocess first, so that the timed
+process only loads it, as a later run of ``monsterpp predict --runtime ...`` does. Printed per configuration:
+wall time (best of ``--repeats``), peak RSS, mean/max |diff| of the disparity against eager float32 on the
+same random-texture pair, and every ratio against eager float32 of the same run.
 
 Then the accuracy with the shipped default model (``monsterpp_tiny``) on held-out generated scenes
 (``render_rich_pair``, seeds 7_000_000+, as ``benchmarks/bench_default_model.py``; int8 calibrates on
@@ -21,7 +21,7 @@ TensorRT (``--tensorrt``): fp16 engines built with the ``tensorrt`` package from
 on a CUDA GPU: RT-MonSter++'s one graph, and MonSter++'s stage graphs run as a loop at each ``--iters``
 (``monsterpp export --staged``'s graphs); it says "unrun" where there is no GPU or no ``tensorrt``.
 
-    python benchmarks/bench_runtimes.py [--size 384x1248] [--models rt,monster] [--iters 8,32]
+    python benchmarks/bench_runtimes.py [--size 384x1248] [--models rt,monster,default] [--iters 8,32]
         [--configs torch:fp32,torch:bf16,torch+compile:fp32,onnxruntime:fp32,openvino:fp32,openvino:bf16,openvino:int8]
         [--repeats 3] [--threads 2] [--accuracy-pairs 8] [--accuracy-size 320x576] [--cache-dir DIR] [--tensorrt]
 """
@@ -41,7 +41,7 @@ import numpy as np
 from _args import size_arg
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYOUTS = {"monster": "monster_vits", "rt": "rt_vits"}
+LAYOUTS = {"monster": "monster_vits", "rt": "rt_vits", "default": None}
 ALL_CONFIGS = ("torch:fp32", "torch:bf16", "torch+compile:fp32", "onnxruntime:fp32", "openvino:fp32",
                "openvino+unrolled:fp32", "openvino:bf16", "openvino:int8")
 
@@ -192,7 +192,8 @@ def _tensorrt(onnx_path: str, size, repeats: int, staged_dir: str = None, iters=
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size", type=size_arg, default=(384, 1248), help="HxW of the speed runs (default 384x1248)")
-    ap.add_argument("--models", default="rt,monster", help="rt (RT-MonSter++ ViT-S), monster (MonSter++ ViT-S)")
+    ap.add_argument("--models", default="rt,monster", help="rt (RT-MonSter++ ViT-S), monster (MonSter++ ViT-S), "
+                    "default (the shipped default model)")
     ap.add_argument("--iters", default="8,32", help="MonSter++ iterations, comma-separated (RT: its 4)")
     ap.add_argument("--configs", default=",".join(ALL_CONFIGS), help="runtime:precision list")
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per configuration (best is reported)")
@@ -221,7 +222,8 @@ def main(argv=None) -> int:
             for it in ([4] if m == "rt" else [int(i) for i in args.iters.split(",")])]
     common = dict(threads=args.threads, cache_dir=cache, calibration_pairs=args.calibration_pairs)
     for model, iters in runs:
-        label = "RT-MonSter++ ViT-S" if model == "rt" else f"MonSter++ ViT-S {iters} iters"
+        label = {"rt": "RT-MonSter++ ViT-S", "monster": f"MonSter++ ViT-S {iters} iters",
+                 "default": f"shipped default (monsterpp_tiny) {iters} iters"}[model]
         print(f"\n{label}: runtime:precision   wall s (x eager)   first s   peak RSS MiB (x eager)   "
               f"mean/max |diff| px", flush=True)
         base = ref = None

@@ -54,7 +54,7 @@ def _warn_openvino_memory(model: torch.nn.Module, iters: int, shape: Tuple[int, 
     extra = openvino_extra_bytes(iters, h, w)
     if extra > eager:  # more than twice eager's peak
         log.warning("OpenVINO keeps every unrolled iteration's working memory of this graph: about %.1f GiB for "
-                    "%d iterations at %dx%d against %.1f GiB in eager PyTorch; the stage graphs (fp32 or bf16 "
+                    "%d iterations at %dx%d against %.1f GiB in eager PyTorch; the stage graphs (any precision "
                     "at a fixed size) need far less (docs: deployment, memory)", (eager + extra) / 2 ** 30,
                     iters, h, w, eager / 2 ** 30)
 
