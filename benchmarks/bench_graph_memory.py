@@ -68,15 +68,19 @@ def main() -> None:
     h, w = args.size
     import monsterpp
     from monsterpp.runtimes import make_runtime
+    from monsterpp.runtimes.build import cache_key, weights_id
+    from monsterpp.runtimes.cache import CacheEntry, cache_root
     from monsterpp.testing import parity_model
 
     cache = args.cache_dir or tempfile.mkdtemp(prefix="bench_graph_memory_")
     model = monsterpp.load_model("default") if args.model == "default" else parity_model("monster_vits", 0)
     predictor = monsterpp.Predictor(model, runtime=make_runtime("openvino", threads=args.threads, cache_dir=cache))
-    graphs = predictor.stages.stage_graphs((h + (-h) % 32, w + (-w) % 32),
-                                           bool(getattr(model, "supports_confidence", False)), False)
+    shape = (h + (-h) % 32, w + (-w) % 32)
+    confidence = bool(getattr(model, "supports_confidence", False))
+    graphs = predictor.stages.stage_graphs(shape, confidence, False)  # exported into the cache if need be
     names = list(graphs.manifest["graphs"])
-    entry = next(p for p in Path(cache).iterdir() if not p.name.startswith(".") and "-staged" in p.name)
+    key = cache_key(model, weights_id(model), shape, iters=None, max_disp=None, confidence=confidence, staged=True)
+    entry = CacheEntry(cache_root(cache), key).path
     blobs = tempfile.mkdtemp(prefix="bench_graph_memory_blobs_")
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), OMP_NUM_THREADS=str(args.threads))
 
