@@ -44,8 +44,8 @@ from typing import Any, Dict, Iterator, List, Optional, Tuple, Union
 
 from monsterpp.core.errors import MonsterError
 
-__all__ = ["CacheKey", "CacheEntry", "CacheCorruptError", "EXPORT_FORMAT", "cache_root", "list_entries", "older_formats",
-           "clear_entries", "file_sha256_cached", "MANIFEST"]
+__all__ = ["CacheKey", "CacheEntry", "CacheCorruptError", "EXPORT_FORMAT", "cache_root", "list_entries",
+           "older_formats", "clear_entries", "file_sha256_cached", "MANIFEST"]
 
 #: Bumped whenever the export's graph changes for the same key (older entries are then misses).
 EXPORT_FORMAT = 4

@@ -3,8 +3,8 @@
 The accuracy models (``iterations_at_run_time``) run as **stage graphs** (:mod:`monsterpp.export.staged`):
 ``begin``, one graph per step kind and ``finish``, exported once per weights, padded size and interface
 (a confidence output, a warm-start input) into one cache entry that serves every iteration count; the
-:class:`~monsterpp.Predictor` runs the loop over them (:class:`~monsterpp.runtimes.staged.StageGraphs`).
-At every precision, int8 included (each stage graph calibrated on its own states:
+:class:`~monsterpp.Predictor` runs the loop over them (:class:`~monsterpp.runtimes.staged.StageGraphs`),
+at every precision (for int8 each stage graph is calibrated on its own states:
 :mod:`monsterpp.runtimes.stage_quantize`). RT-MonSter++ (a fixed schedule) and a dynamic-shape graph run the
 one **unrolled** graph of the key instead (``fused``: the whole pass is one call).
 
