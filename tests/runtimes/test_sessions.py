@@ -226,7 +226,7 @@ class _FakeCore:
 
     def __init__(self, capabilities=("FP32", "INT8"), fail=0):
         self.capabilities, self.fail = capabilities, fail
-        self.properties, self.compiles = {}, []
+        self.properties, self.compiles, self.released = {}, [], 0
 
     def set_property(self, props):
         self.properties.update(props)
@@ -248,8 +248,12 @@ class _FakeCore:
             buffer[:] = feeds["a"]  # the request's own buffer, overwritten by every run
             return {"out:y": buffer}
 
+        def release_memory():
+            self.released += 1
+
         return SimpleNamespace(inputs=[port("a")], outputs=[port("y")], output=lambda n: "out:" + n,
-                               create_infer_request=lambda: SimpleNamespace(infer=infer))
+                               create_infer_request=lambda: SimpleNamespace(infer=infer),
+                               release_memory=release_memory)
 
 
 def _fake_openvino(monkeypatch, core):
@@ -285,6 +289,17 @@ def test_openvino_outputs_are_copies_of_the_request_buffers(monkeypatch, tmp_pat
     second = sess.run({"a": np.array([5.0, 6.0])})["y"]
     np.testing.assert_array_equal(first, [1, 2])  # not overwritten by the second run
     np.testing.assert_array_equal(second, [5, 6])
+
+
+def test_an_openvino_session_hands_its_memory_back_through_the_compiled_model(monkeypatch, tmp_path):
+    core = _FakeCore()
+    _fake_openvino(monkeypatch, core)
+    sess = open_graph(tmp_path / "m.xml", "openvino")
+    sess.run({"a": np.array([1.0, 2.0])})
+    assert core.released == 0  # a run keeps its buffers
+    sess.release()
+    assert core.released == 1
+    np.testing.assert_array_equal(sess.run({"a": np.array([3.0, 4.0])})["y"], [3, 4])  # and runs on after it
 
 
 def test_a_damaged_compiled_blob_is_dropped_and_compiled_afresh(monkeypatch, tmp_path):
