@@ -1,5 +1,5 @@
-"""StageGraphs on stand-in sessions: which graph runs for each step, and when a graph's working memory is
-handed back (the runtimes themselves: tests/runtimes/test_staged.py)."""
+"""StageGraphs on stand-in sessions: which graph runs for each step, when a graph's working memory is handed
+back, and which calls int8 calibration records (the runtimes themselves: tests/runtimes/test_staged.py)."""
 
 import numpy as np
 
