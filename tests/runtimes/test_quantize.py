@@ -63,7 +63,7 @@ def test_feeds_are_the_graph_inputs_in_nchw_float32(inputs):
     rng = np.random.default_rng(0)
     left, right = (rng.integers(0, 256, (4, 5, 3), dtype=np.uint8) for _ in range(2))
     disp = rng.uniform(0, 8, (4, 5)).astype(np.float32)
-    feeds = quantize._feeds(inputs, left, right, disp)
+    feeds = quantize.graph_feeds(inputs, left, right, disp)
     assert list(feeds) == inputs
     for name, arr in feeds.items():
         assert arr.dtype == np.float32
@@ -237,6 +237,6 @@ def test_quantize_entry_writes_an_int8_ir_that_keeps_the_float_modules_float(tmp
     # The float32 IR it started from is untouched, and the quantised graph still runs.
     assert entry.verify("openvino") and "FakeQuantize" not in (entry.artefact("openvino") / "model.xml").read_text()
     left, right, _ = next(calibration_pairs(1, 16, 16, seed=5, max_disp=4))
-    feeds = quantize._feeds(["left", "right"], left, right, None)
+    feeds = quantize.graph_feeds(["left", "right"], left, right, None)
     out = ov.Core().compile_model(model, "CPU")(feeds)
     assert next(iter(out.values())).shape == (1, 1, 16, 16)

@@ -131,11 +131,13 @@ def _build_openvino(entry: CacheEntry) -> None:
 
 def _build_int8(entry: CacheEntry, model: torch.nn.Module, pairs: int) -> None:
     from .quantize import quantize_entry
+    from .stage_quantize import quantize_stages
 
     t0 = time.perf_counter()
     log.info("quantising to int8 with NNCF on %d generated pairs (once; later runs reuse it) ...", pairs)
     with quiet_exporter():
-        quantize_entry(entry, pairs)
+        staged = (entry.artefact("openvino") / "stages.json").is_file()
+        (quantize_stages if staged else quantize_entry)(entry, pairs)
     log.info("quantised in %.1f s", time.perf_counter() - t0)
 
 

@@ -27,7 +27,8 @@ import numpy as np
 from .cache import CacheEntry
 from .sessions import require
 
-__all__ = ["calibration_pairs", "quantize_entry", "float_ops", "module_scopes", "CALIBRATION_SEED",
+__all__ = ["calibration_pairs", "quantize_entry", "quantize_model", "graph_feeds", "calibration_record",
+           "calibration_disparity", "float_ops", "module_scopes", "CALIBRATION_SEED",
            "DYNAMIC_CALIBRATION_SIZE", "QUANTISED_TYPES", "FLOAT_MODULES"]
 
 #: Seeds of the calibration scenes (the held-out scenes of benchmarks/bench_default_model.py use 7_000_000+).
@@ -57,7 +58,7 @@ def calibration_pairs(n: int, height: int, width: int, *, seed: int = CALIBRATIO
         yield r["left"], r["right"], r["disp"]
 
 
-def _feeds(inputs: List[str], left: np.ndarray, right: np.ndarray, disp: np.ndarray) -> Dict[str, np.ndarray]:
+def graph_feeds(inputs: List[str], left: np.ndarray, right: np.ndarray, disp: np.ndarray) -> Dict[str, np.ndarray]:
     feed = {"left": left.transpose(2, 0, 1)[None].astype(np.float32),
             "right": right.transpose(2, 0, 1)[None].astype(np.float32)}
     if "init_disp" in inputs:  # a warm-start graph: start from the truth, as a good previous frame would
@@ -121,12 +122,13 @@ def _nearest(op: Any, scope, step, hops: int = _SCOPE_HOPS) -> Optional[str]:
     return None
 
 
-def _record(pairs: int, nncf: Any, h: int, w: int) -> Dict[str, Any]:
+def calibration_record(pairs: int, nncf: Any, h: int, w: int) -> Dict[str, Any]:
+    """The manifest fields every int8 artefact records: the method, the calibration pairs and their size."""
     return {"method": "nncf.quantize (PERFORMANCE preset, fast bias correction)", "calibration_pairs": pairs,
             "calibration_seed": CALIBRATION_SEED, "calibration_size": f"{h}x{w}", "nncf": nncf.__version__}
 
 
-def _quantize_model(nncf: Any, model: Any, data: List[Dict[str, np.ndarray]], kept: List[str]) -> Any:
+def quantize_model(nncf: Any, model: Any, data: List[Dict[str, np.ndarray]], kept: List[str]) -> Any:
     """``model`` with the inputs and weights of its :data:`QUANTISED_TYPES` operations outside ``kept`` in
     int8, calibrated on ``data`` (feeds by input name)."""
     # Only convolutions and matrix products run in int8: NNCF would also quantise element-wise inputs,
@@ -139,24 +141,20 @@ def _quantize_model(nncf: Any, model: Any, data: List[Dict[str, np.ndarray]], ke
 
 
 def quantize_entry(entry: CacheEntry, pairs: int) -> Dict[str, Any]:
-    """Write ``entry``'s ``openvino-int8`` artefact from its ``openvino`` IR (one graph, or a staged entry's
-    stage graphs); returns its record."""
+    """Write ``entry``'s ``openvino-int8`` artefact from its one-graph ``openvino`` IR; returns its record (a
+    staged entry: :func:`monsterpp.runtimes.stage_quantize.quantize_stages`)."""
     ov = require("openvino", "openvino")
     nncf = require("nncf", "openvino (`precision` int8)")
-    if (entry.artefact("openvino") / "stages.json").is_file():
-        from .stage_quantize import quantize_stages
-
-        return quantize_stages(entry, pairs, ov, nncf)
     key = entry.key
     h, w = key.shape if key.shape is not None else DYNAMIC_CALIBRATION_SIZE
     model = ov.Core().read_model(str(entry.artefact("openvino") / "model.xml"))
     inputs = [i.get_any_name() for i in model.inputs]
-    data = [_feeds(inputs, *p) for p in calibration_pairs(pairs, h, w, max_disp=calibration_disparity(key, w))]
-    record = _record(pairs, nncf, h, w)
+    data = [graph_feeds(inputs, *p) for p in calibration_pairs(pairs, h, w, max_disp=calibration_disparity(key, w))]
+    record = calibration_record(pairs, nncf, h, w)
     kept = float_ops(entry, model)
     record.update(int8_ops=list(QUANTISED_TYPES), float_modules=list(FLOAT_MODULES), float_ops=len(kept))
     with entry.building("openvino-int8", **record) as tmp:
-        ov.save_model(_quantize_model(nncf, model, data, kept), str(tmp / "model.xml"), compress_to_fp16=False)
+        ov.save_model(quantize_model(nncf, model, data, kept), str(tmp / "model.xml"), compress_to_fp16=False)
     return record
 
 

@@ -18,9 +18,9 @@ from typing import Any, Dict, List
 import numpy as np
 
 from .cache import CacheEntry
-from .quantize import (FLOAT_MODULES, QUANTISED_TYPES, _feeds, _quantize_model, _record, calibration_disparity,
-                       calibration_pairs, float_ops)
-from .sessions import Session, open_graph
+from .quantize import (FLOAT_MODULES, QUANTISED_TYPES, calibration_disparity, calibration_pairs, calibration_record,
+                       float_ops, graph_feeds, quantize_model)
+from .sessions import Session, open_graph, require
 from .staged import STAGES_MANIFEST, StageGraphs, read_stages
 
 __all__ = ["quantize_stages", "record_stage_feeds"]
@@ -58,8 +58,10 @@ def record_stage_feeds(graphs: StageGraphs, recorders: Dict[str, _Recorder], pai
     return {g: rec.kept for g, rec in recorders.items()}
 
 
-def quantize_stages(entry: CacheEntry, pairs: int, ov: Any, nncf: Any) -> Dict[str, Any]:
+def quantize_stages(entry: CacheEntry, pairs: int) -> Dict[str, Any]:
     """Write the staged ``entry``'s ``openvino-int8`` artefact, graph by graph; returns its record."""
+    ov = require("openvino", "openvino")
+    nncf = require("nncf", "openvino (`precision` int8)")
     src = entry.artefact("openvino")
     manifest = read_stages(src)
     h, w = entry.key.shape
@@ -72,7 +74,7 @@ def quantize_stages(entry: CacheEntry, pairs: int, ov: Any, nncf: Any) -> Dict[s
     graphs = StageGraphs(manifest, opened)
     graphs.open_all()
     inputs = graphs.inputs
-    feeds = [_feeds(inputs, *p) for p in calibration_pairs(pairs, h, w, max_disp=calibration_disparity(entry.key, w))]
+    feeds = [graph_feeds(inputs, *p) for p in calibration_pairs(pairs, h, w, max_disp=calibration_disparity(entry.key, w))]
     kinds = graphs.kinds(None)
     recorded = record_stage_feeds(graphs, recorders, feeds, kinds)
     graphs.close()
@@ -84,9 +86,9 @@ def quantize_stages(entry: CacheEntry, pairs: int, ov: Any, nncf: Any) -> Dict[s
         quantisable = [op for op in model.get_ordered_ops() if op.get_type_name() in QUANTISED_TYPES]
         float_counts[graph] = len(kept)
         if len(quantisable) > len(kept) and recorded[graph]:
-            quantised[graph] = _quantize_model(nncf, model, recorded[graph], kept)
+            quantised[graph] = quantize_model(nncf, model, recorded[graph], kept)
         recorded[graph] = []  # its states are no longer needed
-    record = _record(pairs, nncf, h, w)
+    record = calibration_record(pairs, nncf, h, w)
     record.update(int8_ops=list(QUANTISED_TYPES), float_modules=list(FLOAT_MODULES), calibration_iters=len(kinds),
                   int8_graphs=sorted(quantised), float_ops=float_counts)
     with entry.building("openvino-int8", **record) as tmp:
