@@ -104,6 +104,25 @@ def test_one_entry_serves_every_iteration_count(vits):
     assert graphs == ["align.onnx", "begin.onnx", "finish.onnx", "step-mutual.onnx", "step-stereo.onnx"]
 
 
+def test_each_stage_graph_takes_only_the_state_it_reads(vits):
+    # A runtime gives every input its own buffers: a step graph has none for what it does not read.
+    import json
+
+    import onnx
+
+    entry = CacheEntry.open(next(p for p in vits.cache.iterdir() if not p.name.startswith(".")))
+    folder = entry.artefact("onnx")
+    stages = json.loads((folder / "stages.json").read_text())
+    for name, spec in stages["graphs"].items():
+        graph = onnx.load(str(folder / spec["file"])).graph
+        read = {i for node in graph.node for i in node.input}
+        assert [i.name for i in graph.input] == spec["inputs"], name
+        assert set(spec["inputs"]) <= read, (name, set(spec["inputs"]) - read)
+    assert stages["graphs"]["align"]["inputs"] == ["state", "mono"]
+    stereo = stages["graphs"]["step-stereo"]["inputs"]
+    assert "geometry.geo_fn.geo_pyramid.0" in stereo and "net_mono.0" not in stereo and "geometry.left" not in stereo
+
+
 @pytest.mark.parametrize("name", RUNTIMES)
 def test_changing_iters_exports_and_compiles_nothing(vits, name, caplog):
     p = vits.predictors[name]

@@ -150,7 +150,8 @@ def _finish_inputs(st: Any) -> Any:
     return st
 
 
-def _export_graph(module: _Stage, example: List[torch.Tensor], path: Path, opset: int) -> None:
+def _export_graph(module: _Stage, example: List[torch.Tensor], path: Path, opset: int) -> List[str]:
+    """Write ``module`` as an ONNX graph at ``path``; returns the input names it keeps (those it reads)."""
     from .onnx import _optimize
 
     # One tensor under two names (the GRU branches' shared start) would be one input to the tracer.
@@ -162,7 +163,20 @@ def _export_graph(module: _Stage, example: List[torch.Tensor], path: Path, opset
                                     output_names=[OUTPUT_PREFIX + n for n in module.out_names],
                                     verbose=False, optimize=False)
     _optimize(program.model)
+    _drop_unread_inputs(program.model.graph)
     program.save(str(path), external_data=False)
+    return [v.name for v in program.model.graph.inputs]
+
+
+def _drop_unread_inputs(graph: Any) -> None:
+    """Remove the graph inputs no node reads (a stage takes the whole state; a step reads part of it).
+
+    OpenVINO gives every input of a compiled model its own buffer, in the compiled model and again in its
+    infer request, even one no node reads: at MonSter++ ViT-S 384x1248 the unread volumes and features
+    of ``align``, the step graphs and ``finish`` held 0.87 GiB (``benchmarks/bench_graph_memory.py``)."""
+    for value in list(graph.inputs):
+        if not value.uses() and not any(out is value for out in graph.outputs):
+            graph.inputs.remove(value)
 
 
 def export_stages(model: nn.Module, folder: Union[str, "os.PathLike[str]"], height: int, width: int, *,
@@ -198,8 +212,9 @@ def export_stages(model: nn.Module, folder: Union[str, "os.PathLike[str]"], heig
         st = model.begin(left, right, init_disp=inputs.get("init_disp"), **begin_kw)
     template, tensors = flatten(_step_inputs(model, st))
     begin = _Stage(model, run_begin, list(inputs), list(tensors))
-    _export_graph(begin, list(inputs.values()), folder / "begin.onnx", opset)
-    graphs["begin"] = {"file": "begin.onnx", "inputs": begin.in_names, "outputs": begin.out_names}
+    graphs["begin"] = {"file": "begin.onnx", "inputs": _export_graph(begin, list(inputs.values()),
+                                                                    folder / "begin.onnx", opset),
+                       "outputs": begin.out_names}
 
     rule = schedule_rule(model)
     final, steps = _export_steps(model, folder, st, rule, opset, graphs)
@@ -212,8 +227,9 @@ def export_stages(model: nn.Module, folder: Union[str, "os.PathLike[str]"], heig
 
     out_names = ["disparity"] + (["confidence"] if confidence else [])
     fin = _Stage(model, run_finish, list(fins), out_names)
-    _export_graph(fin, list(fins.values()), folder / "finish.onnx", opset)
-    graphs["finish"] = {"file": "finish.onnx", "inputs": fin.in_names, "outputs": fin.out_names}
+    graphs["finish"] = {"file": "finish.onnx", "inputs": _export_graph(fin, list(fins.values()),
+                                                                      folder / "finish.onnx", opset),
+                        "outputs": fin.out_names}
     manifest = {"format": STAGES_FORMAT, "variant": str(cfg.variant), "encoder": str(cfg.encoder),
                 "shape": [height, width], "max_disp": max_disp, "default_iters": int(cfg.iters),
                 "confidence": bool(confidence), "warm_start": bool(warm_start), "schedule": rule, "steps": steps,
@@ -265,8 +281,8 @@ def _export_steps(model: nn.Module, folder: Path, st: Any, rule: Dict[str, Any],
 
 def _add_graph(graphs: Dict[str, Dict[str, Any]], name: str, stage: "_Stage", example: List[torch.Tensor],
                folder: Path, opset: int) -> None:
-    _export_graph(stage, example, folder / f"{name}.onnx", opset)
-    graphs[name] = {"file": f"{name}.onnx", "inputs": stage.in_names, "outputs": stage.out_names}
+    graphs[name] = {"file": f"{name}.onnx", "inputs": _export_graph(stage, example, folder / f"{name}.onnx", opset),
+                    "outputs": stage.out_names}
 
 
 def _step_outputs(st: Any) -> Dict[str, torch.Tensor]:

@@ -48,7 +48,7 @@ __all__ = ["CacheKey", "CacheEntry", "CacheCorruptError", "EXPORT_FORMAT", "cach
            "older_formats", "clear_entries", "file_sha256_cached", "MANIFEST"]
 
 #: Bumped whenever the export's graph changes for the same key (older entries are then misses).
-EXPORT_FORMAT = 4
+EXPORT_FORMAT = 5
 MANIFEST = "manifest.json"
 STATE_ENV = "MONSTERPP_CACHE"  # the same variable as monsterpp.weights.hub.STATE_ENV
 
