@@ -160,6 +160,11 @@ def test_a_new_predictor_on_the_warm_cache_exports_nothing(vits, name, caplog):
         res = p(vits.left, vits.right, iters=vits.iters)
     assert [r.getMessage() for r in caplog.records if r.name == "monsterpp"] == []
     np.testing.assert_allclose(res.disparity, vits.first[name].disparity, atol=1e-4)
+    # onnxruntime opens every graph before the first pass (their weights then sit below the pass's working
+    # memory in the shared arena); OpenVINO opens each on first use.
+    with monsterpp.Predictor(vits.model, runtime=vits.runtime(name)) as p:
+        assert p(vits.left, vits.right, iters=2).iterations == 2
+        assert p.stages.sessions_opened == (5 if name == "onnxruntime" else 3)
     # The same weights file loaded by name in another way (a copy, the CLI's sha256): the same entry.
     entries = [p for p in vits.cache.iterdir() if not p.name.startswith(".")]
     assert len(entries) == 1

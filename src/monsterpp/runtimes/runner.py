@@ -132,7 +132,14 @@ class GraphStages:
             name = artefact_for(self.runtime.name, self.precision)
             verified = entry.verify(name)
             manifest = read_stages(entry.artefact(name))
-            return StageGraphs(manifest, lambda graph: self._open_session(entry, graph, verified))
+            graphs = StageGraphs(manifest, lambda graph: self._open_session(entry, graph, verified))
+            if self.runtime.name == "onnxruntime":
+                # Every graph's weights come from the process's one arena: opened before the first pass
+                # grows it, they sit below the pass's working memory instead of in fresh chunks above it
+                # (MonSter++ ViT-S at 384x1248, 32 iterations, a new process's first pass: 1781 MiB whole
+                # process instead of 2072; later passes still reach about 2.1 GiB).
+                graphs.open_all()
+            return graphs
 
         return self._cached(key, make)
 
