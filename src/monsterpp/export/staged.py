@@ -172,8 +172,8 @@ def _drop_unread_inputs(graph: Any) -> None:
     """Remove the graph inputs no node reads (a stage takes the whole state; a step reads part of it).
 
     OpenVINO gives every input of a compiled model its own buffer, in the compiled model and again in its
-    infer request, even one no node reads: at MonSter++ ViT-S 384x1248 the unread volumes and features
-    of ``align``, the step graphs and ``finish`` held 0.87 GiB (``benchmarks/bench_graph_memory.py``)."""
+    infer request, even one no node reads: at MonSter++ ViT-S 384x1248 the five graphs' loads and requests
+    hold 1.93 GiB with only what they read, 2.46 GiB with the whole state (``benchmarks/bench_graph_memory.py``)."""
     for value in list(graph.inputs):
         if not value.uses() and not any(out is value for out in graph.outputs):
             graph.inputs.remove(value)

@@ -143,7 +143,7 @@ def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optio
         opts.add_session_config_entry("session.use_env_allocators", "1")
         # No memory pattern: with it each session keeps one block sized for all of its planned tensors
         # beside the shared arena; without it the tensors come from the arena and reuse its freed chunks
-        # (ViT-S at 384x1248, 32 iterations, whole process: 2129 MiB instead of 2640, same time).
+        # (ViT-S at 384x1248, 32 iterations, whole process: 2133 MiB instead of 2650, benchmarks/bench_runtimes.py).
         opts.enable_mem_pattern = False
         try:
             sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
