@@ -121,6 +121,8 @@ class GraphRuntime(Runtime):
     devices = ("cpu",)
     package: ClassVar[str] = ""
     extra: ClassVar[str] = "deploy"
+    #: Open every stage graph before the first pass rather than each on first use.
+    opens_stage_graphs_together: ClassVar[bool] = False
 
     def __init__(self, *, threads: Optional[int] = None, weights_file: Optional[Union[str, "os.PathLike[str]"]] = None,
                  cache_dir: Optional[Union[str, "os.PathLike[str]"]] = None, dynamic_shape: bool = False,
@@ -159,6 +161,11 @@ class OnnxRuntime(GraphRuntime):
     package = "onnxruntime"
     extra = "export"
     precisions = ("fp32",)
+    # Every graph's weights come from the process's one arena (monsterpp.runtimes.sessions): opened before
+    # the first pass grows it, they sit below the pass's working memory instead of in fresh chunks above it
+    # (MonSter++ ViT-S at 384x1248, 32 iterations, a new process's first pass: 1781 MiB whole process
+    # instead of 2072; later passes still reach about 2.1 GiB).
+    opens_stage_graphs_together = True
 
 
 class OpenVINORuntime(GraphRuntime):

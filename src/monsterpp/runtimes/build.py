@@ -28,6 +28,7 @@ from monsterpp.models.factory import loaded_from, state_stamp
 
 from .cache import CacheCorruptError, CacheEntry, CacheKey, cache_root, file_sha256_cached, older_formats
 from .sessions import artefact_for, require
+from .staged import STAGES_MANIFEST
 
 __all__ = ["weights_id", "state_dict_sha256", "state_stamp", "cache_key", "ensure_artefact", "quiet_exporter"]
 
@@ -124,8 +125,8 @@ def _build_openvino(entry: CacheEntry) -> None:
             ov_model = ov.convert_model(str(graph))
             # float32 weights, as exported
             ov.save_model(ov_model, str(tmp / f"{graph.stem}.xml"), compress_to_fp16=False)
-        if (src / "stages.json").exists():
-            shutil.copyfile(src / "stages.json", tmp / "stages.json")
+        if (src / STAGES_MANIFEST).exists():
+            shutil.copyfile(src / STAGES_MANIFEST, tmp / STAGES_MANIFEST)
     log.info("converted to OpenVINO IR in %.1f s", time.perf_counter() - t0)
 
 
@@ -136,7 +137,7 @@ def _build_int8(entry: CacheEntry, model: torch.nn.Module, pairs: int) -> None:
     t0 = time.perf_counter()
     log.info("quantising to int8 with NNCF on %d generated pairs (once; later runs reuse it) ...", pairs)
     with quiet_exporter():
-        staged = (entry.artefact("openvino") / "stages.json").is_file()
+        staged = (entry.artefact("openvino") / STAGES_MANIFEST).is_file()
         (quantize_stages if staged else quantize_entry)(entry, pairs)
     log.info("quantised in %.1f s", time.perf_counter() - t0)
 

@@ -133,11 +133,7 @@ class GraphStages:
             verified = entry.verify(name)
             manifest = read_stages(entry.artefact(name))
             graphs = StageGraphs(manifest, lambda graph: self._open_session(entry, graph, verified))
-            if self.runtime.name == "onnxruntime":
-                # Every graph's weights come from the process's one arena: opened before the first pass
-                # grows it, they sit below the pass's working memory instead of in fresh chunks above it
-                # (MonSter++ ViT-S at 384x1248, 32 iterations, a new process's first pass: 1781 MiB whole
-                # process instead of 2072; later passes still reach about 2.1 GiB).
+            if self.runtime.opens_stage_graphs_together:
                 graphs.open_all()
             return graphs
 
