@@ -360,6 +360,21 @@ def test_openvino_compiles_onnx_and_ir_and_fills_its_blob_cache(tmp_path):
     assert blobs.is_dir() and any(blobs.iterdir())  # OpenVINO wrote its compiled model there
 
 
+def test_a_repeated_openvino_graph_opens_its_batch_and_computes_the_same(tmp_path):
+    ov = pytest.importorskip("openvino")
+    path = tiny_graph(tmp_path / "model.onnx")
+    ov.save_model(ov.convert_model(str(path)), str(tmp_path / "model.xml"), compress_to_fp16=False)
+    model = sessions._open_batch(ov.Core(), tmp_path / "model.xml")
+    assert [str(i.get_partial_shape()) for i in model.inputs] == ["[?,2,3]", "[?,2,3]"]
+    assert [str(o.get_partial_shape()) for o in model.outputs] == ["[?,2,3]", "[?,2,3]"]
+    blobs = tmp_path / "blobs"
+    sess = open_graph(tmp_path / "model.xml", "openvino", threads=1, blobs=blobs, repeated=True)
+    _check(sess.run({"a": A, "b": B}))
+    sess.release()
+    _check(sess.run({"a": A, "b": B}))  # its buffers allocated again after being handed back
+    assert not blobs.exists()  # no compiled blob: a graph with an open batch compiles at once
+
+
 def test_openvino_cannot_compile_a_damaged_file(tmp_path):
     pytest.importorskip("openvino")
     path = tmp_path / "model.onnx"
@@ -370,6 +385,8 @@ def test_openvino_cannot_compile_a_damaged_file(tmp_path):
     assert "\n" not in str(e.value) and "Exception from" not in str(e.value)  # the cause, not a source location
     with pytest.raises(MonsterError, match=r"OpenVINO cannot compile .*missing.xml: ir: Could not open the file"):
         open_graph(tmp_path / "missing.xml", "openvino")
+    with pytest.raises(MonsterError, match=r"OpenVINO cannot compile .*missing.xml: ir: Could not open the file"):
+        open_graph(tmp_path / "missing.xml", "openvino", repeated=True)
 
 
 # ------------------------------------------------------------------------------ open_session on an entry
@@ -421,14 +438,14 @@ def test_open_session_gives_openvino_a_blob_cache_per_precision_and_threads(monk
         (tmp / "model.bin").write_bytes(b"\0" * 8)
     calls = []
     monkeypatch.setattr(sessions, "open_graph", lambda *args: calls.append(args) or "session")
-    assert open_session(entry, "openvino", precision, threads=2, graph="step-stereo") == "session"
+    assert open_session(entry, "openvino", precision, threads=2, graph="step-stereo", repeated=True) == "session"
     assert open_session(entry, "openvino", precision) == "session"
     folder = entry.artefact(artefact)
     assert calls == [
         (folder / "step-stereo.xml", "openvino", precision, 2, entry.path / "openvino-blobs" / f"{precision}-t2",
-         {"NUM_STREAMS": 1}),
+         {"NUM_STREAMS": 1}, True),
         (folder / "model.xml", "openvino", precision, None, entry.path / "openvino-blobs" / f"{precision}-t0",
-         {"NUM_STREAMS": 1}),
+         {"NUM_STREAMS": 1}, False),
     ]
     (folder / "model.bin").write_bytes(b"\1" * 8)
     with pytest.raises(CacheCorruptError, match=rf"{artefact}/model.bin does not match the sha256"):

@@ -28,7 +28,7 @@ from monsterpp.models.memory import estimate_bytes
 
 from .build import cache_key, ensure_artefact, state_stamp, weights_id
 from .sessions import Session, artefact_for, open_session
-from .staged import StageGraphs, read_stages
+from .staged import StageGraphs, read_stages, repeated_graphs
 
 __all__ = ["GraphStages", "openvino_extra_bytes"]
 
@@ -116,9 +116,9 @@ class GraphStages:
         self._open.move_to_end(memo)
         return opened
 
-    def _open_session(self, entry: Any, graph: str = "model", verified: Any = None) -> Session:
+    def _open_session(self, entry: Any, graph: str = "model", verified: Any = None, repeated: bool = False) -> Session:
         self.sessions_opened += 1
-        return open_session(entry, self.runtime.name, self.precision, self.runtime.threads, graph, verified)
+        return open_session(entry, self.runtime.name, self.precision, self.runtime.threads, graph, verified, repeated)
 
     def stage_graphs(self, shape: Tuple[int, int], confidence: bool, warm_start: bool) -> StageGraphs:
         """The stage graphs of a padded ``shape`` (exported into the cache and opened if need be). A model
@@ -132,7 +132,8 @@ class GraphStages:
             name = artefact_for(self.runtime.name, self.precision)
             verified = entry.verify(name)
             manifest = read_stages(entry.artefact(name))
-            graphs = StageGraphs(manifest, lambda graph: self._open_session(entry, graph, verified))
+            steps = repeated_graphs(manifest)
+            graphs = StageGraphs(manifest, lambda graph: self._open_session(entry, graph, verified, graph in steps))
             if self.runtime.opens_stage_graphs_together:
                 graphs.open_all()
             return graphs

@@ -94,12 +94,12 @@ def artefact_for(runtime: str, precision: str) -> str:
 
 
 def open_session(entry: CacheEntry, runtime: str, precision: str = "fp32", threads: Optional[int] = None,
-                 graph: str = "model", verified: Optional[Dict[str, Any]] = None) -> Session:
+                 graph: str = "model", verified: Optional[Dict[str, Any]] = None, repeated: bool = False) -> Session:
     """Open ``entry``'s graph ``graph`` (``model``, the whole network; or a stage's, ``begin``,
     ``step-stereo``, ...: :mod:`monsterpp.runtimes.staged`) for ``runtime`` at ``precision``, after checking
     the artefact against its manifest (:class:`~monsterpp.runtimes.cache.CacheCorruptError` when it does not
     match; ``verified``: that manifest, already checked). ``threads``: CPU threads (``None``: the runtime's
-    default, every core)."""
+    default, every core). ``repeated``: as :func:`open_graph`'s."""
     name = artefact_for(runtime, precision)
     manifest = entry.verify(name) if verified is None else verified
     folder = entry.artefact(name)
@@ -108,7 +108,8 @@ def open_session(entry: CacheEntry, runtime: str, precision: str = "fp32", threa
     # One compiled-model cache per precision and thread count: OpenVINO 2026.5 keys its cache on the model
     # alone, and an fp32 blob loaded under the bf16 hint returns NaN everywhere.
     blobs = entry.path / "openvino-blobs" / f"{precision}-t{threads or 0}"
-    return open_graph(folder / f"{graph}.xml", runtime, precision, threads, blobs, manifest.get("openvino_config"))
+    return open_graph(folder / f"{graph}.xml", runtime, precision, threads, blobs, manifest.get("openvino_config"),
+                      repeated)
 
 
 _ARENA_SHARED = []  # the process-wide onnxruntime environment allocator, registered once
@@ -127,9 +128,11 @@ def _share_onnxruntime_arena(ort: Any) -> None:
 
 
 def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optional[int] = None,
-               blobs: Optional[Path] = None, openvino_config: Optional[Dict[str, Any]] = None) -> Session:
+               blobs: Optional[Path] = None, openvino_config: Optional[Dict[str, Any]] = None,
+               repeated: bool = False) -> Session:
     """Open one graph file (``.onnx``; for OpenVINO also ``.xml``) in ``runtime``; ``blobs``: OpenVINO's
-    compiled-model cache folder (``None``: none)."""
+    compiled-model cache folder (``None``: none). ``repeated``: a graph a pass runs many times (a refinement
+    step), which OpenVINO compiles with its batch dimension left open (:func:`_open_batch`)."""
     if runtime == "onnxruntime":
         ort = require("onnxruntime", runtime, extra="export")
         opts = ort.SessionOptions()
@@ -156,7 +159,7 @@ def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optio
         raise MonsterError(f"no graph session for `runtime` {runtime}")
     ov = require("openvino", runtime)
     core = ov.Core()
-    if blobs is not None:
+    if blobs is not None and not repeated:  # a graph with an open batch compiles in a tenth of a second
         core.set_property({"CACHE_DIR": str(blobs)})
     if precision == "bf16":
         _warn_bf16(core)
@@ -165,9 +168,12 @@ def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optio
     if threads:
         config["INFERENCE_NUM_THREADS"] = int(threads)
     try:
-        compiled = core.compile_model(str(path), "CPU", config)
+        if repeated:
+            compiled = core.compile_model(_open_batch(core, path), "CPU", config)
+        else:
+            compiled = core.compile_model(str(path), "CPU", config)
     except Exception as e:  # OpenVINO raises RuntimeError subclasses of its own
-        if blobs is None:
+        if blobs is None or repeated:
             raise MonsterError(f"OpenVINO cannot compile {path}: {_openvino_reason(e)}") from None
         # A damaged compiled blob (the IR itself was checked against its manifest): compile afresh.
         shutil.rmtree(blobs, ignore_errors=True)
@@ -188,6 +194,29 @@ def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optio
     # on its next run, which lets graphs that run one after another share the memory (StageGraphs).
     return Session(runtime, run, [i.get_any_name() for i in compiled.inputs], outputs, path,
                    release=compiled.release_memory)
+
+
+def _open_batch(core: Any, path: Path) -> Any:
+    """The OpenVINO model of ``path`` with every input's first (batch) dimension dynamic; as it is where its
+    shapes do not allow that.
+
+    The CPU plugin plans and allocates a static graph's buffers when it compiles it, and keeps them, on top
+    of what its infer request allocates for the inputs. With a dynamic dimension it allocates at the first
+    run instead (for the shapes it is fed, reused while they do not change) and ``release_memory`` hands
+    that back. Measured on MonSter++ ViT-S at 384x1248, 2 threads (``benchmarks/bench_graph_memory.py``):
+    ``step-mutual`` compiles in 0.2 s instead of 4.9 s, holds 89 MiB between passes instead of 981 (load and
+    request), and runs no slower. ``begin`` and ``finish``, which run once a pass, are faster static (and a
+    larger transient for ``finish``), and their compiled blobs are cached."""
+    ov = require("openvino", "openvino")
+    model = core.read_model(str(path))
+    shapes = {p.output(0): p.get_partial_shape() for p in model.get_parameters()}
+    if not shapes or any(s.rank.is_dynamic or s.rank.get_length() == 0 for s in shapes.values()):
+        return model
+    try:
+        model.reshape({port: ov.PartialShape([-1] + list(s)[1:]) for port, s in shapes.items()})
+    except Exception:  # shapes that tie the batch to a fixed size: the graph as it is
+        return core.read_model(str(path))
+    return model
 
 
 def _openvino_reason(error: BaseException) -> str:

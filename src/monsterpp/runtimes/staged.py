@@ -23,7 +23,7 @@ from monsterpp.core.errors import InputError, MonsterError
 
 from .sessions import Session
 
-__all__ = ["StageGraphs", "step_kinds", "read_stages", "STAGES_MANIFEST", "OUTPUT_PREFIX"]
+__all__ = ["StageGraphs", "step_kinds", "read_stages", "repeated_graphs", "STAGES_MANIFEST", "OUTPUT_PREFIX"]
 
 STAGES_MANIFEST = "stages.json"  # the same names as monsterpp.export.staged
 OUTPUT_PREFIX = "out."
@@ -64,6 +64,12 @@ def step_kinds(schedule: Dict[str, Any], iters: Optional[int] = None) -> Tuple[s
     n_stereo = max(iters - mutual, 0)
     align_at = n_stereo if iters >= mutual or schedule["always_align"] else None
     return tuple("stereo" if i < n_stereo else "align" if i == align_at else "mutual" for i in range(iters))
+
+
+def repeated_graphs(manifest: Dict[str, Any]) -> frozenset:
+    """The graphs a manifest's refinement steps run (the ``repeated`` graphs of
+    :func:`monsterpp.runtimes.sessions.open_graph`): every one but ``begin`` and ``finish``."""
+    return frozenset(g for graphs in manifest["steps"].values() for g in graphs)
 
 
 class StageGraphs:
