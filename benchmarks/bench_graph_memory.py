@@ -3,7 +3,7 @@ against compiling it afresh, the resident memory its load (with its infer reques
 ``release_memory`` gives back; each graph opened as the library opens it and, beside it, every graph static.
 
     python benchmarks/bench_graph_memory.py [--model default|monster] [--size 256x512] [--threads 2]
-        [--cache-dir DIR]
+        [--cache-dir DIR] [--calls 10]
 
 ``default``: the shipped default model; ``monster``: MonSter++ ViT-S with weights of the official layout
 from the parity rule. The stage graphs are exported into the cache first (not measured). Then, in a new
@@ -12,7 +12,8 @@ process per run, each graph in turn through :func:`monsterpp.runtimes.sessions.o
 refinement steps' graphs with their batch left open (``repeated``), as the predictor opens them; ``static``:
 every graph static. Printed per graph: seconds to load (from the blob; compiling), MiB of resident memory
 added by the load and one run on random inputs, MiB given back by ``release_memory``; then the sums and the
-library's ratio to static.
+library's ratio to static. Last, each graph's run time opened static and with its batch open, in one
+process, ``--calls`` alternating runs of each on the same random inputs: medians, ratio, largest difference.
 """
 
 from __future__ import annotations
@@ -54,6 +55,29 @@ for graph, shape in a["graphs"].items():
 print(json.dumps(out))
 """
 
+# Time: each graph opened both ways in one process, `calls` alternating runs each on the same inputs.
+_AB = r"""
+import json, sys, time
+import numpy as np
+from monsterpp.runtimes.cache import CacheEntry
+from monsterpp.runtimes.sessions import open_graph
+a = json.loads(sys.argv[1])
+folder = CacheEntry.open(a["entry"]).artefact("openvino")
+out = {}
+for graph, shape in a["graphs"].items():
+    sessions = [open_graph(folder / f"{graph}.xml", "openvino", "fp32", a["threads"], repeated=r) for r in (False, True)]
+    feeds = {name: np.random.rand(*dims).astype(np.float32) for name, dims in shape.items()}
+    results = [s.run(feeds) for s in sessions]  # the first runs (kernels, buffers): not timed
+    diff = max(float(np.abs(results[0][k] - results[1][k]).max()) for k in results[0])
+    times = ([], [])
+    for i in range(a["calls"]):
+        for j in ((0, 1) if i % 2 == 0 else (1, 0)):
+            t = time.perf_counter(); sessions[j].run(feeds); times[j].append(time.perf_counter() - t)
+    out[graph] = {"static_s": float(np.median(times[0])), "open_s": float(np.median(times[1])), "diff": diff}
+    del sessions, results
+print(json.dumps(out))
+"""
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -61,6 +85,7 @@ def main() -> None:
     ap.add_argument("--size", type=size_arg, default=(256, 512))
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--cache-dir", help="export cache (default: a new temporary folder)")
+    ap.add_argument("--calls", type=int, default=10, help="timed runs per graph and way of opening it")
     args = ap.parse_args()
     h, w = args.size
     import openvino as ov
@@ -88,10 +113,10 @@ def main() -> None:
     repeated = sorted(repeated_graphs(graphs.manifest))
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), OMP_NUM_THREADS=str(args.threads))
 
-    def child(mode: str, open_batch: bool, blobs: str) -> dict:
+    def child(mode: str, open_batch: bool, blobs: str, code: str = _CHILD) -> dict:
         a = {"entry": str(entry), "graphs": shapes, "mode": mode, "blobs": blobs, "threads": args.threads,
-             "repeated": repeated if open_batch else []}
-        res = subprocess.run([sys.executable, "-c", _CHILD, json.dumps(a)], capture_output=True, text=True, env=env)
+             "repeated": repeated if open_batch else [], "calls": args.calls}
+        res = subprocess.run([sys.executable, "-c", code, json.dumps(a)], capture_output=True, text=True, env=env)
         if res.returncode != 0:
             raise SystemExit((res.stderr.strip().splitlines() or ["failed"])[-1])
         return json.loads(res.stdout.strip().splitlines()[-1])
@@ -117,6 +142,12 @@ def main() -> None:
     lib, static = sums["library"], sums["static"]
     print(f"library/static: load from blob {lib[0] / static[0]:.2f}x, compile {lib[1] / static[1]:.2f}x, "
           f"load MiB {lib[2] / max(static[2], 1):.2f}x")
+    timed = child("compile", True, "", _AB)
+    print(f"\nrun time, median of {args.calls} alternating calls in one process")
+    print(f"{'graph':<12} {'static s':>9} {'batch open s':>13} {'open/static':>12} {'max abs diff':>13}")
+    for g, t in timed.items():
+        print(f"{g:<12} {t['static_s']:>9.3f} {t['open_s']:>13.3f} {t['open_s'] / t['static_s']:>11.2f}x "
+              f"{t['diff']:>13.1e}")
 
 
 if __name__ == "__main__":

@@ -10,7 +10,9 @@ inference precision: its CPU plugin otherwise picks bf16 by itself on CPUs with 
 ``fp32`` silently another numeric. bf16 is asked for only with ``precision="bf16"``, and where the
 CPU has no native bf16 the same :class:`~monsterpp.core.precision.SlowPrecisionWarning` as eager PyTorch
 gives is raised. Compiled models are kept in the entry's ``openvino-blobs`` folder (OpenVINO's model
-cache), one per precision and thread count, so a second process starts without compiling again.
+cache), one per precision and thread count, so a second process starts without compiling again; the
+refinement steps' graphs, compiled with an open batch (:func:`open_graph`'s ``repeated``), take a tenth of a
+second to compile and are not kept.
 """
 
 from __future__ import annotations
@@ -204,9 +206,9 @@ def _open_batch(core: Any, path: Path) -> Any:
     of what its infer request allocates for the inputs. With a dynamic dimension it allocates at the first
     run instead (for the shapes it is fed, reused while they do not change) and ``release_memory`` hands
     that back. Measured on MonSter++ ViT-S at 384x1248, 2 threads (``benchmarks/bench_graph_memory.py``):
-    ``step-mutual`` compiles in 0.2 s instead of 4.9 s, holds 89 MiB between passes instead of 981 (load and
-    request), and runs no slower. ``begin`` and ``finish``, which run once a pass, are faster static (and a
-    larger transient for ``finish``), and their compiled blobs are cached."""
+    ``step-mutual`` compiles in 0.2 s instead of 6.8 s, holds 62 MiB between passes instead of 849 (load and
+    request), and runs no slower (0.95x). ``begin`` and ``finish``, which run once a pass, gain no time from
+    it; ``begin`` loads faster from its cached blob, and ``finish`` had a larger transient."""
     ov = require("openvino", "openvino")
     model = core.read_model(str(path))
     shapes = {p.output(0): p.get_partial_shape() for p in model.get_parameters()}
