@@ -4,7 +4,7 @@ back, and which calls int8 calibration records (the runtimes themselves: tests/r
 import numpy as np
 
 from monsterpp.runtimes.sessions import Session
-from monsterpp.runtimes.staged import OUTPUT_PREFIX, StageGraphs, step_kinds
+from monsterpp.runtimes.staged import OUTPUT_PREFIX, StageGraphs, repeated_graphs, step_kinds
 
 SCHEDULE = {"rule": "mutual", "mutual": True, "mutual_iters": 2, "always_align": False}
 GRAPHS = {
@@ -34,6 +34,11 @@ def _graphs(events):
                        release=lambda: events.append(("release", name)))
 
     return StageGraphs(MANIFEST, open_graph)
+
+
+def test_the_repeated_graphs_are_those_the_steps_run():
+    assert repeated_graphs(MANIFEST) == {"step-stereo", "align", "step-mutual"}
+    assert repeated_graphs(dict(MANIFEST, steps={"stereo": ["step-stereo"]})) == {"step-stereo"}
 
 
 def test_a_graph_hands_its_memory_back_when_the_next_graph_takes_over():

@@ -168,6 +168,10 @@ def test_a_new_predictor_on_the_warm_cache_exports_nothing(vits, name, caplog):
     # The same weights file loaded by name in another way (a copy, the CLI's sha256): the same entry.
     entries = [p for p in vits.cache.iterdir() if not p.name.startswith(".")]
     assert len(entries) == 1
+    if name == "openvino":
+        # Compiled blobs of `begin` and `finish` only: the steps' graphs, compiled with an open batch, keep none.
+        blobs = list((entries[0] / "openvino-blobs" / "fp32-t2").glob("*.blob"))
+        assert len(blobs) == 2, blobs
 
 
 def test_anytime_modes_and_the_monocular_maps_on_the_graphs(vits):
