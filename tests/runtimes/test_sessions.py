@@ -364,7 +364,7 @@ def test_a_repeated_openvino_graph_opens_its_batch_and_computes_the_same(tmp_pat
     ov = pytest.importorskip("openvino")
     path = tiny_graph(tmp_path / "model.onnx")
     ov.save_model(ov.convert_model(str(path)), str(tmp_path / "model.xml"), compress_to_fp16=False)
-    model = sessions._open_batch(ov.Core(), tmp_path / "model.xml")
+    model = sessions._open_batch(ov, ov.Core(), tmp_path / "model.xml")
     assert [str(i.get_partial_shape()) for i in model.inputs] == ["[?,2,3]", "[?,2,3]"]
     assert [str(o.get_partial_shape()) for o in model.outputs] == ["[?,2,3]", "[?,2,3]"]
     blobs = tmp_path / "blobs"

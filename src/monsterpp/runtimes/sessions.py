@@ -171,7 +171,7 @@ def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optio
         config["INFERENCE_NUM_THREADS"] = int(threads)
     try:
         if repeated:
-            compiled = core.compile_model(_open_batch(core, path), "CPU", config)
+            compiled = core.compile_model(_open_batch(ov, core, path), "CPU", config)
         else:
             compiled = core.compile_model(str(path), "CPU", config)
     except Exception as e:  # OpenVINO raises RuntimeError subclasses of its own
@@ -198,7 +198,7 @@ def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optio
                    release=compiled.release_memory)
 
 
-def _open_batch(core: Any, path: Path) -> Any:
+def _open_batch(ov: Any, core: Any, path: Path) -> Any:
     """The OpenVINO model of ``path`` with every input's first (batch) dimension dynamic; as it is where its
     shapes do not allow that.
 
@@ -209,7 +209,6 @@ def _open_batch(core: Any, path: Path) -> Any:
     ``step-mutual`` compiles in 0.2 s instead of 6.8 s, holds 62 MiB between passes instead of 849 (load and
     request), and runs no slower (0.95x). ``begin`` and ``finish``, which run once a pass, gain no time from
     it; ``begin`` loads faster from its cached blob, and ``finish`` had a larger transient."""
-    ov = require("openvino", "openvino")
     model = core.read_model(str(path))
     shapes = {p.output(0): p.get_partial_shape() for p in model.get_parameters()}
     if not shapes or any(s.rank.is_dynamic or s.rank.get_length() == 0 for s in shapes.values()):
