@@ -3,12 +3,14 @@ iterations per call and the anytime modes, the options written around the stages
 The graph runtimes' stage graphs: tests/runtimes/test_staged.py."""
 
 import threading
+import types
 
 import numpy as np
 import pytest
 import torch
 
 import monsterpp
+import monsterpp.inference.predictor as predictor_module
 from monsterpp.core.errors import InputError, MonsterError
 from monsterpp.inference.oneshot import predict
 from monsterpp.models.base import schedule
@@ -75,15 +77,32 @@ def test_until_stops_the_stereo_steps_and_keeps_the_mutual_ones(model, pair):
         assert p(*pair, iters=20, until=threshold).iterations == expected
 
 
-def test_a_time_budget_fits_the_steps_to_it(model, pair):
+def test_a_time_budget_fits_the_steps_to_it(model, pair, monkeypatch):
+    # A clock that moves only when a stage runs: begin 10 ms, each step 2 ms, finish 5 ms. What fits a budget
+    # is then exact, whatever the machine's load.
     p = monsterpp.Predictor(model)
-    p(*pair, iters=4)  # step times measured
-    tight = p(*pair, iters=40, time_budget=1e-3)
-    assert tight.iterations == model.config.mutual_iters  # no stereo step fits; the mutual steps always run
+    now = [0.0]
+    monkeypatch.setattr(predictor_module, "time", types.SimpleNamespace(perf_counter=lambda: now[0]))
+
+    def costing(call, seconds):
+        def timed(*args, **kwargs):
+            now[0] += seconds
+            return call(*args, **kwargs)
+        return timed
+
+    for name, seconds in (("begin", 0.010), ("step", 0.002), ("finish", 0.005)):
+        monkeypatch.setattr(p.stages, name, costing(getattr(p.stages, name), seconds))
+    p(*pair, iters=8)  # every kind of step measured
+    kinds = p.stages.kinds(40)
+    tail = len(kinds) - kinds.count("stereo")
+    assert tail >= model.config.mutual_iters
+    tight = p(*pair, iters=40, time_budget=1.0)
+    assert tight.iterations == tail  # no stereo step fits; the mutual steps always run
     roomy = p(*pair, iters=40, time_budget=1e7)
-    assert roomy.iterations == 40
-    middle = p(*pair, iters=40, time_budget=1000 * (sum(roomy.step_times) * 0.5))
-    assert model.config.mutual_iters < middle.iterations < 40
+    assert roomy.iterations == 40 and roomy.step_times == pytest.approx((0.002,) * 40)
+    # Stereo step i runs while 10 + 2 i + 2 (itself) + 2 tail + 5 <= budget (ms): 11 of them in 38.5 + 2 tail.
+    middle = p(*pair, iters=40, time_budget=38.5 + 2 * tail)
+    assert middle.iterations == 11 + tail
 
 
 def test_the_options_around_the_stages_match_predict(model, pair):
