@@ -18,8 +18,10 @@ MANIFEST = {"schedule": SCHEDULE, "graphs": GRAPHS, "default_iters": 5,
             "steps": {"stereo": ["step-stereo"], "align": ["align", "step-mutual"], "mutual": ["step-mutual"]}}
 
 
-def _graphs(events):
-    def open_graph(name):
+def _graphs(events, opens=None):
+    def open_graph(name, repeated):
+        if opens is not None:
+            opens.append((name, repeated))
         spec = GRAPHS[name]
 
         def run(feeds):
@@ -39,6 +41,9 @@ def _graphs(events):
 def test_the_repeated_graphs_are_those_the_steps_run():
     assert repeated_graphs(MANIFEST) == {"step-stereo", "align", "step-mutual"}
     assert repeated_graphs(dict(MANIFEST, steps={"stereo": ["step-stereo"]})) == {"step-stereo"}
+    opens = []
+    _graphs([], opens).open_all()  # and they are the ones opened as repeated
+    assert sorted(opens) == sorted((g, g not in ("begin", "finish")) for g in GRAPHS)
 
 
 def test_a_graph_hands_its_memory_back_when_the_next_graph_takes_over():
@@ -68,8 +73,8 @@ def test_calibration_records_each_step_graph_once_per_pair_moving_through_the_lo
 
     events, recorders = [], {}
 
-    def opened(name):
-        recorders[name] = _Recorder(_graphs(events)._open(name))
+    def opened(name, repeated):
+        recorders[name] = _Recorder(_graphs(events)._open(name, repeated))
         return recorders[name]
 
     graphs = StageGraphs(MANIFEST, opened)

@@ -30,7 +30,7 @@ from .base import RUNTIMES
 from .cache import CacheEntry
 from .padding import InputPadder, views_differ
 from .sessions import artefact_for, open_graph, open_session
-from .staged import STAGES_MANIFEST, StageGraphs, read_stages, repeated_graphs
+from .staged import STAGES_MANIFEST, StageGraphs, read_stages
 
 __all__ = ["DeployedModel"]
 
@@ -59,9 +59,8 @@ class DeployedModel:
             # `monsterpp export --staged DIR`: the ONNX stage graphs and stages.json (OpenVINO reads ONNX too).
             manifest = read_stages(folder)
             self.shape: Optional[Tuple[int, int]] = tuple(manifest["shape"])
-            steps = repeated_graphs(manifest)
-            self.stages = StageGraphs(manifest, lambda g: open_graph(folder / f"{g}.onnx", runtime, precision, threads,
-                                                                     repeated=g in steps))
+            self.stages = StageGraphs(manifest, lambda g, repeated: open_graph(folder / f"{g}.onnx", runtime, precision,
+                                                                               threads, repeated=repeated))
         else:
             self.entry = CacheEntry.open(folder)
             self.shape = self.entry.key.shape
@@ -69,9 +68,8 @@ class DeployedModel:
             verified = self.entry.verify(name)
             if (self.entry.artefact(name) / STAGES_MANIFEST).is_file():
                 manifest = read_stages(self.entry.artefact(name))
-                steps = repeated_graphs(manifest)
-                self.stages = StageGraphs(manifest, lambda g: open_session(self.entry, runtime, precision, threads,
-                                                                           g, verified, g in steps))
+                self.stages = StageGraphs(manifest, lambda g, repeated: open_session(self.entry, runtime, precision,
+                                                                                     threads, g, verified, repeated))
             else:
                 self.session = open_session(self.entry, runtime, precision, threads, verified=verified)
         if self.stages is not None:

@@ -28,7 +28,7 @@ from monsterpp.models.memory import estimate_bytes
 
 from .build import cache_key, ensure_artefact, state_stamp, weights_id
 from .sessions import Session, artefact_for, open_session
-from .staged import StageGraphs, read_stages, repeated_graphs
+from .staged import StageGraphs, read_stages
 
 __all__ = ["GraphStages", "openvino_extra_bytes"]
 
@@ -132,8 +132,7 @@ class GraphStages:
             name = artefact_for(self.runtime.name, self.precision)
             verified = entry.verify(name)
             manifest = read_stages(entry.artefact(name))
-            steps = repeated_graphs(manifest)
-            graphs = StageGraphs(manifest, lambda graph: self._open_session(entry, graph, verified, graph in steps))
+            graphs = StageGraphs(manifest, lambda graph, repeated: self._open_session(entry, graph, verified, repeated))
             if self.runtime.opens_stage_graphs_together:
                 graphs.open_all()
             return graphs

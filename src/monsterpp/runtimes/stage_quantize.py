@@ -67,8 +67,8 @@ def quantize_stages(entry: CacheEntry, pairs: int) -> Dict[str, Any]:
     h, w = entry.key.shape
     recorders: Dict[str, _Recorder] = {}
 
-    def opened(graph: str) -> _Recorder:
-        recorders[graph] = _Recorder(open_graph(src / f"{graph}.xml", "openvino", "fp32"))
+    def opened(graph: str, repeated: bool) -> _Recorder:
+        recorders[graph] = _Recorder(open_graph(src / f"{graph}.xml", "openvino", "fp32", repeated=repeated))
         return recorders[graph]
 
     graphs = StageGraphs(manifest, opened)

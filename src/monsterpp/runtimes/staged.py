@@ -73,13 +73,16 @@ def repeated_graphs(manifest: Dict[str, Any]) -> frozenset:
 
 
 class StageGraphs:
-    """The stage graphs of one staged export, opened through ``open_graph(name) -> Session`` (each on first
-    use; ``begin``, ``step-<kind>``, ``finish``). ``manifest``: its ``stages.json``."""
+    """The stage graphs of one staged export, opened through ``open_graph(name, repeated) -> Session`` (each on
+    first use; ``begin``, ``step-<kind>``, ``finish``), where ``repeated`` says whether the refinement steps run
+    the graph (:func:`repeated_graphs`; :func:`monsterpp.runtimes.sessions.open_graph` opens such a graph so
+    that its memory is reused across the steps). ``manifest``: its ``stages.json``."""
 
-    def __init__(self, manifest: Dict[str, Any], open_graph: Callable[[str], Session]) -> None:
+    def __init__(self, manifest: Dict[str, Any], open_graph: Callable[[str, bool], Session]) -> None:
         self.manifest = manifest
         self.schedule = manifest["schedule"]
         self._open = open_graph
+        self._repeated = repeated_graphs(manifest)
         self._sessions: Dict[str, Session] = {}
         self._last: Optional[str] = None
 
@@ -97,7 +100,7 @@ class StageGraphs:
             if graph not in self.manifest["graphs"]:
                 raise MonsterError(f"this staged export has no graph {graph!r} (it has "
                                    f"{', '.join(self.manifest['graphs'])})")
-            sess = self._sessions[graph] = self._open(graph)
+            sess = self._sessions[graph] = self._open(graph, graph in self._repeated)
         return sess
 
     def open_all(self) -> None:
