@@ -41,12 +41,13 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
 
 def _check_staged(args: argparse.Namespace) -> None:
     from monsterpp.core.errors import InputError
+    from monsterpp.export.staged import STAGES_MANIFEST
 
     if args.dynamic_shape or args.out:
         raise InputError("--staged DIR writes stage graphs of one fixed size into DIR; --dynamic-shape and --out "
                          "apply to the single graph")
     folder = Path(args.staged)
-    if folder.exists() and any(folder.iterdir()) and not (folder / "stages.json").is_file():
+    if folder.exists() and any(folder.iterdir()) and not (folder / STAGES_MANIFEST).is_file():
         raise InputError(f"{folder} already holds files that are not a staged export; choose an empty or new folder")
 
 
