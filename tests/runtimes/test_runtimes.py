@@ -208,12 +208,14 @@ def test_confidence_and_warm_start_are_exported(rt, name):
 
 
 @needs_openvino
-def test_int8_quantisation_at_toy_size(rt, caplog):
+def test_int8_quantisation_at_toy_size(rt, caplog, capsys):
     pytest.importorskip("nncf")
     caplog.set_level(logging.INFO, logger="monsterpp")
     runtime = rt.runtime("openvino", calibration_pairs=2)
     disp = predict(rt.model, rt.left, rt.right, iters=rt.iters, runtime=runtime, precision="int8")
     assert any("quantising to int8 with NNCF on 2 generated pairs" in m for m in _messages(caplog))
+    out = capsys.readouterr()
+    assert "Statistics collection" not in out.out + out.err  # NNCF's progress bars stay off; the log line says it
     manifest = rt.entry.verify("openvino-int8")
     assert manifest["calibration_pairs"] == 2 and manifest["calibration_size"] == "96x320"
     assert manifest["float_ops"] > 0  # the cost-volume aggregation and the upsampling stay float32

@@ -19,7 +19,7 @@ import logging
 import shutil
 import time
 import warnings
-from typing import Iterator, Optional, Tuple
+from typing import Any, Iterator, Optional, Tuple
 
 import torch
 
@@ -80,15 +80,30 @@ def quiet_exporter(*loggers: str) -> Iterator[None]:
     the ``monsterpp`` lines say what happens."""
     names = loggers or ("torch.onnx", "torch._dynamo", "torch.export", "onnxscript", "onnx_ir", "nncf")
     levels = {n: logging.getLogger(n).level for n in names}
+    console = _rich_console()  # NNCF draws its progress bars there, past the logging levels
+    quiet = console.quiet if console is not None else None
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             for n in names:
                 logging.getLogger(n).setLevel(logging.ERROR)
+            if console is not None:
+                console.quiet = True
             yield
     finally:
         for n, level in levels.items():
             logging.getLogger(n).setLevel(level)
+        if console is not None:
+            console.quiet = quiet
+
+
+def _rich_console() -> Any:
+    """rich's global console where rich is installed (NNCF needs it), else ``None``."""
+    try:
+        import rich
+    except ImportError:
+        return None
+    return rich.get_console()
 
 
 def _build_onnx(entry: CacheEntry, model: torch.nn.Module) -> None:
