@@ -23,7 +23,6 @@ from .middlebury import MiddEval3, Middlebury2014, Middlebury2021, MiddleburyLeg
 from .mvs_base import MVSDataset, MVSRecord
 from .sceneflow import Driving, FlyingThings3D, Monkaa, SceneFlow, raft_things_subset
 from .synthetic import FSD, CREStereo, FallingThings, InStereo2K, SintelStereo, TartanAir
-from .torch_adapter import TorchStereoDataset
 
 #: Every dataset class by its ``name`` (case-insensitive): stereo, multi-view and procedural.
 DATASETS: Registry[type] = Registry("dataset", normalize=str.lower)
@@ -47,6 +46,16 @@ DATASETS.register(RichSyntheticStereoDataset.name, RichSyntheticStereoDataset)
 from ..multiview import SyntheticMVSDataset  # noqa: E402
 
 DATASETS.register(SyntheticMVSDataset.name, SyntheticMVSDataset)
+
+
+def __getattr__(name: str) -> Any:
+    # The PyTorch adapter on first use: the registry and the datasets themselves need no torch (the command
+    # line lists the benchmarks without importing it).
+    if name == "TorchStereoDataset":
+        from .torch_adapter import TorchStereoDataset
+
+        return TorchStereoDataset
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def build_dataset(name: str, root: str, **kwargs: Any) -> Any:
