@@ -224,8 +224,9 @@ def test_another_arena_error_is_raised_and_tried_again_next_time(monkeypatch, tm
 class _FakeCore:
     """The parts of ``openvino.Core`` that open_graph touches; ``fail``: how many compiles raise first."""
 
-    def __init__(self, capabilities=("FP32", "INT8"), fail=0):
-        self.capabilities, self.fail = capabilities, fail
+    def __init__(self, capabilities=("FP32", "INT8"), fail=0, static=False):
+        self.capabilities, self.fail, self.static = capabilities, fail, static
+        self.output_tensors = []
         self.properties, self.compiles, self.released = {}, [], 0
 
     def set_property(self, props):
@@ -241,23 +242,33 @@ class _FakeCore:
         self.compiles.append((path, device, dict(config)))
         if len(self.compiles) <= self.fail:
             raise RuntimeError(f"Exception from src/inference/src/cpp/core.cpp:132:\ncompile failure {len(self.compiles)}\n\n")
-        port = lambda n: SimpleNamespace(get_any_name=lambda: n)
+        # Ports of an open shape (default): the session copies its outputs out of the request's buffer.
+        port = lambda n: SimpleNamespace(get_any_name=lambda: n, get_shape=lambda: (2,),
+                                         get_element_type=lambda: SimpleNamespace(to_dtype=lambda: np.float32),
+                                         get_partial_shape=lambda: SimpleNamespace(is_static=self.static))
         buffer = np.zeros(2, np.float32)
+        given = {}
+
+        def set_output_tensor(i, tensor):
+            given[i] = tensor
+            self.output_tensors.append(tensor)
 
         def infer(feeds, share_inputs):
-            buffer[:] = feeds["a"]  # the request's own buffer, overwritten by every run
-            return {"out:y": buffer}
+            target = given.get(0, buffer)  # the request's own buffer unless it was handed one
+            target[:] = feeds["a"]
+            return {"out:y": target}
 
         def release_memory():
             self.released += 1
 
         return SimpleNamespace(inputs=[port("a")], outputs=[port("y")], output=lambda n: "out:" + n,
-                               create_infer_request=lambda: SimpleNamespace(infer=infer),
+                               create_infer_request=lambda: SimpleNamespace(infer=infer,
+                                                                            set_output_tensor=set_output_tensor),
                                release_memory=release_memory)
 
 
 def _fake_openvino(monkeypatch, core):
-    _with_fake(monkeypatch, SimpleNamespace(Core=lambda: core), "openvino")
+    _with_fake(monkeypatch, SimpleNamespace(Core=lambda: core, Tensor=lambda a, shared_memory: a), "openvino")
 
 
 @pytest.mark.parametrize("precision,hint", [("fp32", "f32"), ("int8", "f32"), ("bf16", "bf16")])
@@ -288,6 +299,18 @@ def test_openvino_outputs_are_copies_of_the_request_buffers(monkeypatch, tmp_pat
     first = sess.run({"a": np.array([1.0, 2.0])})["y"]
     second = sess.run({"a": np.array([5.0, 6.0])})["y"]
     np.testing.assert_array_equal(first, [1, 2])  # not overwritten by the second run
+    np.testing.assert_array_equal(second, [5, 6])
+
+
+def test_fixed_shape_openvino_outputs_are_written_into_new_arrays_not_copied(monkeypatch, tmp_path):
+    core = _FakeCore(static=True)
+    _fake_openvino(monkeypatch, core)
+    sess = open_graph(tmp_path / "m.xml", "openvino")
+    first = sess.run({"a": np.array([1.0, 2.0])})["y"]
+    second = sess.run({"a": np.array([5.0, 6.0])})["y"]
+    # Each run hands the request a new array and returns it: no second copy in the request's own buffers.
+    assert len(core.output_tensors) == 2 and first is core.output_tensors[0] and second is core.output_tensors[1]
+    np.testing.assert_array_equal(first, [1, 2])
     np.testing.assert_array_equal(second, [5, 6])
 
 
@@ -373,6 +396,20 @@ def test_a_repeated_openvino_graph_opens_its_batch_and_computes_the_same(tmp_pat
     sess.release()
     _check(sess.run({"a": A, "b": B}))  # its buffers allocated again after being handed back
     assert not blobs.exists()  # no compiled blob: a graph with an open batch compiles at once
+
+
+def test_a_fixed_shape_openvino_graph_writes_each_run_into_arrays_of_its_own(tmp_path):
+    ov = pytest.importorskip("openvino")
+    path = tiny_graph(tmp_path / "model.onnx")
+    ov.save_model(ov.convert_model(str(path)), str(tmp_path / "model.xml"), compress_to_fp16=False)
+    sess = open_graph(tmp_path / "model.xml", "openvino", threads=1)
+    first = sess.run({"a": A, "b": B})
+    second = sess.run({"a": B, "b": A})
+    _check(first)  # not overwritten by the second run
+    np.testing.assert_allclose(second["y"], B + 2 * A, rtol=1e-6)
+    assert not np.shares_memory(first["y"], second["y"]) and first["y"].flags.writeable
+    sess.release()
+    _check(sess.run({"a": A, "b": B}))
 
 
 def test_openvino_cannot_compile_a_damaged_file(tmp_path):

@@ -21,7 +21,7 @@ import importlib
 import shutil
 import warnings
 from pathlib import Path
-from typing import Any, Dict, Optional, Sequence
+from typing import Any, Callable, Dict, Optional, Sequence
 
 import numpy as np
 
@@ -183,19 +183,41 @@ def open_graph(path: Path, runtime: str, precision: str = "fp32", threads: Optio
             compiled = core.compile_model(str(path), "CPU", config)
         except Exception as e:
             raise MonsterError(f"OpenVINO cannot compile {path}: {_openvino_reason(e)}") from None
-    request = compiled.create_infer_request()
     outputs = [o.get_any_name() for o in compiled.outputs]
-
-    def run(feeds: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
-        # Inputs are read in place (a stage graph takes the volumes on every step); outputs are copied out
-        # of the request's buffers, which its next run overwrites.
-        res = request.infer(feeds, share_inputs=True)
-        return {n: np.array(res[compiled.output(n)], copy=True) for n in outputs}
-
     # Each compiled model plans and keeps its own intermediate buffers; released, they are allocated again
     # on its next run, which lets graphs that run one after another share the memory (StageGraphs).
-    return Session(runtime, run, [i.get_any_name() for i in compiled.inputs], outputs, path,
-                   release=compiled.release_memory)
+    return Session(runtime, _openvino_run(ov, compiled), [i.get_any_name() for i in compiled.inputs], outputs,
+                   path, release=compiled.release_memory)
+
+
+def _openvino_run(ov: Any, compiled: Any) -> Callable[[Dict[str, np.ndarray]], Dict[str, np.ndarray]]:
+    """``run(feeds) -> {output name: array}`` of a compiled model on one infer request.
+
+    Inputs are read in place (a stage graph takes the volumes on every step). Where every output's shape is
+    fixed, each run writes into new arrays of its own, handed to the request as its output tensors: the
+    request's own output buffers would hold a second copy of all that a graph returns as long as it is open
+    (``begin`` of MonSter++ ViT-S at 384x1248 returns 271 MiB; a process running it held 290 MiB less this
+    way). Outputs of an open shape are copied out of the request, whose next run overwrites them."""
+    request = compiled.create_infer_request()
+    ports = list(compiled.outputs)
+    names = [o.get_any_name() for o in ports]
+    if all(o.get_partial_shape().is_static for o in ports):
+        layout = [(tuple(o.get_shape()), o.get_element_type().to_dtype()) for o in ports]
+
+        def run(feeds: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
+            arrays = [np.empty(shape, dtype) for shape, dtype in layout]
+            for i, a in enumerate(arrays):
+                request.set_output_tensor(i, ov.Tensor(a, shared_memory=True))
+            request.infer(feeds, share_inputs=True)
+            return dict(zip(names, arrays))
+
+        return run
+
+    def run_open(feeds: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
+        res = request.infer(feeds, share_inputs=True)
+        return {n: np.array(res[compiled.output(n)], copy=True) for n in names}
+
+    return run_open
 
 
 def _open_batch(ov: Any, core: Any, path: Path) -> Any:
